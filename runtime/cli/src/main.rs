@@ -1,0 +1,221 @@
+//! `covey`: the one user-facing command.
+//!
+//! Exit codes: 0 success, 1 a run failed after it started (what was written stays), 2 bad input
+//! (command line, scenario file).
+
+use clap::{Args, Parser, Subcommand};
+use covey_runtime::report::{self, SimulateOptions, SimulationReport};
+use covey_runtime::scenario::{self, Overrides, Scenario, ScenarioError, ScenarioFile, PRESETS};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(name = "covey", version, about = "A zero-copy shared-memory swarm runtime for consensus-learning coverage control")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate a scenario in process (deterministic) and write CSVs, summary.json and figures.
+    Simulate(SimulateArgs),
+    /// Reproduce the paper's section VI: both presets, each with its figures, and the
+    /// consensus-versus-basic comparison of Figs. 4-7 on the same axes.
+    Paper(PaperArgs),
+    /// List the shipped presets, or print one as TOML.
+    Presets {
+        /// Print this preset's TOML.
+        name: Option<String>,
+    },
+}
+
+#[derive(Args, Debug)]
+struct ScenarioArgs {
+    /// A scenario TOML file.
+    #[arg(conflicts_with = "preset", required_unless_present = "preset")]
+    scenario: Option<PathBuf>,
+    /// A shipped preset instead of a file (see `covey presets`).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Simulated seconds (overrides time.duration).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// Number of robots, placed uniformly (overrides robots.count).
+    #[arg(long)]
+    robots: Option<usize>,
+    /// Seed of the initial placement and measurement noise (overrides robots.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+#[derive(Args, Debug)]
+struct SimulateArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Output folder [default: covey-out/<scenario name>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    no_figures: bool,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct PaperArgs {
+    /// Output folder: one subfolder per preset and the comparison figures at the top.
+    #[arg(long, default_value = "covey-out/paper")]
+    out: PathBuf,
+    /// Simulated seconds (default: the paper's 30 s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Seed of the initial placement (both runs start from the same positions).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// An error of the command, with its exit code.
+enum Failure {
+    BadInput(String),
+    Run(String),
+}
+
+impl From<ScenarioError> for Failure {
+    fn from(e: ScenarioError) -> Self {
+        Failure::BadInput(e.to_string())
+    }
+}
+
+impl From<report::RunError> for Failure {
+    fn from(e: report::RunError) -> Self {
+        Failure::Run(e.to_string())
+    }
+}
+
+fn load(args: &ScenarioArgs) -> Result<Scenario, Failure> {
+    let file: ScenarioFile = match (&args.scenario, &args.preset) {
+        (Some(path), _) => scenario::load_file(path)?,
+        (None, Some(name)) => scenario::load_preset(name)?,
+        (None, None) => return Err(Failure::BadInput("give a scenario file or --preset NAME".into())),
+    };
+    let overrides = Overrides { duration: args.duration, robots: args.robots, seed: args.seed };
+    Ok(Scenario::new(file, overrides)?)
+}
+
+fn print_report(r: &SimulationReport) {
+    let m = &r.final_metrics;
+    println!(
+        "{}: {} steps in {:.2} s ({:.0} steps/s); final param_err {:.3e}, true_pos_err {:.3e}, est_pos_err {:.3e}, lyapunov {:.4e}, disagreement {:.3e}",
+        r.name,
+        r.steps,
+        r.compute_seconds,
+        r.steps_per_second(),
+        m.parameter_error,
+        m.true_position_error,
+        m.estimated_position_error,
+        m.lyapunov,
+        m.disagreement
+    );
+    println!("  wrote {}", r.out.display());
+}
+
+fn simulate(args: SimulateArgs) -> Result<(), Failure> {
+    let sc = load(&args.scenario)?;
+    let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(&sc.name));
+    let opts = SimulateOptions { out, threads: args.threads, figures: !args.no_figures, quiet: args.quiet };
+    let r = report::simulate(&sc, &opts)?;
+    print_report(&r);
+    Ok(())
+}
+
+fn paper(args: PaperArgs) -> Result<(), Failure> {
+    let mut reports = Vec::new();
+    for name in ["paper-consensus", "paper-basic"] {
+        let file = scenario::load_preset(name)?;
+        let sc = Scenario::new(file, Overrides { duration: args.duration, robots: None, seed: args.seed })?;
+        let opts = SimulateOptions { out: args.out.join(name), threads: 0, figures: true, quiet: args.quiet };
+        let r = report::simulate(&sc, &opts)?;
+        print_report(&r);
+        reports.push(r);
+    }
+    let refs: Vec<&SimulationReport> = reports.iter().collect();
+    let figures = report::comparison_figures(&args.out, &refs)?;
+    println!("comparison figures (consensus and basic on the same axes):");
+    for f in figures {
+        println!("  {}", f.display());
+    }
+    Ok(())
+}
+
+fn presets(name: Option<String>) -> Result<(), Failure> {
+    match name {
+        None => {
+            for (n, text) in PRESETS {
+                let file = scenario::parse(text, n)?;
+                println!("{n:<18} {}", file.description.unwrap_or_default());
+            }
+        }
+        Some(n) => {
+            let (_, text) = PRESETS
+                .iter()
+                .find(|(p, _)| *p == n)
+                .ok_or_else(|| Failure::from(ScenarioError::UnknownPreset { name: n.clone() }))?;
+            print!("{text}");
+        }
+    }
+    Ok(())
+}
+
+/// Parses the command line; usage errors become one line (exit 2), help and version print as usual.
+fn parse_cli() -> Result<Cli, ExitCode> {
+    Cli::try_parse().map_err(|e| {
+        use clap::error::ErrorKind;
+        if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) || !e.use_stderr() {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        let rendered = e.render().to_string();
+        let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
+        let mut message = lines.next().unwrap_or("error: invalid command line").to_string();
+        if message.ends_with(':') {
+            // "the following required arguments were not provided:" names them on the next line.
+            if let Some(next) = lines.next() {
+                message = format!("{message} {next}");
+            }
+        }
+        eprintln!("{message} (see `covey --help`)");
+        ExitCode::from(2)
+    })
+}
+
+fn main() -> ExitCode {
+    let cli = match parse_cli() {
+        Ok(cli) => cli,
+        Err(code) => return code,
+    };
+    let result = match cli.command {
+        Command::Simulate(a) => simulate(a),
+        Command::Paper(a) => paper(a),
+        Command::Presets { name } => presets(name),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::BadInput(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,401 @@
+//! The control law: eq. (12) for the motion, eq. (13)-(17) (basic) and (24)-(25) (consensus) for
+//! the adaptation, discretised with a step that is stable for the paper's stiff gains.
+//!
+//! # The discrete step (from step k to k+1, time t_k = k dt)
+//! 1. Cell V_i from p_i and the neighbours' positions p_j (all of step k); moments about p_i.
+//! 2. `u = k (C^ - p)` with C^ from a^_i of step k (eq. 12). An empty cell gives u = 0.
+//! 3. Integrators with the measurement phi_i = phi(p_i) and K_i = K(p_i):
+//!    `Lambda += dt w K K^T`, `lambda += dt w K phi` (eq. 13), or for the forgetting factor
+//!    `Lambda = e^{-r dt} Lambda + dt K K^T` (likewise lambda), the exact decay of
+//!    `Lambda' = -r Lambda + K K^T`.
+//! 4. The adaptation (eq. 24, with zeta = 0 for eq. 15), implicit in every term that acts on a^_i
+//!    itself and explicit in the neighbours' a^_j of step k:
+//!    `(Gamma^-1 + dt (F + gamma Lambda + zeta d I)) a^(k+1)
+//!        = Gamma^-1 a^(k) + dt (gamma lambda + zeta sum_j a^_j(k))`,
+//!    with F = B B^T / M^ (eq. 14, B the m x 2 moment, M^ from a^(k)) and d the neighbour count.
+//!    The matrix is symmetric positive definite, solved by Cholesky.
+//! 5. Projection (eq. 16-17): every entry of a^(k+1) below a_min is set to a_min.
+//! 6. `p(k+1) = p(k) + dt u`.
+//!
+//! Why this is eq. (16)-(17): without the projection, step 4 is backward Euler for
+//! `Gamma^-1 a' = a'_pre` (eq. 15/24), with F frozen at step k and the neighbour term explicit;
+//! backward Euler is unconditionally stable for the PSD terms gamma Lambda + F (whose eigenvalues
+//! reach ~1e3 with gamma = 1000, so explicit Euler with dt = 0.01 diverges), and the Laplacian split
+//! (own degree implicit, neighbours explicit) is a Jacobi sweep, stable for any dt. The projection
+//! stops an entry at a_min exactly when its pre-projection rate would take it below a_min, which is
+//! the case `I_proj = 1` of eq. (17); entries above a_min move freely (`I_proj = 0`). Clamping the
+//! implicit update is the projected backward-Euler step, whose fixed points are those of (16)-(17),
+//! and it keeps every a^ >= a_min as Assumption 2 requires.
+
+use crate::basis::GaussianBasis;
+use crate::error::{ParamsError, StepError};
+use crate::geometry::{CellBuilder, Neighbour, Point, Region};
+use crate::integrals::{CellMoments, IntegrationMethod, Integrator};
+use crate::linalg::{ParamVector, SquareMatrix};
+use crate::math;
+use crate::metrics::RobotMetrics;
+
+/// Which adaptation law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Law {
+    /// Eq. (15)-(17).
+    Basic,
+    /// Eq. (24)-(25) with consensus gain zeta.
+    Consensus { zeta: f64 },
+}
+
+/// The data-collection weighting w of eq. (13) (paper, section III-A).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Weighting {
+    /// w = value.
+    Constant { value: f64 },
+    /// w = 1 until `until`, then 0.
+    SquareWave { until: f64 },
+    /// w = exp(-rate t).
+    ExponentialDecay { rate: f64 },
+    /// w = (erf(centre - t) + 1) / 2.
+    DecayingSigmoid { centre: f64 },
+    /// w = |p_dot|^2 until `until`, then 0.
+    SpeedSquared { until: f64 },
+    /// w(t, tau) = exp(-rate (t - tau)): the integrators forget at `rate`.
+    Forgetting { rate: f64 },
+}
+
+impl Weighting {
+    /// w at time t for a robot moving at squared speed `speed_squared` (1 for [`Weighting::Forgetting`],
+    /// whose decay is applied to the integrators instead).
+    pub fn weight(&self, t: f64, speed_squared: f64) -> f64 {
+        match *self {
+            Weighting::Constant { value } => value,
+            Weighting::SquareWave { until } => f64::from(u8::from(t < until)),
+            Weighting::ExponentialDecay { rate } => math::exp(-rate * t),
+            Weighting::DecayingSigmoid { centre } => 0.5 * (math::erf(centre - t) + 1.0),
+            Weighting::SpeedSquared { until } => {
+                if t < until {
+                    speed_squared
+                } else {
+                    0.0
+                }
+            }
+            Weighting::Forgetting { .. } => 1.0,
+        }
+    }
+
+    /// The factor the integrators are multiplied by over one step of length dt.
+    pub fn decay(&self, dt: f64) -> f64 {
+        match *self {
+            Weighting::Forgetting { rate } => math::exp(-rate * dt),
+            _ => 1.0,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ParamsError> {
+        let (name, value) = match *self {
+            Weighting::Constant { value } => ("w", value),
+            Weighting::SquareWave { until } => ("T_w", until),
+            Weighting::ExponentialDecay { rate } => ("the decay rate of w", rate),
+            Weighting::DecayingSigmoid { centre } => ("the sigmoid centre c", centre),
+            Weighting::SpeedSquared { until } => ("T_w", until),
+            Weighting::Forgetting { rate } => ("the forgetting rate", rate),
+        };
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(ParamsError::Negative { name, value });
+        }
+        Ok(())
+    }
+}
+
+/// The gains of the law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gains {
+    /// k, the proportional gain of eq. (12).
+    pub k: f64,
+    /// gamma, the scalar adaptation gain of eq. (15).
+    pub gamma: f64,
+    /// The diagonal of Gamma, the adaptation gain matrix of eq. (16).
+    pub adaptation_gain: ParamVector,
+    pub law: Law,
+    /// The known lower bound a_min of the true parameters (Assumption 2).
+    pub a_min: f64,
+}
+
+/// Everything a robot's controller is configured with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerParams {
+    pub gains: Gains,
+    pub weighting: Weighting,
+    /// The fixed time step.
+    pub dt: f64,
+}
+
+impl ControllerParams {
+    /// The paper's consensus controller for m basis functions: k = 3, Gamma = I, gamma = 100,
+    /// zeta = 5, a_min = 0.1, w = 1, dt = 0.01.
+    pub fn paper_consensus(m: usize) -> Self {
+        ControllerParams {
+            gains: Gains {
+                k: 3.0,
+                gamma: 100.0,
+                adaptation_gain: ParamVector::filled(m, 1.0),
+                law: Law::Consensus { zeta: 5.0 },
+                a_min: 0.1,
+            },
+            weighting: Weighting::Constant { value: 1.0 },
+            dt: 0.01,
+        }
+    }
+
+    /// The paper's basic controller: as [`ControllerParams::paper_consensus`] with gamma = 1000 and no
+    /// consensus term.
+    pub fn paper_basic(m: usize) -> Self {
+        let mut p = Self::paper_consensus(m);
+        p.gains.gamma = 1000.0;
+        p.gains.law = Law::Basic;
+        p
+    }
+
+    /// Checks the parameters for a basis of `m` functions.
+    ///
+    /// # Errors
+    /// The first parameter out of range.
+    pub fn validate(&self, m: usize) -> Result<(), ParamsError> {
+        let positive = |name: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ParamsError::NotPositive { name, value })
+            }
+        };
+        positive("k", self.gains.k)?;
+        positive("gamma", self.gains.gamma)?;
+        positive("a_min", self.gains.a_min)?;
+        positive("dt", self.dt)?;
+        if let Law::Consensus { zeta } = self.gains.law {
+            positive("zeta", zeta)?;
+        }
+        let gain = &self.gains.adaptation_gain;
+        if gain.len() != m {
+            return Err(ParamsError::GainDimension { expected: m, got: gain.len() });
+        }
+        if let Some((index, &value)) =
+            gain.as_slice().iter().enumerate().find(|(_, v)| !(v.is_finite() && **v > 0.0))
+        {
+            return Err(ParamsError::GainEntry { index, value });
+        }
+        self.weighting.validate()?;
+        let k_dt = self.gains.k * self.dt;
+        if k_dt > 1.0 {
+            return Err(ParamsError::StepTooLong { k_dt });
+        }
+        Ok(())
+    }
+}
+
+/// What a robot publishes: its position and its parameter estimate a^_i.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotState {
+    pub position: Point,
+    pub estimate: ParamVector,
+}
+
+/// A neighbour's published state as a robot uses it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NeighbourState {
+    pub id: u32,
+    pub state: RobotState,
+}
+
+/// A robot's private integrators Lambda_i (m x m) and lambda_i (m), eq. (13).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adaptation {
+    pub lambda_matrix: SquareMatrix,
+    pub lambda_vector: ParamVector,
+}
+
+impl Adaptation {
+    /// Zero integrators, as Algorithm 1 starts them.
+    pub fn new(m: usize) -> Self {
+        Adaptation { lambda_matrix: SquareMatrix::zeros(m), lambda_vector: ParamVector::zeros(m) }
+    }
+}
+
+/// A robot's cell at one step and what follows from it with its own estimate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellEvaluation {
+    /// Moments of the basis over V_i about p_i.
+    pub moments: CellMoments,
+    /// M^_i = int_V K^T a^_i.
+    pub estimated_mass: f64,
+    /// C^_i - p_i (zero for an empty cell).
+    pub estimated_offset: Point,
+}
+
+/// The result of advancing a robot by one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput {
+    pub next: RobotState,
+    /// The control input u_i applied over the step.
+    pub control: Point,
+}
+
+/// One robot's controller: the region and basis it knows, its gains, and reusable buffers.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    region: Region,
+    basis: GaussianBasis,
+    params: ControllerParams,
+    integrator: Integrator,
+    cells: CellBuilder,
+    inverse_gain: ParamVector,
+}
+
+impl Controller {
+    /// # Errors
+    /// Parameters that do not fit the basis or are out of range.
+    pub fn new(
+        region: Region,
+        basis: GaussianBasis,
+        params: ControllerParams,
+        method: IntegrationMethod,
+    ) -> Result<Self, ParamsError> {
+        params.validate(basis.len())?;
+        let mut inverse_gain = params.gains.adaptation_gain;
+        for g in inverse_gain.as_mut_slice() {
+            *g = 1.0 / *g;
+        }
+        let integrator = Integrator::new(method, &basis);
+        let cells = CellBuilder::with_capacity(region.vertices().len() + 16);
+        Ok(Controller { region, basis, params, integrator, cells, inverse_gain })
+    }
+
+    pub fn region(&self) -> &Region {
+        &self.region
+    }
+
+    pub fn basis(&self) -> &GaussianBasis {
+        &self.basis
+    }
+
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    /// The state Algorithm 1 starts a robot in: at `position` with every a^(j) = a_min.
+    pub fn initial_state(&self, position: Point) -> RobotState {
+        RobotState { position, estimate: ParamVector::filled(self.basis.len(), self.params.gains.a_min) }
+    }
+
+    /// Steps 1-2 of the discrete step: the cell of robot `id` and its moments. Neighbours must be
+    /// given by ascending id.
+    ///
+    /// # Errors
+    /// The robot's position is not in Q.
+    pub fn evaluate(
+        &mut self,
+        id: u32,
+        own: &RobotState,
+        neighbours: &[NeighbourState],
+    ) -> Result<CellEvaluation, StepError> {
+        let p = own.position;
+        if !self.region.contains(p) {
+            return Err(StepError::OutsideRegion { robot: id, x: p.x, y: p.y });
+        }
+        let nbs = neighbours.iter().map(|n| Neighbour { id: n.id, position: n.state.position });
+        let cell = self.cells.build(&self.region, id, p, nbs);
+        let mut moments = CellMoments::zeros(self.basis.len());
+        self.integrator.integrate(&self.basis, cell, p, &mut moments);
+        let estimated_mass = moments.weighted_mass(&own.estimate);
+        let estimated_offset = if estimated_mass > 0.0 {
+            moments.weighted_first(&own.estimate) * (1.0 / estimated_mass)
+        } else {
+            Point::ORIGIN
+        };
+        Ok(CellEvaluation { moments, estimated_mass, estimated_offset })
+    }
+
+    /// The cell built by the last [`Controller::evaluate`].
+    pub fn last_cell(&self) -> &[Point] {
+        self.cells.cell()
+    }
+
+    /// Steps 2-6: the control input, the integrators (updated in place) and the next state.
+    /// `measurement` is phi(p_i) at step k, `t` the time of step k.
+    ///
+    /// # Errors
+    /// A non-finite measurement or state that makes the implicit system singular.
+    pub fn advance(
+        &self,
+        id: u32,
+        t: f64,
+        own: &RobotState,
+        eval: &CellEvaluation,
+        adaptation: &mut Adaptation,
+        neighbours: &[NeighbourState],
+        measurement: f64,
+    ) -> Result<StepOutput, StepError> {
+        let m = self.basis.len();
+        let dt = self.params.dt;
+        let gains = &self.params.gains;
+        let control = eval.estimated_offset * gains.k;
+
+        // Eq. (13): the integrators.
+        let k_i = self.basis.eval(own.position);
+        let w = self.params.weighting.weight(t, control.norm_squared());
+        let decay = self.params.weighting.decay(dt);
+        adaptation.lambda_matrix.decay_add_outer(decay, dt * w, &k_i);
+        for (l, k) in adaptation.lambda_vector.as_mut_slice().iter_mut().zip(k_i.as_slice()) {
+            *l = decay * *l + dt * w * measurement * k;
+        }
+
+        // Eq. (24) implicit: S a = rhs with S = Gamma^-1 + dt (F + gamma Lambda + zeta d I).
+        let (zeta, degree) = match gains.law {
+            Law::Basic => (0.0, 0.0),
+            Law::Consensus { zeta } => (zeta, neighbours.len() as f64),
+        };
+        let mut system = SquareMatrix::zeros(m);
+        let lam = adaptation.lambda_matrix.as_slice();
+        let first = eval.moments.first();
+        let f_scale = if eval.estimated_mass > 0.0 { dt / eval.estimated_mass } else { 0.0 };
+        for r in 0..m {
+            for c in 0..m {
+                let f = f_scale * first[r].dot(first[c]);
+                system.set(r, c, dt * gains.gamma * lam[r * m + c] + f);
+            }
+            let diag = system.get(r, r) + self.inverse_gain.as_slice()[r] + dt * zeta * degree;
+            system.set(r, r, diag);
+        }
+        let mut rhs = ParamVector::zeros(m);
+        {
+            let inv = self.inverse_gain.as_slice();
+            let est = own.estimate.as_slice();
+            let lv = adaptation.lambda_vector.as_slice();
+            for (j, x) in rhs.as_mut_slice().iter_mut().enumerate() {
+                let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[j]).sum();
+                *x = inv[j] * est[j] + dt * (gains.gamma * lv[j] + zeta * coupling);
+            }
+        }
+        if !system.cholesky_solve_in_place(&mut rhs) || !rhs.is_finite() {
+            return Err(StepError::Singular { robot: id });
+        }
+        // Eq. (16)-(17): the projection as a clamp at a_min.
+        for a in rhs.as_mut_slice() {
+            if *a < gains.a_min {
+                *a = gains.a_min;
+            }
+        }
+        let next = RobotState { position: own.position + control * dt, estimate: rhs };
+        Ok(StepOutput { next, control })
+    }
+
+    /// The metric terms of one robot at the state `eval` was computed for (needs the true
+    /// parameters, so only a simulator or an offline analysis calls it).
+    pub fn metrics(
+        &self,
+        own: &RobotState,
+        eval: &CellEvaluation,
+        neighbours: &[NeighbourState],
+        truth: &ParamVector,
+    ) -> RobotMetrics {
+        RobotMetrics::new(own, eval, neighbours, truth, self.params.gains.k, &self.inverse_gain)
+    }
+}

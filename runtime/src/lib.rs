@@ -1,0 +1,10 @@
+//! covey-runtime: scenarios, the in-process simulator, its outputs, figures and reports.
+
+pub mod measure;
+pub mod output;
+pub mod plot;
+pub mod progress;
+pub mod record;
+pub mod report;
+pub mod scenario;
+pub mod simulate;

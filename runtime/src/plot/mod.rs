@@ -1,0 +1,152 @@
+//! PNG figures in the style of section VI of the paper: robot trajectories (Fig. 3) and the
+//! metric time histories (Figs. 4-7), drawn with plotters' bitmap backend.
+//!
+//! Text is rendered with DejaVu Sans embedded in the binary (`runtime/assets/DejaVuSans.ttf`), so
+//! no system font is needed at run time.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Once;
+
+use plotters::drawing::DrawingAreaErrorKind;
+use plotters::style::{register_font, FontStyle, RGBColor};
+
+mod metrics;
+mod scale;
+mod trajectory;
+
+#[cfg(test)]
+mod tests;
+
+pub use metrics::metric_figures;
+pub use trajectory::trajectory_figure;
+
+/// One run's metric history, drawn as one curve per figure.
+#[derive(Clone, Copy, Debug)]
+pub struct RunSeries<'a> {
+    /// Legend entry, e.g. "consensus" or "basic".
+    pub label: &'a str,
+    pub metrics: &'a [crate::record::MetricsRow],
+}
+
+/// What [`trajectory_figure`] draws.
+#[derive(Clone, Copy, Debug)]
+pub struct TrajectoryFigure<'a> {
+    pub title: &'a str,
+    pub region: &'a covey_core::Region,
+    /// Gaussian centres of phi; `true` marks the ones that contribute significantly (weight above a_min), drawn as red x (the paper's Fig. 3 marks those), the others as small grey +.
+    pub centres: &'a [(covey_core::Point, bool)],
+    /// One path per robot (positions at the recorded steps, in order).
+    pub paths: &'a [Vec<covey_core::Point>],
+    /// Final Voronoi cell of each robot (counter-clockwise vertices, may be empty).
+    pub final_cells: &'a [Vec<covey_core::Point>],
+}
+
+/// Why a figure could not be written.
+#[derive(Debug)]
+pub enum PlotError {
+    /// The output directory could not be created.
+    CreateDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The embedded font could not be registered with plotters.
+    Font { path: PathBuf },
+    /// plotters failed while drawing or encoding the PNG (this includes an unwritable path or a
+    /// file name whose extension is not `.png`).
+    Draw { path: PathBuf, message: String },
+}
+
+impl PlotError {
+    /// The file (or directory) concerned.
+    pub fn path(&self) -> &Path {
+        match self {
+            PlotError::CreateDir { path, .. }
+            | PlotError::Font { path }
+            | PlotError::Draw { path, .. } => path,
+        }
+    }
+
+    fn draw<E: std::error::Error + Send + Sync>(
+        path: &Path,
+        err: DrawingAreaErrorKind<E>,
+    ) -> PlotError {
+        PlotError::Draw {
+            path: path.to_path_buf(),
+            message: err.to_string(),
+        }
+    }
+}
+
+impl fmt::Display for PlotError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PlotError::CreateDir { path, source } => {
+                write!(
+                    f,
+                    "could not create the figure directory {}: {source}",
+                    path.display()
+                )
+            }
+            PlotError::Font { path } => {
+                write!(
+                    f,
+                    "could not load the embedded font to draw {}",
+                    path.display()
+                )
+            }
+            PlotError::Draw { path, message } => {
+                write!(f, "could not draw the figure {}: {message}", path.display())
+            }
+        }
+    }
+}
+
+impl std::error::Error for PlotError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            PlotError::CreateDir { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+/// The font family every figure uses; registered from the embedded bytes.
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+static FONT_ONCE: Once = Once::new();
+static FONT_OK: AtomicBool = AtomicBool::new(false);
+
+/// Registers the embedded font (once per process); `path` names the figure for the error.
+fn ensure_font(path: &Path) -> Result<(), PlotError> {
+    FONT_ONCE.call_once(|| {
+        let ok = register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok();
+        FONT_OK.store(ok, Ordering::Release);
+    });
+    if FONT_OK.load(Ordering::Acquire) {
+        Ok(())
+    } else {
+        Err(PlotError::Font {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// Distinct colours (Tableau 10), cycled for runs and robots.
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}

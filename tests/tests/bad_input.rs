@@ -1,0 +1,84 @@
+//! Invalid scenarios: one line on stderr naming the problem, exit code 2, never a panic, and
+//! nothing written.
+
+use covey_tests::{covey, stderr, Scratch};
+
+const PRESET: &str = include_str!("../../presets/paper-consensus.toml");
+
+/// (case, edit of the preset text: (find, replace), text the error must contain)
+const CASES: &[(&str, (&str, &str), &str)] = &[
+    ("non-convex region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0], [0.3, 0.3], [0.0, 1.0]]"), "region.vertices"),
+    ("two-vertex region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0]]"), "region.vertices"),
+    ("collinear region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]"), "region.vertices"),
+    ("self-intersecting region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]"), "region.vertices"),
+    ("a_min zero", ("a_min = 0.1", "a_min = 0.0"), "controller.a_min"),
+    ("a_min negative", ("a_min = 0.1", "a_min = -1.0"), "controller.a_min"),
+    ("true weight below a_min", ("weights = [100.0, 0.1,", "weights = [100.0, 0.05,"), "truth.weights[1]"),
+    ("too few weights", ("weights = [100.0, 0.1,", "weights = [0.1,"), "truth.weights"),
+    ("too many weights", ("weights = [100.0, 0.1,", "weights = [1.0, 1.0, 100.0, 0.1,"), "truth.weights"),
+    ("zero robots", ("count = 20", "count = 0"), "robots.count"),
+    ("negative robots", ("count = 20", "count = -3"), "count"),
+    ("zero dt", ("dt = 0.01", "dt = 0.0"), "time.dt"),
+    ("negative dt", ("dt = 0.01", "dt = -0.01"), "time.dt"),
+    ("NaN gain", ("k = 3.0", "k = nan"), "controller.k"),
+    ("infinite gamma", ("gamma = 100.0", "gamma = inf"), "controller.gamma"),
+    ("NaN vertex", ("[1.0, 1.0], [0.0, 1.0]]", "[1.0, nan], [0.0, 1.0]]"), "region.vertices"),
+    ("infinite weight", ("100.0]", "inf]"), "truth.weights[8]"),
+    ("unknown key", ("seed = 47", "seed = 47\nspeed = 4"), "unknown field `speed`"),
+    ("unknown table", ("[time]", "[clock]\nrate = 3\n\n[time]"), "unknown field `clock`"),
+    ("wrong type", ("count = 20", "count = \"twenty\""), "count"),
+    ("syntax error", ("k = 3.0", "k = = 3.0"), "line"),
+    ("missing table", ("[truth]", "[unused]"), "unused"),
+    ("unknown law", ("law = \"consensus\"", "law = \"flocking\""), "flocking"),
+    ("consensus without zeta", ("zeta = 5.0", ""), "controller.zeta"),
+    ("zero zeta", ("zeta = 5.0", "zeta = 0.0"), "controller.zeta"),
+    ("k dt above one", ("k = 3.0", "k = 300.0"), "controller.k"),
+    ("zero sigma", ("sigma = 0.18", "sigma = 0.0"), "basis.sigma"),
+    ("unknown weighting", ("kind = \"constant\"", "kind = \"sometimes\""), "sometimes"),
+    ("negative forgetting rate", ("kind = \"constant\"\nvalue = 1.0", "kind = \"forgetting\"\nrate = -1.0"), "weighting"),
+    ("explicit position outside", ("count = 20\nplacement = \"uniform\"", "placement = \"explicit\"\npositions = [[0.5, 0.5], [1.5, 0.5]]"), "robots.positions[1]"),
+    ("zero duration", ("duration = 30.0", "duration = 0.0"), "time.duration"),
+    ("zero output cadence", ("output_every = 1", "output_every = 0"), "time.output_every"),
+    ("grid points with exact", ("method = \"exact\"", "method = \"exact\"\ngrid_points = 7"), "integration.grid_points"),
+];
+
+fn assert_clean_failure(case: &str, o: &std::process::Output, expect: &str) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{case}: exit code {:?}, stderr: {err}", o.status.code());
+    assert!(!err.contains("panicked"), "{case}: panicked: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{case}: error is not one line: {err}");
+    assert!(err.starts_with("error: "), "{case}: {err}");
+    assert!(err.contains(expect), "{case}: error does not name `{expect}`: {err}");
+}
+
+#[test]
+fn invalid_scenarios_fail_with_one_line_naming_the_field() {
+    let dir = Scratch::new("bad-input");
+    for (i, (case, (find, replace), expect)) in CASES.iter().enumerate() {
+        assert!(PRESET.contains(find), "{case}: the preset has no `{find}` to edit");
+        let text = PRESET.replacen(find, replace, 1);
+        let path = dir.join(&format!("case{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = dir.join(&format!("out{i}"));
+        let o = covey(&["simulate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"], dir.path());
+        assert_clean_failure(case, &o, expect);
+        assert!(!out.exists(), "{case}: an output folder was created for an invalid scenario");
+    }
+}
+
+#[test]
+fn missing_file_unknown_preset_and_bad_flags() {
+    let dir = Scratch::new("bad-args");
+    let o = covey(&["simulate", "no-such-file.toml"], dir.path());
+    assert_clean_failure("missing file", &o, "no-such-file.toml");
+    let o = covey(&["simulate", "--preset", "paper-nothing"], dir.path());
+    assert_clean_failure("unknown preset", &o, "paper-consensus");
+    let o = covey(&["simulate", "--preset", "paper-consensus", "--robots", "0"], dir.path());
+    assert_clean_failure("zero robots flag", &o, "robots.count");
+    let o = covey(&["simulate", "--preset", "paper-consensus", "--duration", "-1"], dir.path());
+    assert_clean_failure("negative duration flag", &o, "time.duration");
+    let o = covey(&["simulate", "--preset", "paper-consensus", "--duration", "NaN"], dir.path());
+    assert_clean_failure("NaN duration flag", &o, "time.duration");
+    let o = covey(&["simulate"], dir.path());
+    assert_eq!(o.status.code(), Some(2), "no scenario at all: {}", stderr(&o));
+}
