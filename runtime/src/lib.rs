@@ -8,3 +8,5 @@ pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod simulate;
+pub mod swarm;
+pub mod transport;

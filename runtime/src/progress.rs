@@ -11,6 +11,7 @@ pub struct Progress {
     total: u64,
     next_report: u64,
     quiet: bool,
+    started: std::time::Instant,
 }
 
 impl Progress {
@@ -26,7 +27,14 @@ impl Progress {
             bar.set_message(label.to_string());
             bar
         });
-        Progress { bar, label: label.to_string(), total, next_report: total / 10, quiet }
+        Progress {
+            bar,
+            label: label.to_string(),
+            total,
+            next_report: total / 10,
+            quiet,
+            started: std::time::Instant::now(),
+        }
     }
 
     /// Reports that `done` of the steps are done.
@@ -35,9 +43,13 @@ impl Progress {
             if done % 16 == 0 || done == self.total {
                 bar.set_position(done);
             }
-        } else if !self.quiet && self.total >= 1000 && done >= self.next_report && done < self.total {
+        } else if !self.quiet && done >= self.next_report && done < self.total {
+            self.next_report += (self.total / 10).max(1);
+            // Short runs stay silent; long ones report every 10%.
+            if self.started.elapsed() < std::time::Duration::from_secs(2) {
+                return;
+            }
             eprintln!("{}: {}% ({done}/{} steps)", self.label, done * 100 / self.total.max(1), self.total);
-            self.next_report += self.total / 10;
         }
     }
 

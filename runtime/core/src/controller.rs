@@ -323,6 +323,7 @@ impl Controller {
     ///
     /// # Errors
     /// A non-finite measurement or state that makes the implicit system singular.
+    #[allow(clippy::too_many_arguments)]
     pub fn advance(
         &self,
         id: u32,
@@ -333,18 +334,40 @@ impl Controller {
         neighbours: &[NeighbourState],
         measurement: f64,
     ) -> Result<StepOutput, StepError> {
+        self.advance_with(id, t, own, eval, adaptation, neighbours, Some(measurement))
+    }
+
+    /// As [`Controller::advance`]; without a measurement (`None`: the sensor was unreachable) the
+    /// integrators Lambda_i, lambda_i keep their values for this step (w = 0) while the motion,
+    /// the projection and the consensus term proceed.
+    ///
+    /// # Errors
+    /// A non-finite measurement or state that makes the implicit system singular.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance_with(
+        &self,
+        id: u32,
+        t: f64,
+        own: &RobotState,
+        eval: &CellEvaluation,
+        adaptation: &mut Adaptation,
+        neighbours: &[NeighbourState],
+        measurement: Option<f64>,
+    ) -> Result<StepOutput, StepError> {
         let m = self.basis.len();
         let dt = self.params.dt;
         let gains = &self.params.gains;
         let control = eval.estimated_offset * gains.k;
 
         // Eq. (13): the integrators.
-        let k_i = self.basis.eval(own.position);
-        let w = self.params.weighting.weight(t, control.norm_squared());
-        let decay = self.params.weighting.decay(dt);
-        adaptation.lambda_matrix.decay_add_outer(decay, dt * w, &k_i);
-        for (l, k) in adaptation.lambda_vector.as_mut_slice().iter_mut().zip(k_i.as_slice()) {
-            *l = decay * *l + dt * w * measurement * k;
+        if let Some(measurement) = measurement {
+            let k_i = self.basis.eval(own.position);
+            let w = self.params.weighting.weight(t, control.norm_squared());
+            let decay = self.params.weighting.decay(dt);
+            adaptation.lambda_matrix.decay_add_outer(decay, dt * w, &k_i);
+            for (l, k) in adaptation.lambda_vector.as_mut_slice().iter_mut().zip(k_i.as_slice()) {
+                *l = decay * *l + dt * w * measurement * k;
+            }
         }
 
         // Eq. (24) implicit: S a = rhs with S = Gamma^-1 + dt (F + gamma Lambda + zeta d I).

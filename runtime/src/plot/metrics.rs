@@ -146,17 +146,23 @@ fn draw_metric(path: &Path, spec: &MetricSpec, runs: &[RunSeries]) -> Result<(),
     let root = BitMapBackend::new(path, METRIC_SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| PlotError::draw(path, e))?;
     let drawn = match y {
-        Axis::Linear { lo, hi } => {
-            draw_chart(&root, spec, &labels, &series, (x, y), scales, lo..hi)
-        }
-        Axis::Log { lo, hi } => draw_chart(
+        Axis::Linear { .. } => draw_chart(
             &root,
             spec,
             &labels,
             &series,
             (x, y),
             scales,
-            (lo..hi).log_scale(),
+            y.plot_range(),
+        ),
+        Axis::Log { .. } => draw_chart(
+            &root,
+            spec,
+            &labels,
+            &series,
+            (x, y),
+            scales,
+            y.plot_range().log_scale(),
         ),
     };
     drawn.map_err(|e| PlotError::draw(path, e))?;
@@ -183,7 +189,7 @@ where
         .caption(spec.title, (FONT, 26))
         .x_label_area_size(60)
         .y_label_area_size(100)
-        .build_cartesian_2d((x0..x1).log_scale(), y_spec)?;
+        .build_cartesian_2d(x.plot_range().log_scale(), y_spec)?;
     let format_x = |v: &f64| tick_label(*v / sx);
     let format_y = |v: &f64| tick_label(*v / sy);
     chart

@@ -20,8 +20,9 @@ pub(super) enum Axis {
 }
 
 impl Axis {
-    /// A linear axis covering every finite value (5% padding), with 0 as its lower end when all
-    /// values are non-negative and the padding would cross zero; `(0, 1)` without values.
+    /// A linear axis covering every finite value (5% padding); when all values are non-negative
+    /// and the padding would cross zero, the axis starts at -1% of its top instead, so that a
+    /// curve at zero is not hidden by the axis line. `(0, 1)` without values.
     pub(super) fn linear<I: IntoIterator<Item = f64>>(values: I) -> Axis {
         let Some((min, max)) = finite_extent(values, |_| true) else {
             return Axis::Linear { lo: 0.0, hi: 1.0 };
@@ -35,12 +36,13 @@ impl Axis {
             (min - pad, max + pad)
         };
         if min >= 0.0 && lo < 0.0 {
-            lo = 0.0;
+            // Non-negative data: start just below zero, so a curve at 0 stays off the axis line.
+            lo = -0.01 * hi;
         }
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             (lo, hi) = (min, if max > min { max } else { min + 1.0 });
         }
-        if !(lo < hi) {
+        if lo >= hi {
             (lo, hi) = (-1.0, 1.0);
         }
         Axis::Linear { lo, hi }
@@ -50,7 +52,7 @@ impl Axis {
     /// Spans under two decades are widened to whole decades so that at least two decade ticks
     /// are labelled; wider spans get 2% padding (in log space) on each side.
     pub(super) fn log<I: IntoIterator<Item = f64>>(values: I, fallback: (f64, f64)) -> Axis {
-        let Some((min, max)) = finite_extent(values, |v| v > 0.0 && v >= f64::MIN_POSITIVE) else {
+        let Some((min, max)) = finite_extent(values, |v| v >= f64::MIN_POSITIVE) else {
             return Axis::Log {
                 lo: fallback.0,
                 hi: fallback.1,
@@ -102,6 +104,15 @@ impl Axis {
                 (axis, 10f64.powf(-k))
             }
             other => (other, 1.0),
+        }
+    }
+
+    /// The range to give plotters: log ranges are widened by a relative 1e-9 so that a bound
+    /// sitting on a decade keeps its tick despite rounding in plotters' `ceil(ln lo / ln 10)`.
+    pub(super) fn plot_range(self) -> std::ops::Range<f64> {
+        match self {
+            Axis::Linear { lo, hi } => lo..hi,
+            Axis::Log { lo, hi } => lo * (1.0 - 1e-9)..hi * (1.0 + 1e-9),
         }
     }
 
@@ -274,10 +285,10 @@ mod tests {
             panic!()
         };
         assert!(lo < -3.0 && hi > 1.0);
-        let Axis::Linear { lo, .. } = Axis::linear([0.01, 1.0]) else {
+        let Axis::Linear { lo, hi } = Axis::linear([0.01, 1.0]) else {
             panic!()
         };
-        assert_eq!(lo, 0.0);
+        assert!(lo < 0.0 && lo > -0.02 && hi > 1.0);
         let Axis::Linear { lo, hi } = Axis::linear([-f64::MAX, f64::MAX]) else {
             panic!()
         };

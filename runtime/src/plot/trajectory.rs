@@ -249,7 +249,7 @@ fn draw_all<DB: DrawingBackend>(
         && (FONT, size)
             .into_font()
             .box_size(title)
-            .map_or(false, |s| s.0 + 40 > width)
+            .is_ok_and(|s| s.0 + 60 > width)
     {
         size -= 1;
     }

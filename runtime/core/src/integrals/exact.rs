@@ -19,11 +19,14 @@
 //! Along an edge, each Gaussian's terms behave like `exp(-(t - t0)^2 / 2 s^2)` in the arc length t,
 //! with t0 the foot of its centre on the edge's line. When t0 lies a distance D beyond an end, the
 //! integrand falls off from that end at the rate D / s^2: for a centre many sigmas away, a layer far
-//! thinner than the sigma-sized pieces resolve (a lone Gaussian 15 sigma from a cell lost all but
-//! four digits). Such an end gets graded pieces: the first spans LAYER_DECAY e-folds of the fastest
-//! decay, each next one is LAYER_GROWTH times longer, until they reach the regular length. Gaussians
-//! whose peak in the cell is far below the basis's largest are resolved less finely, in proportion,
-//! and negligible ones not at all, so that bases centred around the cell (the paper's) pay nothing.
+//! thinner than the sigma-sized pieces resolve (without this, a lone Gaussian 15-20 sigma from a
+//! cell kept only three or four correct digits). Such an end gets graded pieces: the first spans
+//! LAYER_DECAY e-folds of the fastest decay (8-point Gauss-Legendre integrates exp(-4 t) on [0, 1]
+//! to 4e-14), each next one is LAYER_GROWTH times longer (the later pieces decay faster but hold
+//! exponentially less), until they reach the regular length. A Gaussian whose peak in the cell lies
+//! `gap` e-folds below the largest Gaussian's may have a relative error larger by e^gap, so its
+//! first piece may span `gap / 2` more e-folds, and from LAYER_NEGLIGIBLE on it gets no layer at
+//! all: bases centred around the cell (the paper's) get about 1% more pieces.
 
 use super::quadrature::Rule;
 use super::CellMoments;
@@ -34,7 +37,7 @@ use crate::math;
 const SQRT_HALF_PI: f64 = 1.253_314_137_315_500_3;
 
 /// Boundary layers: the decay (in e-folds) of a dominant Gaussian over the first graded piece.
-const LAYER_DECAY: f64 = 3.0;
+const LAYER_DECAY: f64 = 4.0;
 /// Boundary layers: each graded piece is this much longer than the one before.
 const LAYER_GROWTH: f64 = 1.25;
 /// Boundary layers: a Gaussian whose largest value in the cell is this many e-folds below the
@@ -82,9 +85,9 @@ pub(super) fn integrate(
     // How much each Gaussian matters in this cell: the exponent of its largest value there, relative to
     // the largest over the basis (a gap in nats; see "Boundary layers" in the module docs).
     let mut gap = [0.0; MAX_BASIS];
-    for (g, out) in gap.iter_mut().zip(basis.gaussians()) {
-        let r = distance_to_polygon(cell, out.centre);
-        *g = r * r / (2.0 * out.sigma * out.sigma);
+    for (gap, g) in gap.iter_mut().zip(basis.gaussians()) {
+        let r = distance_to_polygon(cell, g.centre);
+        *gap = r * r / (2.0 * g.sigma * g.sigma);
     }
     let nearest = gap[..m].iter().copied().fold(f64::INFINITY, f64::min);
     for g in &mut gap[..m] {
@@ -188,7 +191,7 @@ fn layer_starts(basis: &GaussianBasis, gap: &[f64], origin: Point, p0: Point, d:
         }
         // Decay over the first piece: LAYER_DECAY for a dominant Gaussian, more for one that matters
         // less (its relative error may be larger by the same factor).
-        let decay = LAYER_DECAY + gap / 4.0;
+        let decay = LAYER_DECAY + gap / 2.0;
         let h = decay * g.sigma * g.sigma / (beyond * length);
         if h * pieces < 1.0 {
             first[side] = first[side].min(h);
@@ -207,7 +210,8 @@ fn distance_to_polygon(cell: &[Point], q: Point) -> f64 {
         .map(|k| {
             let (a, b) = (cell[k], cell[(k + 1) % n]);
             let ab = b - a;
-            let t = ((q - a).dot(ab) / ab.norm_squared()).clamp(0.0, 1.0);
+            let l2 = ab.norm_squared();
+            let t = if l2 > 0.0 { ((q - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
             (q - (a + ab * t)).norm()
         })
         .fold(f64::INFINITY, f64::min)

@@ -80,10 +80,15 @@ pub fn convex_hull(points: &[Point]) -> Vec<Point> {
     let mut hull: Vec<Point> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Point>> =
-            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &Point>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
         for &p in iter {
-            while hull.len() >= start + 2 && turn(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            while hull.len() >= start + 2
+                && turn(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
                 hull.pop();
             }
             hull.push(p);
@@ -123,13 +128,16 @@ pub fn random_region(rng: &mut Rng) -> RegionCase {
             let k = rng.int(3, 24);
             let (rx, ry) = (rng.range(0.3, 1.0) * scale, rng.range(0.3, 1.0) * scale);
             let rot = rng.range(0.0, std::f64::consts::TAU);
-            let mut angles: Vec<f64> = (0..k).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
+            let mut angles: Vec<f64> = (0..k)
+                .map(|_| rng.range(0.0, std::f64::consts::TAU))
+                .collect();
             angles.sort_by(f64::total_cmp);
             angles
                 .iter()
                 .map(|&t| {
                     let (x, y) = (rx * t.cos(), ry * t.sin());
-                    centre + Point::new(x * rot.cos() - y * rot.sin(), x * rot.sin() + y * rot.cos())
+                    centre
+                        + Point::new(x * rot.cos() - y * rot.sin(), x * rot.sin() + y * rot.cos())
                 })
                 .collect()
         };
@@ -147,13 +155,21 @@ pub fn random_region(rng: &mut Rng) -> RegionCase {
         if clockwise {
             vs.reverse();
         }
-        let region = Region::new(&vs).unwrap_or_else(|e| panic!("generated region {vs:?} rejected: {e}"));
-        return RegionCase { region, input: vs, clockwise, scale };
+        let region =
+            Region::new(&vs).unwrap_or_else(|e| panic!("generated region {vs:?} rejected: {e}"));
+        return RegionCase {
+            region,
+            input: vs,
+            clockwise,
+            scale,
+        };
     }
 }
 
 pub fn diameter(vs: &[Point]) -> f64 {
-    vs.iter().flat_map(|a| vs.iter().map(move |b| (*a - *b).norm())).fold(0.0, f64::max)
+    vs.iter()
+        .flat_map(|a| vs.iter().map(move |b| (*a - *b).norm()))
+        .fold(0.0, f64::max)
 }
 
 /// A point uniformly distributed in the convex polygon (rejection from the bounding box).
@@ -174,7 +190,14 @@ pub fn robots_in(rng: &mut Rng, region: &Region, n: usize) -> Vec<Point> {
 
 /// A random basis of `m` Gaussians, sigma in `sigma_range` (relative to `scale`), centres within
 /// `reach * scale` of `centre` (so inside, outside, or far from a region of that scale).
-pub fn random_basis(rng: &mut Rng, m: usize, centre: Point, scale: f64, reach: f64, sigma: (f64, f64)) -> GaussianBasis {
+pub fn random_basis(
+    rng: &mut Rng,
+    m: usize,
+    centre: Point,
+    scale: f64,
+    reach: f64,
+    sigma: (f64, f64),
+) -> GaussianBasis {
     let gs: Vec<Gaussian> = (0..m)
         .map(|_| Gaussian {
             centre: centre + Point::new(rng.range(-reach, reach), rng.range(-reach, reach)) * scale,
@@ -191,7 +214,10 @@ pub fn voronoi_cells(region: &Region, positions: &[Point]) -> (NeighbourGraph, V
     let mut builder = CellBuilder::new();
     let cells = (0..positions.len())
         .map(|i| {
-            let nbs = graph.neighbours(i).iter().map(|&j| Neighbour { id: j, position: positions[j as usize] });
+            let nbs = graph.neighbours(i).iter().map(|&j| Neighbour {
+                id: j,
+                position: positions[j as usize],
+            });
             builder.build(region, i as u32, positions[i], nbs).to_vec()
         })
         .collect();
@@ -200,10 +226,13 @@ pub fn voronoi_cells(region: &Region, positions: &[Point]) -> (NeighbourGraph, V
 
 /// Robot `i`'s cell clipped by every other robot (ascending id): the brute-force definition.
 pub fn brute_force_cell(region: &Region, positions: &[Point], i: usize) -> Vec<Point> {
-    let nbs = (0..positions.len())
-        .filter(|&j| j != i)
-        .map(|j| Neighbour { id: j as u32, position: positions[j] });
-    CellBuilder::new().build(region, i as u32, positions[i], nbs).to_vec()
+    let nbs = (0..positions.len()).filter(|&j| j != i).map(|j| Neighbour {
+        id: j as u32,
+        position: positions[j],
+    });
+    CellBuilder::new()
+        .build(region, i as u32, positions[i], nbs)
+        .to_vec()
 }
 
 /// The index of the robot nearest to `q` (lowest id on ties) and the gap between the nearest and
@@ -240,4 +269,130 @@ pub fn is_connected(graph: &NeighbourGraph) -> bool {
         }
     }
     seen.into_iter().all(|s| s)
+}
+
+/// An in-test swarm: one controller stepped for every robot, as the simulator does it, with a
+/// double buffer (every robot's step k+1 is computed from the step-k states of all robots).
+#[derive(Debug)]
+pub struct Swarm {
+    pub controller: covey_core::Controller,
+    pub states: Vec<covey_core::RobotState>,
+    pub adaptations: Vec<covey_core::Adaptation>,
+    pub truth: covey_core::ParamVector,
+    pub step: usize,
+}
+
+/// What one step of a [`Swarm`] saw at step k (before advancing).
+#[derive(Debug)]
+pub struct StepRecord {
+    pub metrics: covey_core::SwarmMetrics,
+    pub graph: NeighbourGraph,
+    pub evaluations: Vec<covey_core::CellEvaluation>,
+    pub controls: Vec<Point>,
+}
+
+impl Swarm {
+    pub fn new(
+        controller: covey_core::Controller,
+        positions: &[Point],
+        truth: covey_core::ParamVector,
+    ) -> Self {
+        let m = controller.basis().len();
+        let states = positions
+            .iter()
+            .map(|&p| controller.initial_state(p))
+            .collect();
+        let adaptations = positions
+            .iter()
+            .map(|_| covey_core::Adaptation::new(m))
+            .collect();
+        Swarm {
+            controller,
+            states,
+            adaptations,
+            truth,
+            step: 0,
+        }
+    }
+
+    /// The neighbour states of robot `i` in ascending id order.
+    pub fn neighbour_states(
+        &self,
+        graph: &NeighbourGraph,
+        i: usize,
+    ) -> Vec<covey_core::NeighbourState> {
+        graph
+            .neighbours(i)
+            .iter()
+            .map(|&j| covey_core::NeighbourState {
+                id: j,
+                state: self.states[j as usize],
+            })
+            .collect()
+    }
+
+    /// Evaluates every robot at the current step (graph, cells, moments, metrics).
+    pub fn observe(&mut self) -> StepRecord {
+        let positions: Vec<Point> = self.states.iter().map(|s| s.position).collect();
+        let graph = NeighbourGraph::delaunay(&positions).expect("positions triangulate");
+        let mut evaluations = Vec::with_capacity(self.states.len());
+        let mut robot_metrics = Vec::with_capacity(self.states.len());
+        for i in 0..self.states.len() {
+            let nbs = self.neighbour_states(&graph, i);
+            let eval = self
+                .controller
+                .evaluate(i as u32, &self.states[i], &nbs)
+                .expect("robot inside Q");
+            robot_metrics.push(
+                self.controller
+                    .metrics(&self.states[i], &eval, &nbs, &self.truth),
+            );
+            evaluations.push(eval);
+        }
+        let metrics = covey_core::SwarmMetrics::from_robots(&robot_metrics);
+        StepRecord {
+            metrics,
+            graph,
+            evaluations,
+            controls: Vec::new(),
+        }
+    }
+
+    /// One step: observe at step k, then advance every robot with its measurement phi(p_i) and
+    /// t = k dt. Returns what was observed at step k.
+    pub fn step(&mut self) -> StepRecord {
+        let mut record = self.observe();
+        let t = self.step as f64 * self.controller.params().dt;
+        let mut next = self.states.clone();
+        for i in 0..self.states.len() {
+            let nbs = self.neighbour_states(&record.graph, i);
+            let own = self.states[i];
+            let measurement = self.controller.basis().phi(own.position, &self.truth);
+            let out = self
+                .controller
+                .advance(
+                    i as u32,
+                    t,
+                    &own,
+                    &record.evaluations[i],
+                    &mut self.adaptations[i],
+                    &nbs,
+                    measurement,
+                )
+                .expect("a finite step");
+            record.controls.push(out.control);
+            next[i] = out.next;
+        }
+        self.states = next;
+        self.step += 1;
+        record
+    }
+}
+
+/// The paper's true parameters: a = [100, 0.1 x 7, 100].
+pub fn paper_truth() -> covey_core::ParamVector {
+    let mut a = covey_core::ParamVector::filled(9, 0.1);
+    a.as_mut_slice()[0] = 100.0;
+    a.as_mut_slice()[8] = 100.0;
+    a
 }

@@ -1,0 +1,88 @@
+//! One robot's controller step for the paper preset: [`Controller::evaluate`] (cell and moments)
+//! followed by [`Controller::advance`] (control input, integrators, implicit adaptation, projection),
+//! for the typical interior robot of the initial and the converged 20-robot configuration, and the
+//! two halves on their own.
+//!
+//! The measurement phi(p) is computed once outside the timed loop (in the runtime it comes from the
+//! sensor oracle). The robot's integrators keep accumulating across iterations; the step's cost does
+//! not depend on their values (the m x m system is solved by a fixed-size Cholesky factorisation).
+
+use covey_bench::{controller, method_label, neighbourhoods, typical_interior, Configuration};
+use covey_core::{Adaptation, IntegrationMethod};
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use std::time::Duration;
+
+fn steps(c: &mut Criterion) {
+    let mut group = c.benchmark_group("controller");
+    group
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2));
+
+    for config in Configuration::ALL {
+        let (sc, states) = config.paper();
+        let hoods = neighbourhoods(&sc.region, &states);
+        let hood = typical_interior(&sc.region, &hoods);
+        let phi = sc.basis.phi(hood.own.position, &sc.truth);
+        let t = 0.0;
+        let methods = match config {
+            Configuration::Converged => {
+                vec![IntegrationMethod::Exact, IntegrationMethod::PAPER_GRID]
+            }
+            Configuration::Initial => vec![IntegrationMethod::Exact],
+        };
+        for method in methods {
+            let mut ctl = controller(&sc, method);
+            let mut adaptation = Adaptation::new(sc.basis.len());
+            let id = format!("step/{}/{}-interior", method_label(method), config.label());
+            group.bench_function(id, |b| {
+                b.iter(|| {
+                    let eval = ctl
+                        .evaluate(hood.id, black_box(&hood.own), black_box(&hood.neighbours))
+                        .expect("inside Q");
+                    ctl.advance(
+                        hood.id,
+                        t,
+                        &hood.own,
+                        &eval,
+                        &mut adaptation,
+                        &hood.neighbours,
+                        black_box(phi),
+                    )
+                    .expect("the step is regular")
+                });
+            });
+        }
+        if config == Configuration::Converged {
+            let mut ctl = controller(&sc, IntegrationMethod::Exact);
+            group.bench_function("evaluate/exact/converged-interior", |b| {
+                b.iter(|| {
+                    ctl.evaluate(hood.id, black_box(&hood.own), black_box(&hood.neighbours))
+                        .expect("inside Q")
+                });
+            });
+            let eval = ctl
+                .evaluate(hood.id, &hood.own, &hood.neighbours)
+                .expect("inside Q");
+            let mut adaptation = Adaptation::new(sc.basis.len());
+            group.bench_function("advance/converged-interior", |b| {
+                b.iter(|| {
+                    ctl.advance(
+                        hood.id,
+                        t,
+                        black_box(&hood.own),
+                        black_box(&eval),
+                        &mut adaptation,
+                        black_box(&hood.neighbours),
+                        black_box(phi),
+                    )
+                    .expect("the step is regular")
+                });
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, steps);
+criterion_main!(benches);

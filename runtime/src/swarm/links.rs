@@ -1,0 +1,262 @@
+//! The iceoryx2 ports of covey's processes, built one way everywhere so that every process opens
+//! every service with the same settings (builder values are minimums when a service exists).
+//!
+//! | service | pattern | writer | readers |
+//! |---|---|---|---|
+//! | `covey/robot/<i>/state` | pub/sub, 1 publisher, history 2 | robot i | its neighbours, discovery |
+//! | `covey/graph` | pub/sub, 1 publisher, history 1 | discovery | every robot |
+//! | `covey/oracle` | request-response, 1 server | robots (clients) | the oracle |
+//! | `covey/robot/<i>/wake`, `covey/discovery/wake`, `covey/oracle/wake` | event | | the one listener |
+
+use crate::transport::RunPrefix;
+use covey_wire::{GraphSample, MeasurementRequest, MeasurementResponse, RobotStateSample, ServiceNames};
+use iceoryx2::node::Node;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ipc, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
+use std::fmt;
+
+pub type Ipc = ipc::Service;
+pub type StatePublisher = Publisher<Ipc, RobotStateSample, ()>;
+pub type StateSubscriber = Subscriber<Ipc, RobotStateSample, ()>;
+pub type GraphPublisher = Publisher<Ipc, GraphSample, ()>;
+pub type GraphSubscriber = Subscriber<Ipc, GraphSample, ()>;
+pub type OracleServer = Server<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
+pub type OracleClient = Client<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
+pub type Wake = Listener<Ipc>;
+pub type WakeNotifier = Notifier<Ipc>;
+
+/// An iceoryx2 port or service could not be opened.
+#[derive(Debug, Clone)]
+pub struct LinkError {
+    pub what: String,
+    pub detail: String,
+}
+
+impl fmt::Display for LinkError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "cannot open {}: {}", self.what, self.detail)
+    }
+}
+
+impl std::error::Error for LinkError {}
+
+fn fail(what: impl Into<String>) -> impl FnOnce(&dyn fmt::Debug) -> LinkError {
+    let what = what.into();
+    move |e| LinkError { what, detail: format!("{e:?}") }
+}
+
+fn name(n: Result<ServiceName, impl fmt::Debug>, what: &str) -> Result<ServiceName, LinkError> {
+    n.map_err(|e| fail(what)(&e))
+}
+
+/// One process's node in a run, and the builders of its ports.
+pub struct Links {
+    pub node: Node<Ipc>,
+    robots: usize,
+}
+
+impl fmt::Debug for Links {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Links").field("node", self.node.name()).field("robots", &self.robots).finish()
+    }
+}
+
+impl Links {
+    /// Creates the node `node_name` in the run `prefix` sized for `robots` robots. Signals are
+    /// left to the process (covey's processes handle SIGTERM and SIGINT themselves).
+    ///
+    /// # Errors
+    /// The node cannot be created.
+    pub fn open(prefix: &RunPrefix, robots: usize, node_name: &str) -> Result<Self, LinkError> {
+        let config = prefix.config(robots);
+        let nn = NodeName::new(node_name).map_err(|e| fail(format!("node name {node_name}"))(&e))?;
+        let node = NodeBuilder::new()
+            .name(&nn)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| fail(format!("iceoryx2 node {node_name}"))(&e))?;
+        Ok(Links { node, robots })
+    }
+
+    fn ports(&self) -> usize {
+        self.robots + 8
+    }
+
+    fn state_service(
+        &self,
+        id: u32,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, RobotStateSample, ()>, LinkError>
+    {
+        let what = format!("the state service of robot {id}");
+        self.node
+            .service_builder(&name(ServiceNames::robot_state(id), &what)?)
+            .publish_subscribe::<RobotStateSample>()
+            .max_publishers(1)
+            .max_subscribers(self.ports())
+            .max_nodes(self.ports() + 4)
+            .history_size(2)
+            .subscriber_max_buffer_size(4)
+            .open_or_create()
+            .map_err(|e| fail(what)(&e))
+    }
+
+    /// Robot `id`'s own publisher (the service allows one, so no other process can speak for it).
+    ///
+    /// # Errors
+    /// The service cannot be opened, or it already has its publisher.
+    pub fn state_publisher(&self, id: u32) -> Result<StatePublisher, LinkError> {
+        self.state_service(id)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| fail(format!("the publisher of robot {id}"))(&e))
+    }
+
+    /// A subscription to robot `id`'s state.
+    ///
+    /// # Errors
+    /// The service cannot be opened or has no room for another subscriber.
+    pub fn state_subscriber(&self, id: u32) -> Result<StateSubscriber, LinkError> {
+        self.state_service(id)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| fail(format!("a subscription to robot {id}"))(&e))
+    }
+
+    fn graph_service(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, GraphSample, ()>, LinkError> {
+        let what = "the graph service";
+        self.node
+            .service_builder(&name(ServiceNames::graph(), what)?)
+            .publish_subscribe::<GraphSample>()
+            .max_publishers(1)
+            .max_subscribers(self.ports())
+            .max_nodes(self.ports() + 4)
+            .history_size(1)
+            .subscriber_max_buffer_size(2)
+            .open_or_create()
+            .map_err(|e| fail(what)(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened or already has its publisher.
+    pub fn graph_publisher(&self) -> Result<GraphPublisher, LinkError> {
+        self.graph_service()?.publisher_builder().create().map_err(|e| fail("the graph publisher")(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn graph_subscriber(&self) -> Result<GraphSubscriber, LinkError> {
+        self.graph_service()?.subscriber_builder().create().map_err(|e| fail("a graph subscription")(&e))
+    }
+
+    fn event_service(
+        &self,
+        service: Result<ServiceName, impl fmt::Debug>,
+        what: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, LinkError> {
+        self.node
+            .service_builder(&name(service, what)?)
+            .event()
+            .max_notifiers(self.ports())
+            .max_listeners(2)
+            .max_nodes(self.ports() + 4)
+            .open_or_create()
+            .map_err(|e| fail(what)(&e))
+    }
+
+    /// The listener robot `id` sleeps on.
+    ///
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn robot_wake(&self, id: u32) -> Result<Wake, LinkError> {
+        let what = format!("the wake event of robot {id}");
+        self.event_service(ServiceNames::robot_wake(id), &what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    /// A notifier that wakes robot `id`.
+    ///
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn robot_waker(&self, id: u32) -> Result<WakeNotifier, LinkError> {
+        let what = format!("a notifier of robot {id}");
+        self.event_service(ServiceNames::robot_wake(id), &what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn discovery_wake(&self) -> Result<Wake, LinkError> {
+        let what = "the wake event of discovery";
+        self.event_service(ServiceNames::discovery_wake(), what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn discovery_waker(&self) -> Result<WakeNotifier, LinkError> {
+        let what = "a notifier of discovery";
+        self.event_service(ServiceNames::discovery_wake(), what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn oracle_wake(&self) -> Result<Wake, LinkError> {
+        let what = "the wake event of the oracle";
+        self.event_service(ServiceNames::oracle_wake(), what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn oracle_waker(&self) -> Result<WakeNotifier, LinkError> {
+        let what = "a notifier of the oracle";
+        self.event_service(ServiceNames::oracle_wake(), what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+    }
+
+    fn oracle_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::request_response::PortFactory<
+            Ipc,
+            MeasurementRequest,
+            (),
+            MeasurementResponse,
+            (),
+        >,
+        LinkError,
+    > {
+        let what = "the oracle service";
+        self.node
+            .service_builder(&name(ServiceNames::oracle(), what)?)
+            .request_response::<MeasurementRequest, MeasurementResponse>()
+            .max_servers(1)
+            .max_clients(self.ports())
+            .max_nodes(self.ports() + 4)
+            .max_active_requests_per_client(4)
+            .open_or_create()
+            .map_err(|e| fail(what)(&e))
+    }
+
+    /// The oracle's server (one per run).
+    ///
+    /// # Errors
+    /// The service cannot be opened or already has its server.
+    pub fn oracle_server(&self) -> Result<OracleServer, LinkError> {
+        self.oracle_service()?.server_builder().create().map_err(|e| fail("the oracle server")(&e))
+    }
+
+    /// # Errors
+    /// The service cannot be opened.
+    pub fn oracle_client(&self) -> Result<OracleClient, LinkError> {
+        self.oracle_service()?.client_builder().create().map_err(|e| fail("an oracle client")(&e))
+    }
+}
+
+/// The node name of a robot process.
+pub fn robot_node_name(id: u32) -> String {
+    format!("robot-{id}")
+}

@@ -1,0 +1,12 @@
+//! The swarm as processes: what the launcher tells every process ([`RunSpec`]), the periodic
+//! clock, per-process counters, the discovery service and the launcher itself.
+
+pub mod clock;
+pub mod counters;
+pub mod discovery;
+pub mod gather;
+pub mod launcher;
+pub mod links;
+pub mod spec;
+
+pub use spec::{Mode, RunSpec};

@@ -1,0 +1,81 @@
+//! The run specification the launcher writes for its children (`run.json` in the run's process
+//! folder): the scenario with every override applied, the timing mode and the iceoryx2 prefix.
+
+use crate::scenario::{Overrides, Scenario, ScenarioError, ScenarioFile};
+use crate::transport::RunPrefix;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// How the robots keep time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// Step k+1 of every robot is computed from the states of step k and the graph of epoch k:
+    /// the same bits as `covey simulate`.
+    Lockstep,
+    /// Every robot runs a periodic loop at `rate_hz` on absolute deadlines with the newest data
+    /// it has.
+    Realtime,
+}
+
+/// Everything a child process needs to join a run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunSpec {
+    pub scenario: ScenarioFile,
+    pub mode: Mode,
+    /// The loop rate of realtime robots (and the controller's dt = 1 / rate_hz).
+    pub rate_hz: f64,
+    /// How often realtime discovery republishes the graph.
+    pub discovery_rate_hz: f64,
+    pub prefix: String,
+    /// Where the processes write their records and counters.
+    pub dir: PathBuf,
+}
+
+impl RunSpec {
+    /// The validated scenario of the run. In realtime mode dt is the loop period.
+    ///
+    /// # Errors
+    /// An invalid scenario (the launcher validated it, so only a tampered file).
+    pub fn scenario(&self) -> Result<Scenario, ScenarioError> {
+        let mut file = self.scenario.clone();
+        if self.mode == Mode::Realtime {
+            file.time.dt = 1.0 / self.rate_hz;
+        }
+        Scenario::new(file, Overrides::default())
+    }
+
+    pub fn prefix(&self) -> RunPrefix {
+        RunPrefix::parse(&self.prefix).expect("the launcher writes a valid prefix")
+    }
+
+    /// The file a spec is saved to in a run's process folder.
+    pub fn path_in(dir: &Path) -> PathBuf {
+        dir.join("run.json")
+    }
+
+    /// # Errors
+    /// The file cannot be written.
+    pub fn save(&self) -> std::io::Result<PathBuf> {
+        let path = Self::path_in(&self.dir);
+        std::fs::write(&path, serde_json::to_string_pretty(self).expect("a spec serialises"))?;
+        Ok(path)
+    }
+
+    /// # Errors
+    /// The file is missing or malformed.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{} is not a run spec: {e}", path.display()))
+    }
+
+    /// Robot `id`'s trajectory record.
+    pub fn robot_record(&self, id: u32) -> PathBuf {
+        self.dir.join(format!("robot-{id}.csv"))
+    }
+
+    /// A process's counters (`robot-3`, `oracle`, `discovery`).
+    pub fn counters_path(&self, process: &str) -> PathBuf {
+        self.dir.join(format!("{process}.json"))
+    }
+}

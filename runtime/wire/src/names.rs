@@ -1,0 +1,41 @@
+//! Service names. Every run has its own iceoryx2 prefix as well, so two runs never meet; the
+//! names below are the same in every run.
+
+use iceoryx2::prelude::ServiceName;
+use iceoryx2::service::service_name::ServiceNameError;
+
+/// The names of a run's services.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ServiceNames;
+
+impl ServiceNames {
+    /// Robot `id`'s state (pub/sub, one publisher: the robot).
+    pub fn robot_state(id: u32) -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new(&format!("covey/robot/{id}/state"))
+    }
+
+    /// Wakes robot `id` (event): a new graph, or the oracle's answer.
+    pub fn robot_wake(id: u32) -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new(&format!("covey/robot/{id}/wake"))
+    }
+
+    /// The neighbour graph (pub/sub, one publisher: discovery).
+    pub fn graph() -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new("covey/graph")
+    }
+
+    /// Wakes discovery (event): a robot published.
+    pub fn discovery_wake() -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new("covey/discovery/wake")
+    }
+
+    /// Measurements (request-response, one server: the oracle).
+    pub fn oracle() -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new("covey/oracle")
+    }
+
+    /// Wakes the oracle (event): a request was sent.
+    pub fn oracle_wake() -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new("covey/oracle/wake")
+    }
+}

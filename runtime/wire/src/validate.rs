@@ -1,0 +1,146 @@
+//! The receiver's checks: a sample reaches a controller only through these.
+
+use crate::samples::*;
+use covey_core::{ParamVector, Point, Region, RobotState};
+use std::fmt;
+
+/// Why a received sample was dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Rejection {
+    /// The magic number is not [`MAGIC`].
+    BadMagic,
+    /// The layout version is not [`LAYOUT_VERSION`].
+    BadVersion,
+    /// The sample claims another robot than the service it arrived on.
+    WrongRobot,
+    /// The parameter vector has another length than the basis.
+    WrongBasisLength,
+    /// A position or estimate entry is NaN or infinite.
+    NonFinite,
+    /// The position is outside Q.
+    OutsideRegion,
+}
+
+impl fmt::Display for Rejection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Rejection::BadMagic => "the sample's magic number is wrong",
+            Rejection::BadVersion => "the sample's layout version is unsupported",
+            Rejection::WrongRobot => "the sample names another robot than its service",
+            Rejection::WrongBasisLength => "the sample's parameter vector has the wrong length",
+            Rejection::NonFinite => "the sample holds a non-finite number",
+            Rejection::OutsideRegion => "the sample's position is outside the region",
+        })
+    }
+}
+
+impl std::error::Error for Rejection {}
+
+impl RobotStateSample {
+    /// The state in this sample, if it passes every check for a sample that arrived on robot
+    /// `expected_robot`'s service, in `region`, for a basis of `basis_len` functions.
+    ///
+    /// # Errors
+    /// The first check that fails.
+    pub fn to_state(&self, expected_robot: u32, region: &Region, basis_len: usize) -> Result<RobotState, Rejection> {
+        if self.magic != MAGIC {
+            return Err(Rejection::BadMagic);
+        }
+        if self.version != LAYOUT_VERSION {
+            return Err(Rejection::BadVersion);
+        }
+        if self.robot_id != expected_robot {
+            return Err(Rejection::WrongRobot);
+        }
+        if self.basis_len as usize != basis_len || basis_len > MAX_BASIS {
+            return Err(Rejection::WrongBasisLength);
+        }
+        let estimate = ParamVector::from_slice(&self.estimate[..basis_len]);
+        let position = Point::new(self.position[0], self.position[1]);
+        if !position.is_finite() || !estimate.is_finite() {
+            return Err(Rejection::NonFinite);
+        }
+        if !region.contains(position) {
+            return Err(Rejection::OutsideRegion);
+        }
+        Ok(RobotState { position, estimate })
+    }
+
+    /// Fills the content from a state.
+    pub fn set_state(&mut self, state: &RobotState) {
+        self.position = [state.position.x, state.position.y];
+        self.estimate = [0.0; MAX_BASIS];
+        self.estimate[..state.estimate.len()].copy_from_slice(state.estimate.as_slice());
+        self.basis_len = state.estimate.len() as u32;
+    }
+}
+
+impl MeasurementRequest {
+    /// The status the oracle answers this request with in `region` for a run of `robots` robots.
+    pub fn check(&self, region: &Region, robots: usize) -> MeasurementStatus {
+        if self.magic != MAGIC || self.version != LAYOUT_VERSION {
+            return MeasurementStatus::BadHeader;
+        }
+        if self.robot_id as usize >= robots {
+            return MeasurementStatus::UnknownRobot;
+        }
+        let p = Point::new(self.position[0], self.position[1]);
+        if !p.is_finite() {
+            return MeasurementStatus::NonFinite;
+        }
+        if !region.contains(p) {
+            return MeasurementStatus::OutsideRegion;
+        }
+        MeasurementStatus::Ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good() -> RobotStateSample {
+        let mut s = RobotStateSample::new(3, 9);
+        s.set_state(&RobotState { position: Point::new(0.5, 0.5), estimate: ParamVector::filled(9, 0.1) });
+        s
+    }
+
+    #[test]
+    fn a_good_sample_passes() {
+        let r = Region::unit_square();
+        let st = good().to_state(3, &r, 9).unwrap();
+        assert_eq!(st.position, Point::new(0.5, 0.5));
+        assert_eq!(st.estimate.as_slice(), &[0.1; 9]);
+    }
+
+    #[test]
+    fn every_bad_sample_is_rejected_with_its_reason() {
+        let r = Region::unit_square();
+        let cases: [(fn(&mut RobotStateSample), u32, Rejection); 7] = [
+            (|s| s.magic = 7, 3, Rejection::BadMagic),
+            (|s| s.version = 99, 3, Rejection::BadVersion),
+            (|_| {}, 4, Rejection::WrongRobot),
+            (|s| s.basis_len = 8, 3, Rejection::WrongBasisLength),
+            (|s| s.position[0] = f64::NAN, 3, Rejection::NonFinite),
+            (|s| s.estimate[2] = f64::INFINITY, 3, Rejection::NonFinite),
+            (|s| s.position = [1.5, 0.5], 3, Rejection::OutsideRegion),
+        ];
+        for (edit, expected_robot, why) in cases {
+            let mut s = good();
+            edit(&mut s);
+            assert_eq!(s.to_state(expected_robot, &r, 9), Err(why));
+        }
+    }
+
+    #[test]
+    fn oracle_requests_are_checked() {
+        let r = Region::unit_square();
+        assert_eq!(MeasurementRequest::new(0, 0, [0.5, 0.5]).check(&r, 20), MeasurementStatus::Ok);
+        assert_eq!(MeasurementRequest::new(0, 0, [f64::NAN, 0.5]).check(&r, 20), MeasurementStatus::NonFinite);
+        assert_eq!(MeasurementRequest::new(0, 0, [2.0, 0.5]).check(&r, 20), MeasurementStatus::OutsideRegion);
+        assert_eq!(MeasurementRequest::new(20, 0, [0.5, 0.5]).check(&r, 20), MeasurementStatus::UnknownRobot);
+        let mut bad = MeasurementRequest::new(0, 0, [0.5, 0.5]);
+        bad.magic = 0;
+        assert_eq!(bad.check(&r, 20), MeasurementStatus::BadHeader);
+    }
+}
