@@ -3,7 +3,7 @@
 
 use crate::record::MetricsRow;
 use crate::simulate::Snapshot;
-use covey_core::{Point, SwarmMetrics};
+use covey_core::{Point, RobotState, SwarmMetrics};
 use std::fmt;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -118,21 +118,39 @@ impl Recorder {
     /// # Errors
     /// A write fails.
     pub fn record(&mut self, s: &Snapshot<'_>) -> Result<(), OutputError> {
-        let last = s.step == self.last_step;
-        if s.step % self.path_every == 0 || last {
-            for (path, st) in self.paths.iter_mut().zip(s.states) {
-                path.push(st.position);
+        self.record_states(s.step, s.t, None, s.states, &s.metrics)
+    }
+
+    /// Records one step of the robots `ids` (all robots, in order, when `None`) with `states`.
+    ///
+    /// # Errors
+    /// A write fails.
+    pub fn record_states(
+        &mut self,
+        step: u64,
+        t: f64,
+        ids: Option<&[u32]>,
+        states: &[RobotState],
+        metrics: &SwarmMetrics,
+    ) -> Result<(), OutputError> {
+        let id_of = |i: usize| ids.map_or(i as u32, |ids| ids[i]);
+        let last = step == self.last_step;
+        if step % self.path_every == 0 || last {
+            for (i, st) in states.iter().enumerate() {
+                if let Some(path) = self.paths.get_mut(id_of(i) as usize) {
+                    path.push(st.position);
+                }
             }
         }
-        if s.step % self.output_every != 0 && !last {
+        if step % self.output_every != 0 && !last {
             return Ok(());
         }
-        self.rows.push(MetricsRow { step: s.step, t: s.t, metrics: s.metrics });
-        self.metrics.line(format_args!("{}", metrics_line(s.step, s.t, &s.metrics)))?;
+        self.rows.push(MetricsRow { step, t, metrics: *metrics });
+        self.metrics.line(format_args!("{}", metrics_line(step, t, metrics)))?;
         use fmt::Write as _;
-        for (i, st) in s.states.iter().enumerate() {
+        for (i, st) in states.iter().enumerate() {
             self.line.clear();
-            let _ = write!(self.line, "{},{},{i},{},{}", s.step, s.t, st.position.x, st.position.y);
+            let _ = write!(self.line, "{step},{t},{},{},{}", id_of(i), st.position.x, st.position.y);
             for a in st.estimate.as_slice() {
                 let _ = write!(self.line, ",{a}");
             }

@@ -131,19 +131,19 @@ impl<'s> Simulator<'s> {
     }
 
     /// Every robot's Voronoi cell at the current state.
+    ///
+    /// # Errors
+    /// A robot outside Q (not for states the simulator produced).
     pub fn cells(&mut self) -> Result<Vec<Vec<Point>>, SimulationError> {
-        let positions: Vec<Point> = self.states.iter().map(|s| s.position).collect();
-        let graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: self.step, source })?;
-        let ctl = &mut self.workers[0];
-        let mut nbs = Vec::new();
-        let mut cells = Vec::with_capacity(self.states.len());
-        for i in 0..self.states.len() {
-            gather(&graph, &self.states, i, &mut nbs);
-            ctl.evaluate(i as u32, &self.states[i], &nbs)
-                .map_err(|source| SimulationError::Step { step: self.step, source })?;
-            cells.push(ctl.last_cell().to_vec());
+        let ids: Vec<u32> = (0..self.states.len() as u32).collect();
+        cells_of(&mut self.workers[0], &ids, &self.states).map_err(|e| self.at_step(e))
+    }
+
+    fn at_step(&self, e: SimulationError) -> SimulationError {
+        match e {
+            SimulationError::Graph { source, .. } => SimulationError::Graph { step: self.step, source },
+            SimulationError::Step { source, .. } => SimulationError::Step { step: self.step, source },
         }
-        Ok(cells)
     }
 
     /// Steps 1-2: graph, cells, moments and the metrics of the current step.
@@ -248,4 +248,47 @@ fn chunk_len(n: usize, workers: usize) -> usize {
 fn gather(graph: &NeighbourGraph, states: &[RobotState], i: usize, out: &mut Vec<NeighbourState>) {
     out.clear();
     out.extend(graph.neighbours(i).iter().map(|&j| NeighbourState { id: j, state: states[j as usize] }));
+}
+
+/// The metrics of robots `ids` at `states` (graph, cells and moments computed afresh, robots in the
+/// order given): what the launcher computes offline from the records of a run of processes. With
+/// every robot present, in id order, it gives the same bits as the simulator.
+///
+/// # Errors
+/// A position that cannot be triangulated or lies outside Q.
+pub fn swarm_metrics(
+    ctl: &mut Controller,
+    ids: &[u32],
+    states: &[RobotState],
+    truth: &covey_core::ParamVector,
+) -> Result<SwarmMetrics, SimulationError> {
+    let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
+    let graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
+    let mut nbs = Vec::new();
+    let mut robots = Vec::with_capacity(states.len());
+    for (a, st) in states.iter().enumerate() {
+        nbs.clear();
+        nbs.extend(graph.neighbours(a).iter().map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }));
+        let eval = ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
+        robots.push(ctl.metrics(st, &eval, &nbs, truth));
+    }
+    Ok(SwarmMetrics::from_robots(&robots))
+}
+
+/// Every robot's Voronoi cell at `states` (robots `ids`).
+///
+/// # Errors
+/// As [`swarm_metrics`].
+pub fn cells_of(ctl: &mut Controller, ids: &[u32], states: &[RobotState]) -> Result<Vec<Vec<Point>>, SimulationError> {
+    let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
+    let graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
+    let mut nbs = Vec::new();
+    let mut cells = Vec::with_capacity(states.len());
+    for (a, st) in states.iter().enumerate() {
+        nbs.clear();
+        nbs.extend(graph.neighbours(a).iter().map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }));
+        ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
+        cells.push(ctl.last_cell().to_vec());
+    }
+    Ok(cells)
 }

@@ -1,1 +1,115 @@
+//! # covey-oracle
+//!
+//! The world as the robots sense it: one process holds the scenario's true weights a and answers
+//! each measurement request with phi(p) = K(p)^T a (plus the scenario's seeded noise, the same
+//! function of robot and step the simulator uses). A request with a bad header, non-finite numbers,
+//! an unknown robot or a position outside Q gets an error response, and the oracle keeps serving.
+//!
+//! Start-up as the robots: a ready file, then `go <start_ns>` on stdin. It serves until
+//! SIGTERM or SIGINT.
 
+use covey_runtime::measure::SensorModel;
+use covey_runtime::swarm::counters::ProcessCounters;
+use covey_runtime::swarm::links::{LinkError, Links, WakeNotifier};
+use covey_runtime::swarm::RunSpec;
+use covey_wire::{MeasurementResponse, MeasurementStatus};
+use covey_core::Point;
+use std::collections::HashMap;
+use std::fmt;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Why the oracle stopped with an error.
+#[derive(Debug)]
+pub enum OracleError {
+    Spec(String),
+    Link(LinkError),
+    Io(std::io::Error),
+    Handshake(String),
+}
+
+impl fmt::Display for OracleError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            OracleError::Spec(e) => write!(f, "bad run spec: {e}"),
+            OracleError::Link(e) => e.fmt(f),
+            OracleError::Io(e) => write!(f, "oracle I/O failed: {e}"),
+            OracleError::Handshake(e) => write!(f, "start-up handshake failed: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for OracleError {}
+
+impl From<LinkError> for OracleError {
+    fn from(e: LinkError) -> Self {
+        OracleError::Link(e)
+    }
+}
+impl From<std::io::Error> for OracleError {
+    fn from(e: std::io::Error) -> Self {
+        OracleError::Io(e)
+    }
+}
+
+/// Serves measurements for the run described by `spec_path` until told to stop.
+///
+/// # Errors
+/// The spec cannot be read or the server cannot be opened.
+pub fn run(spec_path: &Path) -> Result<(), OracleError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    let spec = RunSpec::load(spec_path).map_err(OracleError::Spec)?;
+    let scenario = spec.scenario().map_err(|e| OracleError::Spec(e.to_string()))?;
+    let robots = scenario.robots();
+    let links = Links::open(&spec.prefix(), robots, "oracle")?;
+    let server = links.oracle_server()?;
+    let wake = links.oracle_wake()?;
+    let sensor = SensorModel { basis: &scenario.basis, truth: &scenario.truth, noise: scenario.noise, seed: scenario.seed };
+    let mut wakers: HashMap<u32, WakeNotifier> = HashMap::new();
+    let mut counters = ProcessCounters::new("oracle", None);
+
+    spec.handshake("oracle").map_err(OracleError::Handshake)?;
+
+    while !stop.load(Ordering::Relaxed) {
+        let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+        loop {
+            let request = match server.receive() {
+                Ok(Some(r)) => r,
+                Ok(None) | Err(_) => break,
+            };
+            let req = *request.payload();
+            counters.samples_received += 1;
+            let status = req.check(&scenario.region, robots);
+            let value = if status == MeasurementStatus::Ok {
+                sensor.measure(Point::new(req.position[0], req.position[1]), req.robot_id, req.step)
+            } else {
+                counters.oracle_errors += 1;
+                counters.reject(format!("{status:?}"));
+                f64::NAN
+            };
+            if request.send_copy(MeasurementResponse::new(&req, status, value)).is_ok() {
+                counters.samples_sent += 1;
+                counters.steps += 1;
+            }
+            drop(request);
+            if (req.robot_id as usize) < robots {
+                if let std::collections::hash_map::Entry::Vacant(e) = wakers.entry(req.robot_id) {
+                    if let Ok(n) = links.robot_waker(req.robot_id) {
+                        e.insert(n);
+                    }
+                }
+                if let Some(n) = wakers.get(&req.robot_id) {
+                    let _ = n.notify();
+                }
+            }
+        }
+    }
+    counters.sample_resources();
+    counters.save(&spec.counters_path("oracle"))?;
+    Ok(())
+}

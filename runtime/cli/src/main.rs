@@ -23,6 +23,30 @@ enum Command {
     /// Reproduce the paper's section VI: both presets, each with its figures, and the
     /// consensus-versus-basic comparison of Figs. 4-7 on the same axes.
     Paper(PaperArgs),
+    /// Run the swarm as processes: the sensor oracle, the discovery service and one process per
+    /// robot over iceoryx2 shared memory; writes the same outputs as `simulate` plus per-process
+    /// counters.
+    Run(RunArgs),
+    /// (internal) One robot process of a run.
+    #[command(hide = true)]
+    Robot {
+        #[arg(long)]
+        spec: PathBuf,
+        #[arg(long)]
+        id: u32,
+    },
+    /// (internal) The sensor oracle of a run.
+    #[command(hide = true)]
+    Oracle {
+        #[arg(long)]
+        spec: PathBuf,
+    },
+    /// (internal) The discovery service of a run.
+    #[command(hide = true)]
+    Discovery {
+        #[arg(long)]
+        spec: PathBuf,
+    },
     /// List the shipped presets, or print one as TOML.
     Presets {
         /// Print this preset's TOML.
@@ -59,6 +83,35 @@ struct SimulateArgs {
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    no_figures: bool,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ModeArg {
+    /// Step k+1 from the states of step k: byte-identical to `covey simulate`.
+    Lockstep,
+    /// Periodic loops at --rate-hz on absolute deadlines, with the newest data.
+    Realtime,
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Timing mode.
+    #[arg(long, value_enum, default_value_t = ModeArg::Lockstep)]
+    mode: ModeArg,
+    /// Loop rate of realtime robots [default: 1 / the scenario's dt].
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// Output folder [default: covey-out/run-<scenario name>].
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
@@ -156,6 +209,60 @@ fn paper(args: PaperArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn run(args: RunArgs) -> Result<(), Failure> {
+    use covey_runtime::swarm::launcher::{self, RunOptions};
+    use covey_runtime::swarm::Mode;
+    let sc = load(&args.scenario)?;
+    if let Some(r) = args.rate_hz {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(Failure::BadInput(format!("--rate-hz must be positive and finite, got {r}")));
+        }
+    }
+    let mode = match args.mode {
+        ModeArg::Lockstep => Mode::Lockstep,
+        ModeArg::Realtime => Mode::Realtime,
+    };
+    let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
+    let exe = std::env::current_exe().map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
+    let opts = RunOptions { mode, rate_hz: args.rate_hz, out, figures: !args.no_figures, quiet: args.quiet, exe };
+    let outcome = launcher::run(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
+    let r = &outcome.report;
+    print_report(r);
+    let robots: Vec<_> = outcome.counters.iter().filter(|c| c.role == "robot").collect();
+    let misses: u64 = robots.iter().map(|c| c.deadline_misses).sum();
+    let rss = robots.iter().map(|c| c.max_rss_kb).max().unwrap_or(0);
+    println!(
+        "  {} robot processes, connected in {:.2} s, ran {:.2} s wall ({:.0} steps/s); deadline misses {misses}, max RSS per robot {:.1} MB",
+        robots.len(),
+        outcome.facts.connected_s,
+        outcome.facts.wall_s,
+        if outcome.facts.wall_s > 0.0 { r.steps as f64 / outcome.facts.wall_s } else { 0.0 },
+        rss as f64 / 1024.0
+    );
+    for e in &outcome.events {
+        println!("  discovery: robot {} {} (epoch {})", e.robot, e.kind, e.epoch);
+    }
+    if !outcome.facts.leftover_resources.is_empty() {
+        return Err(Failure::Run(format!(
+            "iceoryx2 resources of the run were left behind: {}",
+            outcome.facts.leftover_resources.join(", ")
+        )));
+    }
+    if outcome.facts.interrupted {
+        return Err(Failure::Run("the run was interrupted; the outputs hold what was recorded".into()));
+    }
+    if !outcome.failed.is_empty() {
+        for f in &outcome.failed {
+            eprintln!("  {f}");
+        }
+    }
+    Ok(())
+}
+
+fn role<E: std::fmt::Display>(r: Result<(), E>) -> Result<(), Failure> {
+    r.map_err(|e| Failure::Run(e.to_string()))
+}
+
 fn presets(name: Option<String>) -> Result<(), Failure> {
     match name {
         None => {
@@ -206,6 +313,10 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate(a),
         Command::Paper(a) => paper(a),
         Command::Presets { name } => presets(name),
+        Command::Run(a) => run(a),
+        Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
+        Command::Oracle { spec } => role(covey_oracle::run(&spec)),
+        Command::Discovery { spec } => role(covey_runtime::swarm::discovery::run(&spec)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -158,20 +158,67 @@ fn collinear_robots_form_a_path_with_strip_cells() {
             }
         }
     }
-    // On a random slanted line in random regions: still a path, the cells still partition Q.
-    for _ in 0..30 {
+    // Exactly collinear on a slanted line (dyadic coordinates, so no rounding takes the points off
+    // the line): the path in order along the line.
+    for _ in 0..20 {
+        let base = Point::new(1.0 / 16.0, rng.int(0, 16) as f64 / 64.0);
+        let mut ks: Vec<usize> = (0..20).collect();
+        ks.retain(|_| rng.chance(0.5));
+        if ks.len() < 2 {
+            continue;
+        }
+        let p: Vec<Point> = ks
+            .iter()
+            .rev()
+            .map(|&k| base + Point::new(3.0, 1.0) * (k as f64 / 64.0))
+            .collect();
+        let graph = NeighbourGraph::delaunay(&p).unwrap();
+        for i in 0..p.len() {
+            let mut expected: Vec<u32> = Vec::new();
+            if i > 0 {
+                expected.push(i as u32 - 1);
+            }
+            if i + 1 < p.len() {
+                expected.push(i as u32 + 1);
+            }
+            assert_eq!(graph.neighbours(i), expected.as_slice());
+        }
+    }
+    // Horizontal and vertical lines in random regions: a path, and the cells partition Q. Nearly
+    // collinear robots (a slanted line, rounded) may have extra Delaunay edges, but still
+    // partition Q with each robot in its own cell.
+    for round in 0..60 {
         let case = random_region(&mut rng);
-        let a = common::point_in(&mut rng, case.region.vertices());
-        let b = common::point_in(&mut rng, case.region.vertices());
+        let c = common::point_in(&mut rng, case.region.vertices());
         let n = rng.int(3, 20);
-        let p: Vec<Point> = (0..n).map(|_| a + (b - a) * rng.unit()).collect();
+        let (lo, hi) = case.region.bounding_box();
+        let mut p = Vec::new();
+        while p.len() < n {
+            let q = match round % 3 {
+                0 => Point::new(rng.range(lo.x, hi.x), c.y),
+                1 => Point::new(c.x, rng.range(lo.y, hi.y)),
+                _ => c + (hi - lo) * rng.range(-1.0, 1.0),
+            };
+            if case.region.contains(q) {
+                p.push(q);
+            }
+        }
         let (graph, cells) = voronoi_cells(&case.region, &p);
         assert_eq!(graph.sanity_check(), Ok(()));
         assert!(common::is_connected(&graph));
-        assert_eq!(graph.edge_count(), n - 1, "collinear robots form a path");
-        assert!(graph.max_degree() <= 2);
+        if round % 3 != 2 {
+            assert_eq!(graph.edge_count(), n - 1, "collinear robots form a path");
+            assert!(graph.max_degree() <= 2);
+        }
         let total: f64 = cells.iter().map(|c| polygon::area(c)).sum();
-        assert!((total - case.region.area()).abs() <= 1e-11 * case.region.area());
+        assert!((total - case.region.area()).abs() <= 1e-12 * case.region.area());
+        for (i, cell) in cells.iter().enumerate() {
+            assert!(polygon::contains(
+                cell,
+                p[i],
+                1e-12 * case.region.diameter()
+            ));
+        }
     }
     let mut ctl = paper_controller();
     step_all(

@@ -1,1 +1,401 @@
-//! TODO
+//! The discovery service: subscribes to every robot's state, keeps the Delaunay graph of the
+//! current positions and publishes it with its epoch; notices robots that leave (a dead process,
+//! through iceoryx2's node monitoring, or a robot silent past its heartbeat deadline) and join.
+//!
+//! Lockstep: graph epoch k is published once every live robot's state of step k is in, then every
+//! robot is woken. Realtime: the graph of the newest positions is republished at
+//! `discovery_rate_hz`.
+
+use super::clock::{monotonic_ns, Periodic};
+use super::counters::{ProcessCounters, SequenceTracker};
+use super::links::{GraphPublisher, Ipc, LinkError, Links, StateSubscriber, Wake, WakeNotifier};
+use super::{Mode, RunSpec};
+use crate::scenario::Scenario;
+use covey_core::{NeighbourGraph, Point};
+use covey_wire::{GraphSample, GRAPH_OVERFLOW, LAYOUT_VERSION, MAGIC, MAX_DEGREE, MAX_ROBOTS, STATE_FINISHED};
+use iceoryx2::node::{Node, NodeState, NodeView};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::CallbackProgression;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Why discovery stopped with an error.
+#[derive(Debug)]
+pub enum DiscoveryError {
+    Spec(String),
+    Link(LinkError),
+    Io(std::io::Error),
+    Handshake(String),
+    /// A live robot sent nothing for too long in lockstep.
+    Stalled { step: u64, robot: u32 },
+    TooManyRobots { robots: usize },
+}
+
+impl fmt::Display for DiscoveryError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DiscoveryError::Spec(e) => write!(f, "bad run spec: {e}"),
+            DiscoveryError::Link(e) => e.fmt(f),
+            DiscoveryError::Io(e) => write!(f, "discovery I/O failed: {e}"),
+            DiscoveryError::Handshake(e) => write!(f, "start-up handshake failed: {e}"),
+            DiscoveryError::Stalled { step, robot } => {
+                write!(f, "robot {robot} is alive but sent no state for step {step} in time")
+            }
+            DiscoveryError::TooManyRobots { robots } => {
+                write!(f, "{robots} robots are more than a graph sample holds ({MAX_ROBOTS})")
+            }
+        }
+    }
+}
+
+impl std::error::Error for DiscoveryError {}
+
+impl From<LinkError> for DiscoveryError {
+    fn from(e: LinkError) -> Self {
+        DiscoveryError::Link(e)
+    }
+}
+impl From<std::io::Error> for DiscoveryError {
+    fn from(e: std::io::Error) -> Self {
+        DiscoveryError::Io(e)
+    }
+}
+
+/// A change of the graph's membership, as logged in `discovery-events.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MembershipEvent {
+    pub robot: u32,
+    /// `joined`, `left` (its process is dead) or `silent` (no state within the heartbeat deadline).
+    pub kind: String,
+    /// CLOCK_MONOTONIC when discovery noticed, ns.
+    pub at_ns: u64,
+    /// CLOCK_MONOTONIC of the robot's last state, ns (0 if none).
+    pub last_seen_ns: u64,
+    /// The epoch of the first graph that reflects the change.
+    pub epoch: u64,
+}
+
+/// The file discovery logs membership changes to.
+pub fn events_path(spec: &RunSpec) -> std::path::PathBuf {
+    spec.dir.join("discovery-events.json")
+}
+
+#[derive(Clone, Copy)]
+struct Seen {
+    step: u64,
+    position: Point,
+    publish_ns: u64,
+    flags: u16,
+}
+
+struct Member {
+    sub: StateSubscriber,
+    waker: WakeNotifier,
+    sequence: SequenceTracker,
+    recent: [Option<Seen>; 3],
+    /// In the graph.
+    member: bool,
+    /// Its process is gone (never comes back in this run).
+    dead: bool,
+    last_seen_ns: u64,
+}
+
+impl Member {
+    fn at_step(&self, k: u64) -> Option<Seen> {
+        self.recent.iter().flatten().find(|s| s.step == k).copied()
+    }
+    fn newest(&self) -> Option<Seen> {
+        self.recent.iter().flatten().max_by_key(|s| s.step).copied()
+    }
+    fn finished(&self) -> bool {
+        self.newest().is_some_and(|s| s.flags & STATE_FINISHED != 0)
+    }
+}
+
+struct Discovery {
+    scenario: Scenario,
+    links: Links,
+    publisher: GraphPublisher,
+    wake: Wake,
+    members: Vec<Member>,
+    counters: ProcessCounters,
+    events: Vec<MembershipEvent>,
+    epoch_sequence: u64,
+    last_liveness_ns: u64,
+    stop: Arc<AtomicBool>,
+}
+
+/// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
+const HEARTBEAT_TIMEOUT_NS: u64 = 500_000_000;
+/// How often dead processes are looked for.
+const LIVENESS_PERIOD_NS: u64 = 50_000_000;
+/// Lockstep: how long a live robot may take to send its state of a step.
+const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
+
+/// Runs discovery for the run described by `spec_path`.
+///
+/// # Errors
+/// The spec cannot be read, a port cannot be opened, or a live robot stalls the lockstep.
+pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    let spec = RunSpec::load(spec_path).map_err(DiscoveryError::Spec)?;
+    let scenario = spec.scenario().map_err(|e| DiscoveryError::Spec(e.to_string()))?;
+    let n = scenario.robots();
+    if n > MAX_ROBOTS {
+        return Err(DiscoveryError::TooManyRobots { robots: n });
+    }
+    let links = Links::open(&spec.prefix(), n, "discovery")?;
+    let publisher = links.graph_publisher()?;
+    let wake = links.discovery_wake()?;
+    let mut members = Vec::with_capacity(n);
+    for id in 0..n as u32 {
+        members.push(Member {
+            sub: links.state_subscriber(id)?,
+            waker: links.robot_waker(id)?,
+            sequence: SequenceTracker::default(),
+            recent: [None; 3],
+            member: false,
+            dead: false,
+            last_seen_ns: 0,
+        });
+    }
+    let mut d = Discovery {
+        scenario,
+        links,
+        publisher,
+        wake,
+        members,
+        counters: ProcessCounters::new("discovery", None),
+        events: Vec::new(),
+        epoch_sequence: 0,
+        last_liveness_ns: 0,
+        stop,
+    };
+    spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
+    let result = match spec.mode {
+        Mode::Lockstep => d.lockstep(),
+        Mode::Realtime => d.realtime(spec.discovery_rate_hz),
+    };
+    d.counters.sample_resources();
+    d.counters.save(&spec.counters_path("discovery"))?;
+    std::fs::write(events_path(&spec), serde_json::to_string_pretty(&d.events).expect("events serialise"))?;
+    result
+}
+
+impl Discovery {
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    fn drain(&mut self) {
+        let region = &self.scenario.region;
+        let m = self.scenario.basis.len();
+        for (id, mem) in self.members.iter_mut().enumerate() {
+            while let Ok(Some(sample)) = mem.sub.receive() {
+                let s = *sample.payload();
+                self.counters.samples_received += 1;
+                match s.to_state(id as u32, region, m) {
+                    Ok(state) => {
+                        self.counters.samples_missed += mem.sequence.observe(s.sequence);
+                        let seen = Seen { step: s.step, position: state.position, publish_ns: s.publish_time_ns, flags: s.flags };
+                        let slot = mem
+                            .recent
+                            .iter()
+                            .position(|r| r.is_none_or(|r| r.step == seen.step))
+                            .unwrap_or_else(|| {
+                                (0..3).min_by_key(|&k| mem.recent[k].map_or(0, |r| r.step)).unwrap_or(0)
+                            });
+                        mem.recent[slot] = Some(seen);
+                        mem.last_seen_ns = monotonic_ns();
+                    }
+                    Err(why) => self.counters.reject(why),
+                }
+            }
+        }
+    }
+
+    fn log(&mut self, robot: usize, kind: &str) {
+        let last = self.members[robot].newest().map_or(0, |s| s.publish_ns);
+        self.events.push(MembershipEvent {
+            robot: robot as u32,
+            kind: kind.to_string(),
+            at_ns: monotonic_ns(),
+            last_seen_ns: last,
+            epoch: self.epoch_sequence,
+        });
+    }
+
+    /// Marks robots whose process died as gone and removes their stale resources.
+    fn check_liveness(&mut self) {
+        let now = monotonic_ns();
+        if now < self.last_liveness_ns + LIVENESS_PERIOD_NS {
+            return;
+        }
+        self.last_liveness_ns = now;
+        let mut dead = Vec::new();
+        let _ = Node::<Ipc>::list(self.links.node.config(), |state| {
+            if let NodeState::Dead(view) = state {
+                let name = view.details().as_ref().map(|d| d.name().to_string());
+                let robot = name.as_deref().and_then(|n| n.strip_prefix("robot-")).and_then(|i| i.parse::<usize>().ok());
+                if let Some(robot) = robot {
+                    dead.push(robot);
+                }
+                let _ = view.try_remove_stale_resources();
+            }
+            CallbackProgression::Continue
+        });
+        for robot in dead {
+            if robot < self.members.len() && !self.members[robot].dead {
+                self.members[robot].dead = true;
+                self.members[robot].member = false;
+                self.log(robot, "left");
+            }
+        }
+    }
+
+    /// Builds and publishes the graph of `positions` (robot id, position), waking the robots.
+    fn publish(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
+        let points: Vec<Point> = positions.iter().map(|(_, p)| *p).collect();
+        let graph = NeighbourGraph::delaunay(&points).map_err(|e| DiscoveryError::Spec(e.to_string()))?;
+        let mut g: Box<GraphSample> = Box::new(GraphSample {
+            magic: MAGIC,
+            version: LAYOUT_VERSION,
+            flags: 0,
+            robot_count: self.members.len() as u32,
+            members: positions.len() as u32,
+            epoch,
+            sequence: self.epoch_sequence,
+            publish_time_ns: 0,
+            member: [0; MAX_ROBOTS],
+            overflow: [0; MAX_ROBOTS],
+            degree: [0; MAX_ROBOTS],
+            neighbours: [[0; MAX_DEGREE]; MAX_ROBOTS],
+        });
+        for (a, &(id, _)) in positions.iter().enumerate() {
+            g.member[id] = 1;
+            let nbs = graph.neighbours(a);
+            if nbs.len() > MAX_DEGREE {
+                g.overflow[id] = 1;
+                g.flags |= GRAPH_OVERFLOW;
+                self.counters.graph_overflows += 1;
+            }
+            // Graph indices are ascending in id, so the lists stay ascending.
+            for (slot, &b) in nbs.iter().take(MAX_DEGREE).enumerate() {
+                g.neighbours[id][slot] = positions[b as usize].0 as u16;
+            }
+            g.degree[id] = nbs.len().min(MAX_DEGREE) as u16;
+        }
+        g.publish_time_ns = monotonic_ns();
+        let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
+        sample.write_payload(*g).send().map_err(|e| link("a graph sample", e))?;
+        self.epoch_sequence += 1;
+        self.counters.samples_sent += 1;
+        self.counters.steps += 1;
+        for &(id, _) in positions {
+            let _ = self.members[id].waker.notify();
+        }
+        Ok(())
+    }
+
+    fn wait(&mut self) {
+        let _ = self.wake.timed_wait(|_| {}, Duration::from_millis(2));
+        let _ = self.publisher.update_connections();
+    }
+
+    fn lockstep(&mut self) -> Result<(), DiscoveryError> {
+        let steps = self.scenario.steps;
+        for k in 0..=steps {
+            let started = monotonic_ns();
+            loop {
+                self.drain();
+                self.check_liveness();
+                let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
+                match missing {
+                    None => break,
+                    Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
+                        return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
+                    }
+                    Some(_) => {}
+                }
+                if self.stopped() {
+                    return Ok(());
+                }
+                self.wait();
+            }
+            if k == steps {
+                break; // every robot has sent its final state; nobody needs a graph of it
+            }
+            let positions: Vec<(usize, Point)> = self
+                .members
+                .iter()
+                .enumerate()
+                .filter(|(_, m)| !m.dead)
+                .filter_map(|(id, m)| m.at_step(k).map(|s| (id, s.position)))
+                .collect();
+            for &(id, _) in &positions {
+                if !self.members[id].member {
+                    self.members[id].member = true;
+                    if k > 0 {
+                        self.log(id, "joined");
+                    }
+                }
+            }
+            self.publish(k, &positions)?;
+        }
+        Ok(())
+    }
+
+    fn realtime(&mut self, rate_hz: f64) -> Result<(), DiscoveryError> {
+        let clock = Periodic { start_ns: monotonic_ns(), period_ns: (1e9 / rate_hz).round() as u64 };
+        let mut tick = 0u64;
+        while !self.stopped() {
+            clock.wait(tick);
+            tick += 1;
+            self.drain();
+            self.check_liveness();
+            let now = monotonic_ns();
+            let mut positions = Vec::new();
+            for id in 0..self.members.len() {
+                let m = &self.members[id];
+                let fresh = m.newest().is_some() && now.saturating_sub(m.last_seen_ns) < HEARTBEAT_TIMEOUT_NS;
+                let (dead, was) = (m.dead, m.member);
+                if dead {
+                    continue;
+                }
+                if fresh && !was {
+                    self.members[id].member = true;
+                    if self.epoch_sequence > 0 {
+                        self.log(id, "joined");
+                    }
+                } else if !fresh && was {
+                    self.members[id].member = false;
+                    self.log(id, "silent");
+                }
+                if self.members[id].member {
+                    positions.push((id, self.members[id].newest().expect("a member has a state").position));
+                }
+            }
+            let all_done = self.members.iter().all(|m| m.dead || m.finished());
+            if all_done {
+                break;
+            }
+            if !positions.is_empty() {
+                let epoch = positions.iter().map(|(id, _)| self.members[*id].newest().map_or(0, |s| s.step)).max().unwrap_or(0);
+                self.publish(epoch, &positions)?;
+            }
+            let _ = self.publisher.update_connections();
+        }
+        Ok(())
+    }
+}
+
+fn link(what: &str, e: impl fmt::Debug) -> DiscoveryError {
+    DiscoveryError::Link(LinkError { what: what.to_string(), detail: format!("{e:?}") })
+}

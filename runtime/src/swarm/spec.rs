@@ -79,3 +79,32 @@ impl RunSpec {
         self.dir.join(format!("{process}.json"))
     }
 }
+
+impl RunSpec {
+    /// The file whose existence tells the launcher that `process` has its ports open.
+    pub fn ready_path(&self, process: &str) -> PathBuf {
+        self.dir.join(format!("{process}.ready"))
+    }
+
+    /// A child's side of the start-up handshake: marks `process` ready, then waits for the
+    /// launcher's `go <start_ns>` line on stdin and returns the common start time
+    /// (CLOCK_MONOTONIC, ns).
+    ///
+    /// # Errors
+    /// The ready file cannot be written, or stdin closes or carries something else.
+    pub fn handshake(&self, process: &str) -> Result<u64, String> {
+        use std::io::BufRead;
+        std::fs::write(self.ready_path(process), b"ready\n")
+            .map_err(|e| format!("cannot mark {process} ready: {e}"))?;
+        let mut line = String::new();
+        let read = std::io::stdin().lock().read_line(&mut line).map_err(|e| format!("cannot read stdin: {e}"))?;
+        if read == 0 {
+            return Err("the launcher closed stdin before `go`".into());
+        }
+        let mut words = line.split_whitespace();
+        match (words.next(), words.next().map(str::parse::<u64>)) {
+            (Some("go"), Some(Ok(start))) => Ok(start),
+            _ => Err(format!("expected `go <start_ns>`, got `{}`", line.trim())),
+        }
+    }
+}
