@@ -89,3 +89,92 @@ pub fn stderr(o: &Output) -> String {
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
+
+/// Starts `covey` with `args` in `cwd` without waiting for it.
+///
+/// # Panics
+/// If the process cannot be started.
+pub fn spawn_covey(args: &[&str], cwd: &Path) -> std::process::Child {
+    Command::new(covey_bin())
+        .args(args)
+        .current_dir(cwd)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("covey starts")
+}
+
+/// The processes whose parent is `pid`, with their command lines.
+pub fn children_of(pid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
+    for e in entries.filter_map(Result::ok) {
+        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else { continue };
+        // The parent pid is the second field after the parenthesised command name.
+        let Some(after) = stat.rsplit_once(')').map(|(_, a)| a) else { continue };
+        let ppid: Option<u32> = after.split_whitespace().nth(1).and_then(|p| p.parse().ok());
+        if ppid == Some(pid) {
+            let cmd = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            out.push((child, cmd));
+        }
+    }
+    out
+}
+
+/// Processes on the machine whose command line contains `needle`.
+pub fn processes_matching(needle: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
+    for e in entries.filter_map(Result::ok) {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if String::from_utf8_lossy(&cmd).replace('\0', " ").contains(needle) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// CLOCK_MONOTONIC in nanoseconds (the clock covey's processes stamp events with).
+pub fn monotonic_ns() -> u64 {
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("monotonic clock");
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+/// Files in /dev/shm whose name starts with `prefix`.
+pub fn shm_files_with_prefix(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// After a run in `out`: no process of it is left and no shared-memory file of its prefix.
+///
+/// # Panics
+/// If something of the run is left.
+pub fn assert_run_cleaned_up(out: &Path) {
+    let summary = read_json(&out.join("summary.json"));
+    let prefix = summary["iceoryx2_prefix"].as_str().expect("summary names the run's prefix").to_string();
+    assert!(prefix.starts_with("cvy"), "unexpected prefix {prefix}");
+    let left = shm_files_with_prefix(&prefix);
+    assert!(left.is_empty(), "shared memory of the run is left in /dev/shm: {left:?}");
+    assert_eq!(summary["leftover_resources"].as_array().map(Vec::len), Some(0), "the run reports leftovers");
+    let spec = out.join("processes").join("run.json");
+    let procs = processes_matching(&spec.display().to_string());
+    assert!(procs.is_empty(), "processes of the run are still alive: {procs:?}");
+}
+
+/// Kills and reaps `child` if it still runs (a test's own child, by its PID).
+pub fn reap(child: &mut std::process::Child) {
+    if child.try_wait().ok().flatten().is_none() {
+        let _ = child.kill();
+    }
+    let _ = child.wait();
+}

@@ -118,6 +118,10 @@ struct RunArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    /// Robot ids not started by the launcher: they join from outside (hardware in the loop, a
+    /// test harness) with their own ports and ready file in <out>/processes.
+    #[arg(long, value_delimiter = ',')]
+    external_robots: Vec<u32>,
 }
 
 #[derive(Args, Debug)]
@@ -224,7 +228,18 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     };
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
     let exe = std::env::current_exe().map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
-    let opts = RunOptions { mode, rate_hz: args.rate_hz, out, figures: !args.no_figures, quiet: args.quiet, exe };
+    if let Some(bad) = args.external_robots.iter().find(|&&id| id as usize >= sc.robots()) {
+        return Err(Failure::BadInput(format!("--external-robots: robot {bad} is not below the robot count {}", sc.robots())));
+    }
+    let opts = RunOptions {
+        mode,
+        rate_hz: args.rate_hz,
+        out,
+        figures: !args.no_figures,
+        quiet: args.quiet,
+        exe,
+        external_robots: args.external_robots,
+    };
     let outcome = launcher::run(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
     let r = &outcome.report;
     print_report(r);

@@ -36,9 +36,67 @@ fn cost_change(after: &[(f64, CellMoments)], before: &[(f64, CellMoments)]) -> f
     after.iter().zip(before).map(|(a, b)| a.0 - b.0).sum()
 }
 
+/// Central differences of H with respect to robot `i`, Richardson-extrapolated from steps h and
+/// 2h (so the truncation error is O(h^4)), and a bound on their error from rounding: the cell
+/// integrals carry ~1e-13 of a cell's cost in rounding that is not smooth in p (Green's theorem
+/// sums terms larger than the result when a cell is narrower than sigma), amplified by 1 / h.
+fn numeric_gradient(
+    region: &Region,
+    basis: &GaussianBasis,
+    truth: &ParamVector,
+    positions: &[Point],
+    base: &[(f64, CellMoments)],
+    i: usize,
+    h: f64,
+) -> (Point, f64) {
+    let mut numeric = [0.0; 2];
+    let mut noise = 0.0f64;
+    for (axis, unit) in [Point::new(1.0, 0.0), Point::new(0.0, 1.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let mut central = [0.0; 2];
+        for (k, step) in [h, 2.0 * h].into_iter().enumerate() {
+            let mut plus = positions.to_vec();
+            plus[i] = positions[i] + unit * step;
+            let mut minus = positions.to_vec();
+            minus[i] = positions[i] - unit * step;
+            let (up, down) = (
+                cost_terms(region, basis, truth, &plus),
+                cost_terms(region, basis, truth, &minus),
+            );
+            central[k] = (cost_change(&up, base) - cost_change(&down, base)) / (2.0 * step);
+            let touched: f64 = up
+                .iter()
+                .zip(&down)
+                .filter(|(a, b)| a.0 != b.0)
+                .map(|(a, _)| a.0.abs())
+                .sum();
+            noise = noise.max(1e-12 * touched / h);
+        }
+        numeric[axis] = (4.0 * central[0] - central[1]) / 3.0;
+    }
+    (Point::new(numeric[0], numeric[1]), noise)
+}
+
+/// The step for robot `i`: small against the distance to its nearest robot, over which its cell
+/// (and H's higher derivatives) change.
+fn step_for(positions: &[Point], i: usize, region: &Region) -> f64 {
+    let nearest = (0..positions.len())
+        .filter(|&j| j != i)
+        .map(|j| (positions[j] - positions[i]).norm())
+        .fold(region.diameter(), f64::min);
+    1e-4 * nearest
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
+    /// Random regions, robots, and a sensory function of one broad Gaussian (sigma = |Q|'s
+    /// diameter) plus up to 8 narrower ones (sigma 0.2 .. 0.5 of the region's size), weighted so
+    /// that phi varies by about two orders of magnitude over Q, as the paper's does. (Where phi
+    /// varies by many orders, a robot's gradient drowns in its neighbours' cost: no finite
+    /// difference of H can resolve it.)
     #[test]
     fn finite_differences_match_eq_5(seed in any::<u64>(), n in 1usize..=30, m in 1usize..=9) {
         let mut rng = Rng::new(seed);
@@ -46,36 +104,45 @@ proptest! {
         let region = &case.region;
         let positions = robots_in(&mut rng, region, n);
         let (lo, hi) = region.bounding_box();
-        let basis = random_basis(&mut rng, m, lo.midpoint(hi), case.scale, 1.0, (0.1, 0.5));
-        let truth = ParamVector::from_slice(&(0..m).map(|_| rng.log_range(0.1, 100.0)).collect::<Vec<_>>());
+        let mut gaussians = random_basis(&mut rng, m, lo.midpoint(hi), case.scale, 1.0, (0.2, 0.5)).gaussians().to_vec();
+        gaussians[0].sigma = region.diameter();
+        let basis = GaussianBasis::new(&gaussians).unwrap();
+        let mut truth = ParamVector::from_slice(&(0..m).map(|_| rng.log_range(0.1, 10.0)).collect::<Vec<_>>());
+        truth.as_mut_slice()[0] = rng.range(10.0, 100.0);
         let base = cost_terms(region, &basis, &truth, &positions);
-        let h = 1e-6 * region.diameter();
         // A few robots per case (all of them for small n).
         for _ in 0..n.min(4) {
             let i = rng.int(0, n - 1);
+            let h = step_for(&positions, i, region);
             let analytic = -base[i].1.weighted_first(&truth);
-            let mass = base[i].1.weighted_mass(&truth);
-            let mut numeric = [0.0; 2];
-            for (axis, d) in [Point::new(h, 0.0), Point::new(0.0, h)].into_iter().enumerate() {
-                let mut plus = positions.clone();
-                plus[i] = positions[i] + d;
-                let mut minus = positions.clone();
-                minus[i] = positions[i] - d;
-                let up = cost_change(&cost_terms(region, &basis, &truth, &plus), &base);
-                let down = cost_change(&cost_terms(region, &basis, &truth, &minus), &base);
-                numeric[axis] = (up - down) / (2.0 * h);
-            }
-            let numeric = Point::new(numeric[0], numeric[1]);
+            let (numeric, noise) = numeric_gradient(region, &basis, &truth, &positions, &base, i, h);
             let error = (numeric - analytic).norm();
-            // Relative to the gradient, with a floor for a robot near its centroid (where the
-            // gradient vanishes): M times 1e-9 of the region's size.
-            let scale = analytic.norm().max(1e-3 * mass * region.diameter());
-            eprintln!("rel {:e}", error / scale);
             prop_assert!(
-                error <= 1e-6 * scale,
-                "robot {i} of {n}: finite differences {numeric:?}, eq. (5) {analytic:?}"
+                error <= 1e-6 * analytic.norm() + noise,
+                "robot {i} of {n}: finite differences {numeric:?}, eq. (5) {analytic:?} (noise bound {noise:e})"
             );
         }
+    }
+}
+
+/// The paper's setting, every robot: the same, with the paper's basis and parameters.
+#[test]
+fn finite_differences_match_eq_5_in_the_paper_setting() {
+    let region = Region::unit_square();
+    let basis = GaussianBasis::paper();
+    let truth = common::paper_truth();
+    let mut rng = Rng::new(common::SEED2);
+    let positions = robots_in(&mut rng, &region, 20);
+    let base = cost_terms(&region, &basis, &truth, &positions);
+    for i in 0..positions.len() {
+        let analytic = -base[i].1.weighted_first(&truth);
+        let h = step_for(&positions, i, &region);
+        let (numeric, noise) = numeric_gradient(&region, &basis, &truth, &positions, &base, i, h);
+        let error = (numeric - analytic).norm();
+        assert!(
+            error <= 1e-6 * analytic.norm() + noise,
+            "robot {i}: {numeric:?} vs {analytic:?}"
+        );
     }
 }
 

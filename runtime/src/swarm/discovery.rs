@@ -99,6 +99,8 @@ struct Member {
     recent: [Option<Seen>; 3],
     /// In the graph.
     member: bool,
+    /// Has been in the graph before (a later join is a rejoin and is logged).
+    ever_member: bool,
     /// Its process is gone (never comes back in this run).
     dead: bool,
     last_seen_ns: u64,
@@ -162,6 +164,7 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
             sequence: SequenceTracker::default(),
             recent: [None; 3],
             member: false,
+            ever_member: false,
             dead: false,
             last_seen_ns: 0,
         });
@@ -230,6 +233,19 @@ impl Discovery {
             last_seen_ns: last,
             epoch: self.epoch_sequence,
         });
+    }
+
+    /// Puts robot `id` into the graph; a rejoin (after it was silent) is logged.
+    fn join(&mut self, id: usize) {
+        let m = &mut self.members[id];
+        if m.member {
+            return;
+        }
+        m.member = true;
+        let rejoin = std::mem::replace(&mut m.ever_member, true);
+        if rejoin {
+            self.log(id, "joined");
+        }
     }
 
     /// Marks robots whose process died as gone and removes their stale resources.
@@ -340,12 +356,7 @@ impl Discovery {
                 .filter_map(|(id, m)| m.at_step(k).map(|s| (id, s.position)))
                 .collect();
             for &(id, _) in &positions {
-                if !self.members[id].member {
-                    self.members[id].member = true;
-                    if k > 0 {
-                        self.log(id, "joined");
-                    }
-                }
+                self.join(id);
             }
             self.publish(k, &positions)?;
         }
@@ -370,10 +381,7 @@ impl Discovery {
                     continue;
                 }
                 if fresh && !was {
-                    self.members[id].member = true;
-                    if self.epoch_sequence > 0 {
-                        self.log(id, "joined");
-                    }
+                    self.join(id);
                 } else if !fresh && was {
                     self.members[id].member = false;
                     self.log(id, "silent");

@@ -27,6 +27,9 @@ pub struct RunOptions {
     pub quiet: bool,
     /// The executable whose `robot`, `oracle` and `discovery` subcommands are the processes.
     pub exe: PathBuf,
+    /// Robots the launcher does not start: they join from outside (real hardware, a test
+    /// harness) by opening their own ports and writing their ready file in the run folder.
+    pub external_robots: Vec<u32>,
 }
 
 /// Why a run failed.
@@ -184,6 +187,9 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
         wait_ready(&spec, &mut procs, &["oracle".to_string(), "discovery".to_string()], Duration::from_secs(20), &stop)?;
         let robot_names: Vec<String> = (0..n).map(|i| format!("robot-{i}")).collect();
         for (i, name) in robot_names.iter().enumerate() {
+            if opts.external_robots.contains(&(i as u32)) {
+                continue;
+            }
             procs.spawn(&spec, &opts.exe, name, &["robot".into(), "--spec".into(), spec_arg.clone(), "--id".into(), i.to_string()])?;
         }
         let limit = Duration::from_secs(20) + Duration::from_millis(200 * n as u64);

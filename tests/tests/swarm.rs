@@ -1,0 +1,162 @@
+//! The swarm as processes (`covey run`): lockstep identity with the simulator, one process per
+//! robot, realtime convergence, a robot killed mid-run, concurrent runs, clean teardown.
+
+use covey_tests::*;
+use std::time::{Duration, Instant};
+
+fn run_and_simulate(dir: &Scratch, preset: &str, duration: &str, seed: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let run_out = dir.join(&format!("run-{preset}-{seed}"));
+    let sim_out = dir.join(&format!("sim-{preset}-{seed}"));
+    let r = covey(
+        &["run", "--preset", preset, "--mode", "lockstep", "--duration", duration, "--seed", seed, "--out",
+          run_out.to_str().unwrap(), "--no-figures", "--quiet"],
+        dir.path(),
+    );
+    assert!(r.status.success(), "covey run failed: {}", stderr(&r));
+    let s = covey(
+        &["simulate", "--preset", preset, "--duration", duration, "--seed", seed, "--out", sim_out.to_str().unwrap(),
+          "--no-figures", "--quiet"],
+        dir.path(),
+    );
+    assert!(s.status.success(), "covey simulate failed: {}", stderr(&s));
+    (run_out, sim_out)
+}
+
+#[test]
+fn lockstep_runs_are_byte_identical_to_the_simulator() {
+    let dir = Scratch::new("lockstep");
+    for preset in ["paper-consensus", "paper-basic"] {
+        let (run, sim) = run_and_simulate(&dir, preset, "2", "47");
+        let a = std::fs::read(run.join("trajectory.csv")).unwrap();
+        let b = std::fs::read(sim.join("trajectory.csv")).unwrap();
+        assert_eq!(a.len(), b.len(), "{preset}: trajectory.csv differs in length");
+        assert!(a == b, "{preset}: trajectory.csv of covey run differs from covey simulate");
+        let steps = read_json(&run.join("summary.json"))["steps"].as_u64();
+        assert_eq!(steps, Some(200), "{preset}: 2 s at dt = 0.01");
+        assert_run_cleaned_up(&run);
+    }
+}
+
+#[test]
+fn every_robot_is_its_own_process_and_realtime_converges() {
+    let dir = Scratch::new("realtime");
+    let out = dir.join("rt");
+    let mut child = spawn_covey(
+        &["run", "--preset", "paper-consensus", "--mode", "realtime", "--rate-hz", "100", "--duration", "8", "--out",
+          out.to_str().unwrap(), "--no-figures", "--quiet"],
+        dir.path(),
+    );
+    // While the run is up, the launcher has one child per robot (plus oracle and discovery).
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut most = 0;
+    while Instant::now() < deadline && child.try_wait().unwrap().is_none() {
+        let robots: Vec<u32> = children_of(child.id())
+            .into_iter()
+            .filter(|(_, cmd)| cmd.contains(" robot ") && cmd.contains("--id"))
+            .map(|(pid, _)| pid)
+            .collect();
+        most = most.max(robots.len());
+        if most == 20 {
+            let mut unique = robots.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            assert_eq!(unique.len(), 20, "20 distinct robot PIDs");
+            assert!(!unique.contains(&child.id()) && !unique.contains(&std::process::id()));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(most, 20, "the launcher never had 20 robot processes at once");
+    let status = child.wait().unwrap();
+    assert!(status.success(), "covey run failed");
+    let summary = read_json(&out.join("summary.json"));
+    let first = summary["initial_metrics"]["param_err"].as_f64().unwrap();
+    let last = final_metric(&summary, "param_err");
+    assert!(last * 10.0 <= first, "realtime consensus did not converge 10x: {first} -> {last}");
+    assert_eq!(summary["mode"], "realtime");
+    assert_eq!(summary["robot_totals"]["samples_rejected"], 0);
+    assert_run_cleaned_up(&out);
+}
+
+#[test]
+fn a_robot_killed_mid_run_leaves_the_graph_within_a_second() {
+    let dir = Scratch::new("fault");
+    for mode in ["realtime", "lockstep"] {
+        let out = dir.join(mode);
+        let duration = if mode == "realtime" { "5" } else { "12" };
+        let mut child = spawn_covey(
+            &["run", "--preset", "paper-consensus", "--mode", mode, "--duration", duration, "--out", out.to_str().unwrap(),
+              "--no-figures", "--quiet"],
+            dir.path(),
+        );
+        // Wait until robot 7 is stepping, then kill it.
+        let record = out.join("processes").join("robot-7.csv");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while std::fs::metadata(&record).map_or(0, |m| m.len()) < 20_000 {
+            assert!(Instant::now() < deadline, "{mode}: robot 7 never got going");
+            assert!(child.try_wait().unwrap().is_none(), "{mode}: the run ended early");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let victim = children_of(child.id())
+            .into_iter()
+            .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with("--id 7 "))
+            .map(|(pid, _)| pid)
+            .expect("robot 7 is a child of the launcher");
+        let killed_at = monotonic_ns();
+        nix::sys::signal::kill(nix::unistd::Pid::from_raw(victim as i32), nix::sys::signal::SIGKILL).unwrap();
+        let status = child.wait().unwrap();
+        assert!(status.success(), "{mode}: the run did not complete after the kill");
+        let summary = read_json(&out.join("summary.json"));
+        let events = summary["membership_events"].as_array().unwrap();
+        let left = events
+            .iter()
+            .find(|e| e["robot"] == 7 && e["kind"] == "left")
+            .unwrap_or_else(|| panic!("{mode}: discovery never noticed robot 7 leave: {events:?}"));
+        let noticed = left["at_ns"].as_u64().unwrap();
+        let after = noticed.saturating_sub(killed_at);
+        assert!(after < 1_000_000_000, "{mode}: robot 7 left the graph {after} ns after the kill");
+        let failed = summary["failed_processes"].as_array().unwrap();
+        assert_eq!(failed.len(), 1, "{mode}: only the victim failed: {failed:?}");
+        // The others ran to the end.
+        let steps = summary["steps"].as_u64().unwrap();
+        assert!(steps >= 400, "{mode}: the run stopped at step {steps}");
+        assert_run_cleaned_up(&out);
+    }
+}
+
+#[test]
+fn two_runs_at_the_same_time_do_not_interfere() {
+    let dir = Scratch::new("concurrent");
+    let outs = [dir.join("a"), dir.join("b")];
+    let seeds = ["5", "6"];
+    let mut children: Vec<_> = outs
+        .iter()
+        .zip(seeds)
+        .map(|(out, seed)| {
+            spawn_covey(
+                &["run", "--preset", "paper-consensus", "--duration", "1.5", "--seed", seed, "--out", out.to_str().unwrap(),
+                  "--no-figures", "--quiet"],
+                dir.path(),
+            )
+        })
+        .collect();
+    for c in &mut children {
+        assert!(c.wait().unwrap().success(), "a concurrent run failed");
+    }
+    for (out, seed) in outs.iter().zip(seeds) {
+        let sim = dir.join(&format!("sim-{seed}"));
+        let s = covey(
+            &["simulate", "--preset", "paper-consensus", "--duration", "1.5", "--seed", seed, "--out", sim.to_str().unwrap(),
+              "--no-figures", "--quiet"],
+            dir.path(),
+        );
+        assert!(s.status.success());
+        assert!(
+            std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+            "run with seed {seed} was disturbed by the other"
+        );
+        assert_run_cleaned_up(out);
+    }
+    let p: Vec<String> = outs.iter().map(|o| read_json(&o.join("summary.json"))["iceoryx2_prefix"].to_string()).collect();
+    assert_ne!(p[0], p[1], "two runs shared a prefix");
+}
