@@ -1,0 +1,351 @@
+//! The control law's step (requirements 5, 6, 10): the projection keeps every estimate at or above
+//! a_min, the step is the documented implicit scheme (checked against an independent
+//! re-derivation), the consensus terms sum to zero over the graph, and the weightings w(t).
+
+mod common;
+
+use common::{random_basis, random_region, robots_in, Rng};
+use covey_core::{
+    Adaptation, Controller, ControllerParams, GaussianBasis, Gains, IntegrationMethod, Law, NeighbourGraph,
+    NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics, Weighting,
+};
+use proptest::prelude::*;
+
+/// Random gains that pass validation, with a random law and weighting.
+fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
+    let dt = rng.log_range(1e-3, 0.05);
+    let k = rng.range(0.1, 3.0).min(1.0 / dt);
+    let law = if rng.chance(0.5) { Law::Basic } else { Law::Consensus { zeta: rng.log_range(0.1, 10.0) } };
+    let weighting = match rng.int(0, 5) {
+        0 => Weighting::Constant { value: rng.range(0.0, 2.0) },
+        1 => Weighting::SquareWave { until: rng.range(0.0, 2.0) },
+        2 => Weighting::ExponentialDecay { rate: rng.range(0.0, 3.0) },
+        3 => Weighting::DecayingSigmoid { centre: rng.range(0.0, 2.0) },
+        4 => Weighting::SpeedSquared { until: rng.range(0.0, 2.0) },
+        _ => Weighting::Forgetting { rate: rng.range(0.0, 3.0) },
+    };
+    let gain: Vec<f64> = (0..m).map(|_| rng.log_range(0.1, 10.0)).collect();
+    let params = ControllerParams {
+        gains: Gains {
+            k,
+            gamma: rng.log_range(1.0, 1000.0),
+            adaptation_gain: ParamVector::from_slice(&gain),
+            law,
+            a_min: rng.log_range(0.01, 1.0),
+        },
+        weighting,
+        dt,
+    };
+    params.validate(m).expect("random params are valid");
+    params
+}
+
+/// An estimate with entries at a_min or above it (some exactly at it).
+fn random_estimate(rng: &mut Rng, m: usize, a_min: f64) -> ParamVector {
+    let v: Vec<f64> = (0..m).map(|_| if rng.chance(0.3) { a_min } else { a_min * rng.log_range(1.0, 1000.0) }).collect();
+    ParamVector::from_slice(&v)
+}
+
+/// Integrators as after a few random measurement steps: Lambda PSD, lambda arbitrary.
+fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> Adaptation {
+    let m = basis.len();
+    let mut a = Adaptation::new(m);
+    for _ in 0..rng.int(0, 20) {
+        let k = basis.eval(common::point_in(rng, region.vertices()));
+        a.lambda_matrix.decay_add_outer(1.0, rng.range(0.0, 0.05), &k);
+        let phi = rng.range(-50.0, 200.0);
+        for (l, kj) in a.lambda_vector.as_mut_slice().iter_mut().zip(k.as_slice()) {
+            *l += 0.02 * phi * kj;
+        }
+    }
+    a
+}
+
+/// Dense Gaussian elimination with partial pivoting: an independent solver for the check.
+fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+    let n = b.len();
+    for col in 0..n {
+        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap();
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..n {
+            let f = a[row][col] / a[col][col];
+            for c in col..n {
+                a[row][c] -= f * a[col][c];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|c| a[row][c] * x[c]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    x
+}
+
+/// The documented discrete step (controller module docs, steps 2-6), written out independently.
+#[allow(clippy::too_many_arguments)]
+fn expected_step(
+    params: &ControllerParams,
+    basis: &GaussianBasis,
+    t: f64,
+    own: &RobotState,
+    eval: &covey_core::CellEvaluation,
+    adaptation: &Adaptation,
+    neighbours: &[NeighbourState],
+    phi: f64,
+) -> (Point, ParamVector, Vec<f64>, Vec<f64>) {
+    let m = basis.len();
+    let (dt, g) = (params.dt, &params.gains);
+    let u = eval.estimated_offset * g.k;
+    let k_i: Vec<f64> = basis.gaussians().iter().map(|gauss| gauss.eval(own.position)).collect();
+    let w = params.weighting.weight(t, u.norm_squared());
+    let decay = params.weighting.decay(dt);
+    let lam: Vec<f64> = (0..m * m)
+        .map(|rc| decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m])
+        .collect();
+    let lv: Vec<f64> = (0..m).map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j]).collect();
+    let zeta = match g.law {
+        Law::Basic => 0.0,
+        Law::Consensus { zeta } => zeta,
+    };
+    let b = eval.moments.first();
+    let mass = eval.moments.weighted_mass(&own.estimate);
+    let mut s = vec![vec![0.0; m]; m];
+    let mut rhs = vec![0.0; m];
+    for r in 0..m {
+        for c in 0..m {
+            let f = if mass > 0.0 { b[r].dot(b[c]) / mass } else { 0.0 };
+            s[r][c] = dt * (f + g.gamma * lam[r * m + c]);
+        }
+        let inv = 1.0 / g.adaptation_gain.as_slice()[r];
+        s[r][r] += inv + dt * zeta * neighbours.len() as f64;
+        let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
+        rhs[r] = inv * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
+    }
+    let a: Vec<f64> = solve(s, rhs).into_iter().map(|x| x.max(g.a_min)).collect();
+    (own.position + u * dt, ParamVector::from_slice(&a), lam, lv)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Requirement 5, and the step itself: for random states, integrators, measurements (also
+    /// negative ones, which drive estimates down onto the bound), neighbours, gains, laws and
+    /// weightings, every entry of the next estimate is >= a_min, the step matches the documented
+    /// scheme, and the robot stays in Q.
+    #[test]
+    fn the_step_is_the_documented_scheme_and_respects_a_min(seed in any::<u64>(), m in 1usize..=16) {
+        let mut rng = Rng::new(seed);
+        let case = random_region(&mut rng);
+        let region = case.region.clone();
+        let (lo, hi) = region.bounding_box();
+        let basis = random_basis(&mut rng, m, lo.midpoint(hi), case.scale, 1.5, (0.1, 0.6));
+        let params = random_params(&mut rng, m);
+        let a_min = params.gains.a_min;
+        let mut ctl = Controller::new(region.clone(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+
+        let n = rng.int(1, 12);
+        let positions = robots_in(&mut rng, &region, n);
+        let graph = NeighbourGraph::delaunay(&positions).unwrap();
+        let states: Vec<RobotState> = positions
+            .iter()
+            .map(|&p| RobotState { position: p, estimate: random_estimate(&mut rng, m, a_min) })
+            .collect();
+        let i = rng.int(0, n - 1);
+        let neighbours: Vec<NeighbourState> =
+            graph.neighbours(i).iter().map(|&j| NeighbourState { id: j, state: states[j as usize] }).collect();
+        let own = states[i];
+        let eval = ctl.evaluate(i as u32, &own, &neighbours).unwrap();
+        // The evaluation is the cell's moments with the robot's own estimate.
+        let mass = eval.moments.weighted_mass(&own.estimate);
+        prop_assert_eq!(eval.estimated_mass, mass);
+        prop_assert!(mass > 0.0);
+        let offset = eval.moments.weighted_first(&own.estimate) * (1.0 / mass);
+        prop_assert!((eval.estimated_offset - offset).norm() <= 1e-15 * region.diameter());
+        // The estimated centroid lies in the cell.
+        prop_assert!(covey_core::geometry::polygon::contains(ctl.last_cell(), own.position + offset, 1e-9 * region.diameter()));
+
+        let before = random_adaptation(&mut rng, &basis, &region);
+        let phi = if rng.chance(0.3) { -rng.log_range(1.0, 1e4) } else { basis.phi(own.position, &random_estimate(&mut rng, m, a_min)) };
+        let t = rng.range(0.0, 3.0);
+        let mut adaptation = before.clone();
+        let step = ctl.advance(i as u32, t, &own, &eval, &mut adaptation, &neighbours, phi).unwrap();
+
+        for (j, &a) in step.next.estimate.as_slice().iter().enumerate() {
+            prop_assert!(a >= a_min, "entry {j} = {a} < a_min = {a_min}");
+        }
+        let (position, estimate, lam, lv) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
+        prop_assert_eq!(step.control, eval.estimated_offset * params.gains.k);
+        prop_assert!((step.next.position - position).norm() <= 1e-15 * region.diameter());
+        prop_assert!(region.contains(step.next.position), "k dt <= 1 keeps the robot in Q");
+        let scale = estimate.norm();
+        prop_assert!(
+            step.next.estimate.sub(&estimate).norm() <= 1e-9 * scale,
+            "estimate {:?}, expected {:?}", step.next.estimate.as_slice(), estimate.as_slice()
+        );
+        for (x, y) in adaptation.lambda_matrix.as_slice().iter().zip(&lam) {
+            prop_assert!((x - y).abs() <= 1e-14 * (x.abs() + y.abs()) + 1e-300);
+        }
+        for (x, y) in adaptation.lambda_vector.as_slice().iter().zip(&lv) {
+            prop_assert!((x - y).abs() <= 1e-13 * (x.abs() + y.abs()) + 1e-300);
+        }
+    }
+
+    /// Requirement 6: the consensus terms sum to zero over the graph, sum_i sum_{j in N_i}
+    /// (a_i - a_j) = 0, for random estimates on random Delaunay graphs; so the disagreement
+    /// metric, sum_i (a_i - a)^T sum_{j in N_i} (a_i - a_j), is the Laplacian form
+    /// sum over edges of |a_i - a_j|^2, whatever the true a.
+    #[test]
+    fn consensus_terms_sum_to_zero(seed in any::<u64>(), n in 1usize..=60, m in 1usize..=32) {
+        let mut rng = Rng::new(seed);
+        let case = random_region(&mut rng);
+        let positions = robots_in(&mut rng, &case.region, n);
+        let graph = NeighbourGraph::delaunay(&positions).unwrap();
+        let estimates: Vec<ParamVector> = (0..n).map(|_| random_estimate(&mut rng, m, 0.1)).collect();
+        let mut total = vec![0.0; m];
+        let mut magnitude = 0.0;
+        for i in 0..n {
+            for &j in graph.neighbours(i) {
+                let d = estimates[i].sub(&estimates[j as usize]);
+                for (t, x) in total.iter_mut().zip(d.as_slice()) {
+                    *t += x;
+                }
+                magnitude += estimates[i].norm() + estimates[j as usize].norm();
+            }
+        }
+        let sum = ParamVector::from_slice(&total).norm();
+        prop_assert!(sum <= 1e-14 * magnitude, "consensus terms sum to {sum:e} (magnitude {magnitude:e})");
+
+        // The same through the controller's metrics.
+        let basis = random_basis(&mut rng, m, Point::ORIGIN, 1.0, 1.0, (0.1, 0.5));
+        let region = case.region.clone();
+        let mut ctl = Controller::new(region, basis, ControllerParams::paper_consensus(m), IntegrationMethod::Exact).unwrap();
+        let states: Vec<RobotState> =
+            positions.iter().zip(&estimates).map(|(&p, &e)| RobotState { position: p, estimate: e }).collect();
+        let laplacian: f64 = (0..n)
+            .flat_map(|i| graph.neighbours(i).iter().map(move |&j| (i, j as usize)))
+            .filter(|&(i, j)| i < j)
+            .map(|(i, j)| estimates[i].sub(&estimates[j]).norm().powi(2))
+            .sum();
+        for _ in 0..3 {
+            let truth = random_estimate(&mut rng, m, 0.1);
+            let robots: Vec<_> = (0..n)
+                .map(|i| {
+                    let nbs: Vec<NeighbourState> = graph.neighbours(i).iter().map(|&j| NeighbourState { id: j, state: states[j as usize] }).collect();
+                    let eval = ctl.evaluate(i as u32, &states[i], &nbs).unwrap();
+                    ctl.metrics(&states[i], &eval, &nbs, &truth)
+                })
+                .collect();
+            let disagreement = SwarmMetrics::from_robots(&robots).disagreement;
+            let scale = laplacian + 1e-12 * magnitude * truth.norm();
+            prop_assert!(
+                (disagreement - laplacian).abs() <= 1e-12 * scale,
+                "disagreement {disagreement}, Laplacian form {laplacian}"
+            );
+        }
+    }
+}
+
+/// The projection is active: a strongly negative measurement drives the unprojected estimate
+/// below a_min, and the step clamps those entries to a_min exactly.
+#[test]
+fn a_negative_measurement_clamps_at_a_min() {
+    let basis = GaussianBasis::paper();
+    let params = ControllerParams::paper_basic(9);
+    let mut ctl = Controller::new(Region::unit_square(), basis, params, IntegrationMethod::Exact).unwrap();
+    let own = ctl.initial_state(Point::new(0.2, 0.3));
+    let eval = ctl.evaluate(0, &own, &[]).unwrap();
+    let mut adaptation = Adaptation::new(9);
+    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], -1e4).unwrap();
+    assert!(step.next.estimate.as_slice().iter().all(|&a| a == params.gains.a_min), "{:?}", step.next.estimate);
+    // A positive one raises the estimate near the robot above the bound.
+    let mut adaptation = Adaptation::new(9);
+    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], 50.0).unwrap();
+    assert!(step.next.estimate.as_slice()[0] > 1.0);
+}
+
+#[test]
+fn weightings_at_a_few_times() {
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-15 * b.abs().max(1.0);
+    assert_eq!(Weighting::Constant { value: 0.7 }.weight(123.0, 5.0), 0.7);
+    let square = Weighting::SquareWave { until: 2.0 };
+    assert_eq!(square.weight(0.0, 9.0), 1.0);
+    assert_eq!(square.weight(1.999_999, 9.0), 1.0);
+    assert_eq!(square.weight(2.0, 9.0), 0.0);
+    assert_eq!(square.weight(50.0, 9.0), 0.0);
+    let exp = Weighting::ExponentialDecay { rate: 0.5 };
+    assert_eq!(exp.weight(0.0, 0.0), 1.0);
+    assert!(close(exp.weight(2.0, 0.0), (-1.0f64).exp()));
+    let sigmoid = Weighting::DecayingSigmoid { centre: 3.0 };
+    assert!(close(sigmoid.weight(3.0, 0.0), 0.5));
+    assert!(sigmoid.weight(0.0, 0.0) > 0.999_9 && sigmoid.weight(0.0, 0.0) <= 1.0);
+    assert!(sigmoid.weight(6.0, 0.0) < 1e-4 && sigmoid.weight(6.0, 0.0) >= 0.0);
+    // 1/2 (erf(c - t) + 1) is symmetric about c.
+    assert!(close(sigmoid.weight(2.0, 0.0) + sigmoid.weight(4.0, 0.0), 1.0));
+    let times: Vec<f64> = (0..60).map(|k| k as f64 * 0.1).collect();
+    assert!(times.windows(2).all(|t| sigmoid.weight(t[1], 0.0) <= sigmoid.weight(t[0], 0.0)));
+    let speed = Weighting::SpeedSquared { until: 1.0 };
+    assert_eq!(speed.weight(0.5, 0.36), 0.36);
+    assert_eq!(speed.weight(1.0, 0.36), 0.0);
+    let forget = Weighting::Forgetting { rate: 2.0 };
+    assert_eq!(forget.weight(7.0, 0.3), 1.0);
+    assert!(close(forget.decay(0.01), (-0.02f64).exp()));
+    for w in [square, exp, sigmoid, speed, Weighting::Constant { value: 2.0 }] {
+        assert_eq!(w.decay(0.01), 1.0, "{w:?} does not forget");
+    }
+}
+
+/// The weighting as the controller applies it to the integrators of eq. (13).
+#[test]
+fn weightings_drive_the_integrators() {
+    let basis = GaussianBasis::paper();
+    let p = Point::new(0.4, 0.6);
+    let k = basis.eval(p);
+    let phi = basis.phi(p, &common::paper_truth());
+    let run = |weighting: Weighting, times: &[f64]| -> Vec<Adaptation> {
+        let mut params = ControllerParams::paper_consensus(9);
+        params.weighting = weighting;
+        let mut ctl = Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+        let own = ctl.initial_state(p);
+        let eval = ctl.evaluate(0, &own, &[]).unwrap();
+        let mut a = Adaptation::new(9);
+        times
+            .iter()
+            .map(|&t| {
+                ctl.advance(0, t, &own, &eval, &mut a, &[], phi).unwrap();
+                a.clone()
+            })
+            .collect()
+    };
+    let dt = 0.01;
+    // Square wave: Lambda grows by dt K K^T before T_w, not at all from T_w on.
+    let a = run(Weighting::SquareWave { until: 0.02 }, &[0.0, 0.01, 0.02, 0.03]);
+    let kk = |r: usize, c: usize| k.as_slice()[r] * k.as_slice()[c];
+    assert!((a[0].lambda_matrix.get(1, 2) - dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
+    assert!((a[1].lambda_matrix.get(1, 2) - 2.0 * dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
+    assert_eq!(a[2], a[1]);
+    assert_eq!(a[3], a[1]);
+    assert!((a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi);
+    // Forgetting: Lambda <- e^{-r dt} Lambda + dt K K^T.
+    let a = run(Weighting::Forgetting { rate: 3.0 }, &[0.0, 0.01, 0.02]);
+    let decay = (-3.0 * dt).exp();
+    for r in 0..9 {
+        for c in 0..9 {
+            let expected = dt * kk(r, c) * (1.0 + decay + decay * decay);
+            assert!((a[2].lambda_matrix.get(r, c) - expected).abs() <= 1e-14 * expected.abs().max(1e-300));
+        }
+    }
+    // Speed squared: w = |u|^2.
+    let mut params = ControllerParams::paper_consensus(9);
+    params.weighting = Weighting::SpeedSquared { until: 1.0 };
+    let mut ctl = Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+    let own = ctl.initial_state(p);
+    let eval = ctl.evaluate(0, &own, &[]).unwrap();
+    let mut a = Adaptation::new(9);
+    let out = ctl.advance(0, 0.0, &own, &eval, &mut a, &[], phi).unwrap();
+    let w = out.control.norm_squared();
+    assert!(w > 0.0);
+    assert!((a.lambda_matrix.get(3, 3) - dt * w * kk(3, 3)).abs() <= 1e-14 * kk(3, 3) * w);
+}
