@@ -1,5 +1,6 @@
 //! One cell's geometry: a robot's Voronoi cell ([`CellBuilder::build`]) for the typical interior
-//! robot of the 20-robot paper configuration, and the Delaunay graph of 20 and 1000 robots.
+//! robot of the 20-robot paper configuration (initial and converged), and the Delaunay graph of
+//! 20, 1000 and 10,000 robots (uniform placement of the paper preset, or the 20 converged robots).
 
 use covey_bench::{neighbourhoods, paper_scenario, typical_interior, Configuration};
 use covey_core::geometry::CellBuilder;
@@ -47,11 +48,15 @@ fn cells(c: &mut Criterion) {
         });
     }
 
-    let large = paper_scenario(Some(1000), None);
-    let positions = &large.initial_positions;
-    group.bench_function("delaunay/1000-initial", |b| {
-        b.iter(|| NeighbourGraph::delaunay(black_box(positions)).expect("triangulates"));
-    });
+    // The graph is the serial part of a simulator step: 10,000 robots show its share there.
+    group.sample_size(10);
+    for robots in [1000, 10_000] {
+        let large = paper_scenario(Some(robots), None);
+        let positions = &large.initial_positions;
+        group.bench_function(format!("delaunay/{robots}-initial"), |b| {
+            b.iter(|| NeighbourGraph::delaunay(black_box(positions)).expect("triangulates"));
+        });
+    }
     group.finish();
 }
 

@@ -6,6 +6,10 @@
 //! evaluation of step 0 is left out), and criterion is given that time divided by `steps`: the
 //! reported figure is the time of one step. `threads = 0` is one worker per available core (the
 //! simulator parallelises only from 256 robots up).
+//!
+//! The measurement times are kept short so that the whole suite fits in a few minutes; for
+//! 10,000 robots criterion then warns that it cannot complete 10 samples in the target time and
+//! takes one run per sample (10 runs), which is what is wanted.
 
 use covey_bench::paper_scenario;
 use covey_runtime::simulate::Simulator;

@@ -102,6 +102,9 @@ struct Robot {
     sequence: u64,
     record: BufWriter<std::fs::File>,
     stop: Arc<AtomicBool>,
+    /// Lockstep wakes its peers with events; realtime processes poll at their own rate instead
+    /// (an event per sample would cost a system call each, at hundreds of robots).
+    lockstep: bool,
 }
 
 /// Runs robot `id` of the run described by `spec_path` until its run ends or it is told to stop.
@@ -156,6 +159,7 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
         sequence: 0,
         record,
         stop,
+        lockstep: spec.mode == Mode::Lockstep,
     };
     let start_ns = spec.handshake(&format!("robot-{id}")).map_err(RobotError::Handshake)?;
     let result = match spec.mode {
@@ -198,7 +202,9 @@ impl Robot {
             .oracle
             .send_copy(MeasurementRequest::new(self.id, step, [p.x, p.y]))
             .map_err(|e| link_err("a measurement request", e))?;
-        let _ = self.oracle_wake.notify();
+        if self.lockstep {
+            let _ = self.oracle_wake.notify();
+        }
         self.pending = Some((step, pending));
         Ok(())
     }
@@ -241,6 +247,7 @@ impl Robot {
         mut ready: impl FnMut(&mut Self) -> bool,
     ) -> Result<bool, RobotError> {
         let deadline = monotonic_ns() + limit.as_nanos() as u64;
+        let mut rounds = 0u32;
         loop {
             if ready(self) {
                 return Ok(true);
@@ -252,7 +259,11 @@ impl Robot {
                 return Ok(false);
             }
             let _ = self.wake.timed_wait(|_| {}, Duration::from_millis(2));
-            let _ = self.publisher.update_connections();
+            rounds += 1;
+            if self.lockstep && rounds % 8 == 0 {
+                // Lets a neighbour that subscribed late receive this robot's history.
+                let _ = self.publisher.update_connections();
+            }
         }
     }
 

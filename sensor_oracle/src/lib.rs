@@ -75,8 +75,12 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
 
     spec.handshake("oracle").map_err(OracleError::Handshake)?;
 
+    // Lockstep robots wake the oracle per request and are woken back; realtime robots poll, so the
+    // oracle polls too (every millisecond) rather than pay two system calls per measurement.
+    let lockstep = spec.mode == covey_runtime::swarm::Mode::Lockstep;
+    let poll = if lockstep { Duration::from_millis(50) } else { Duration::from_millis(1) };
     while !stop.load(Ordering::Relaxed) {
-        let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+        let _ = wake.timed_wait(|_| {}, poll);
         loop {
             let request = match server.receive() {
                 Ok(Some(r)) => r,
@@ -97,7 +101,7 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
                 counters.steps += 1;
             }
             drop(request);
-            if (req.robot_id as usize) < robots {
+            if lockstep && (req.robot_id as usize) < robots {
                 if let std::collections::hash_map::Entry::Vacant(e) = wakers.entry(req.robot_id) {
                     if let Ok(n) = links.robot_waker(req.robot_id) {
                         e.insert(n);

@@ -3,6 +3,8 @@
 //! Exit codes: 0 success, 1 a run failed after it started (what was written stays), 2 bad input
 //! (command line, scenario file).
 
+mod demo;
+
 use clap::{Args, Parser, Subcommand};
 use covey_runtime::report::{self, SimulateOptions, SimulationReport};
 use covey_runtime::scenario::{self, Overrides, Scenario, ScenarioError, ScenarioFile, PRESETS};
@@ -18,6 +20,19 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The main job: the paper's 20-robot consensus swarm as processes, checked bit for bit
+    /// against the simulator, with the basic controller beside it, a report and the figures.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "covey-out/demo")]
+        out: PathBuf,
+        /// Simulated seconds (default: the paper's 30 s).
+        #[arg(long, allow_negative_numbers = true)]
+        duration: Option<f64>,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Simulate a scenario in process (deterministic) and write CSVs, summary.json and figures.
     Simulate(SimulateArgs),
     /// Reproduce the paper's section VI: both presets, each with its figures, and the
@@ -254,8 +269,11 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         if outcome.facts.wall_s > 0.0 { r.steps as f64 / outcome.facts.wall_s } else { 0.0 },
         rss as f64 / 1024.0
     );
-    for e in &outcome.events {
+    for e in outcome.events.iter().take(10) {
         println!("  discovery: robot {} {} (epoch {})", e.robot, e.kind, e.epoch);
+    }
+    if outcome.events.len() > 10 {
+        println!("  discovery: {} membership events in all (summary.json lists them)", outcome.events.len());
     }
     if !outcome.facts.leftover_resources.is_empty() {
         return Err(Failure::Run(format!(
@@ -271,6 +289,18 @@ fn run(args: RunArgs) -> Result<(), Failure> {
             eprintln!("  {f}");
         }
     }
+    Ok(())
+}
+
+fn demo_command(out: PathBuf, duration: Option<f64>, quiet: bool) -> Result<(), Failure> {
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Failure::BadInput(format!("--duration must be positive and finite, got {d}")));
+        }
+    }
+    let report = demo::run(&demo::DemoOptions { out, duration, quiet }).map_err(Failure::Run)?;
+    println!("{}", std::fs::read_to_string(&report).unwrap_or_default().lines().take(17).collect::<Vec<_>>().join("\n"));
+    println!("\nreport: {}", report.display());
     Ok(())
 }
 
@@ -328,6 +358,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate(a),
         Command::Paper(a) => paper(a),
         Command::Presets { name } => presets(name),
+        Command::Demo { out, duration, quiet } => demo_command(out, duration, quiet),
         Command::Run(a) => run(a),
         Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),

@@ -6,8 +6,9 @@ mod common;
 
 use common::{random_basis, random_region, robots_in, Rng};
 use covey_core::{
-    Adaptation, Controller, ControllerParams, GaussianBasis, Gains, IntegrationMethod, Law, NeighbourGraph,
-    NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics, Weighting,
+    Adaptation, Controller, ControllerParams, Gains, GaussianBasis, IntegrationMethod, Law,
+    NeighbourGraph, NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics,
+    Weighting,
 };
 use proptest::prelude::*;
 
@@ -15,14 +16,32 @@ use proptest::prelude::*;
 fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
     let dt = rng.log_range(1e-3, 0.05);
     let k = rng.range(0.1, 3.0).min(1.0 / dt);
-    let law = if rng.chance(0.5) { Law::Basic } else { Law::Consensus { zeta: rng.log_range(0.1, 10.0) } };
+    let law = if rng.chance(0.5) {
+        Law::Basic
+    } else {
+        Law::Consensus {
+            zeta: rng.log_range(0.1, 10.0),
+        }
+    };
     let weighting = match rng.int(0, 5) {
-        0 => Weighting::Constant { value: rng.range(0.0, 2.0) },
-        1 => Weighting::SquareWave { until: rng.range(0.0, 2.0) },
-        2 => Weighting::ExponentialDecay { rate: rng.range(0.0, 3.0) },
-        3 => Weighting::DecayingSigmoid { centre: rng.range(0.0, 2.0) },
-        4 => Weighting::SpeedSquared { until: rng.range(0.0, 2.0) },
-        _ => Weighting::Forgetting { rate: rng.range(0.0, 3.0) },
+        0 => Weighting::Constant {
+            value: rng.range(0.0, 2.0),
+        },
+        1 => Weighting::SquareWave {
+            until: rng.range(0.0, 2.0),
+        },
+        2 => Weighting::ExponentialDecay {
+            rate: rng.range(0.0, 3.0),
+        },
+        3 => Weighting::DecayingSigmoid {
+            centre: rng.range(0.0, 2.0),
+        },
+        4 => Weighting::SpeedSquared {
+            until: rng.range(0.0, 2.0),
+        },
+        _ => Weighting::Forgetting {
+            rate: rng.range(0.0, 3.0),
+        },
     };
     let gain: Vec<f64> = (0..m).map(|_| rng.log_range(0.1, 10.0)).collect();
     let params = ControllerParams {
@@ -42,7 +61,15 @@ fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
 
 /// An estimate with entries at a_min or above it (some exactly at it).
 fn random_estimate(rng: &mut Rng, m: usize, a_min: f64) -> ParamVector {
-    let v: Vec<f64> = (0..m).map(|_| if rng.chance(0.3) { a_min } else { a_min * rng.log_range(1.0, 1000.0) }).collect();
+    let v: Vec<f64> = (0..m)
+        .map(|_| {
+            if rng.chance(0.3) {
+                a_min
+            } else {
+                a_min * rng.log_range(1.0, 1000.0)
+            }
+        })
+        .collect();
     ParamVector::from_slice(&v)
 }
 
@@ -52,7 +79,8 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
     let mut a = Adaptation::new(m);
     for _ in 0..rng.int(0, 20) {
         let k = basis.eval(common::point_in(rng, region.vertices()));
-        a.lambda_matrix.decay_add_outer(1.0, rng.range(0.0, 0.05), &k);
+        a.lambda_matrix
+            .decay_add_outer(1.0, rng.range(0.0, 0.05), &k);
         let phi = rng.range(-50.0, 200.0);
         for (l, kj) in a.lambda_vector.as_mut_slice().iter_mut().zip(k.as_slice()) {
             *l += 0.02 * phi * kj;
@@ -65,7 +93,9 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
 fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     let n = b.len();
     for col in 0..n {
-        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap();
+        let pivot = (col..n)
+            .max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))
+            .unwrap();
         a.swap(col, pivot);
         b.swap(col, pivot);
         for row in col + 1..n {
@@ -85,6 +115,9 @@ fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
 }
 
 /// The documented discrete step (controller module docs, steps 2-6), written out independently.
+/// Returns the next position and estimate, the integrators, and the rounding bound of the
+/// estimate: the unprojected solution's size times an upper bound on the system's condition
+/// number (trace over the smallest possible eigenvalue, min Gamma^-1) times 1e-14.
 #[allow(clippy::too_many_arguments)]
 fn expected_step(
     params: &ControllerParams,
@@ -95,17 +128,25 @@ fn expected_step(
     adaptation: &Adaptation,
     neighbours: &[NeighbourState],
     phi: f64,
-) -> (Point, ParamVector, Vec<f64>, Vec<f64>) {
+) -> (Point, ParamVector, Vec<f64>, Vec<f64>, f64) {
     let m = basis.len();
     let (dt, g) = (params.dt, &params.gains);
     let u = eval.estimated_offset * g.k;
-    let k_i: Vec<f64> = basis.gaussians().iter().map(|gauss| gauss.eval(own.position)).collect();
+    let k_i: Vec<f64> = basis
+        .gaussians()
+        .iter()
+        .map(|gauss| gauss.eval(own.position))
+        .collect();
     let w = params.weighting.weight(t, u.norm_squared());
     let decay = params.weighting.decay(dt);
     let lam: Vec<f64> = (0..m * m)
-        .map(|rc| decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m])
+        .map(|rc| {
+            decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m]
+        })
         .collect();
-    let lv: Vec<f64> = (0..m).map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j]).collect();
+    let lv: Vec<f64> = (0..m)
+        .map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j])
+        .collect();
     let zeta = match g.law {
         Law::Basic => 0.0,
         Law::Consensus { zeta } => zeta,
@@ -116,16 +157,38 @@ fn expected_step(
     let mut rhs = vec![0.0; m];
     for r in 0..m {
         for c in 0..m {
-            let f = if mass > 0.0 { b[r].dot(b[c]) / mass } else { 0.0 };
+            let f = if mass > 0.0 {
+                b[r].dot(b[c]) / mass
+            } else {
+                0.0
+            };
             s[r][c] = dt * (f + g.gamma * lam[r * m + c]);
         }
         let inv = 1.0 / g.adaptation_gain.as_slice()[r];
         s[r][r] += inv + dt * zeta * neighbours.len() as f64;
-        let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
+        let coupling: f64 = neighbours
+            .iter()
+            .map(|n| n.state.estimate.as_slice()[r])
+            .sum();
         rhs[r] = inv * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
     }
-    let a: Vec<f64> = solve(s, rhs).into_iter().map(|x| x.max(g.a_min)).collect();
-    (own.position + u * dt, ParamVector::from_slice(&a), lam, lv)
+    let trace: f64 = (0..m).map(|r| s[r][r]).sum();
+    let smallest = g
+        .adaptation_gain
+        .as_slice()
+        .iter()
+        .map(|x| 1.0 / x)
+        .fold(f64::INFINITY, f64::min);
+    let unprojected = solve(s, rhs);
+    let size = unprojected.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let a: Vec<f64> = unprojected.into_iter().map(|x| x.max(g.a_min)).collect();
+    (
+        own.position + u * dt,
+        ParamVector::from_slice(&a),
+        lam,
+        lv,
+        1e-14 * size * trace / smallest,
+    )
 }
 
 proptest! {
@@ -176,13 +239,12 @@ proptest! {
         for (j, &a) in step.next.estimate.as_slice().iter().enumerate() {
             prop_assert!(a >= a_min, "entry {j} = {a} < a_min = {a_min}");
         }
-        let (position, estimate, lam, lv) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
+        let (position, estimate, lam, lv, rounding) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
         prop_assert_eq!(step.control, eval.estimated_offset * params.gains.k);
         prop_assert!((step.next.position - position).norm() <= 1e-15 * region.diameter());
         prop_assert!(region.contains(step.next.position), "k dt <= 1 keeps the robot in Q");
-        let scale = estimate.norm();
         prop_assert!(
-            step.next.estimate.sub(&estimate).norm() <= 1e-9 * scale,
+            step.next.estimate.sub(&estimate).norm() <= 1e-12 * estimate.norm() + rounding,
             "estimate {:?}, expected {:?}", step.next.estimate.as_slice(), estimate.as_slice()
         );
         for (x, y) in adaptation.lambda_matrix.as_slice().iter().zip(&lam) {
@@ -205,7 +267,7 @@ proptest! {
         let graph = NeighbourGraph::delaunay(&positions).unwrap();
         let estimates: Vec<ParamVector> = (0..n).map(|_| random_estimate(&mut rng, m, 0.1)).collect();
         let mut total = vec![0.0; m];
-        let mut magnitude = 0.0;
+        let mut magnitude = 0.0f64;
         for i in 0..n {
             for &j in graph.neighbours(i) {
                 let d = estimates[i].sub(&estimates[j as usize]);
@@ -219,8 +281,9 @@ proptest! {
         prop_assert!(sum <= 1e-14 * magnitude, "consensus terms sum to {sum:e} (magnitude {magnitude:e})");
 
         // The same through the controller's metrics.
-        let basis = random_basis(&mut rng, m, Point::ORIGIN, 1.0, 1.0, (0.1, 0.5));
         let region = case.region.clone();
+        let (lo, hi) = region.bounding_box();
+        let basis = random_basis(&mut rng, m, lo.midpoint(hi), case.scale, 1.0, (0.1, 0.5));
         let mut ctl = Controller::new(region, basis, ControllerParams::paper_consensus(m), IntegrationMethod::Exact).unwrap();
         let states: Vec<RobotState> =
             positions.iter().zip(&estimates).map(|(&p, &e)| RobotState { position: p, estimate: e }).collect();
@@ -239,30 +302,54 @@ proptest! {
                 })
                 .collect();
             let disagreement = SwarmMetrics::from_robots(&robots).disagreement;
-            let scale = laplacian + 1e-12 * magnitude * truth.norm();
+            // Rounding: each term (a_i - a) . (a_i - a_j) is summed with relative error ~1e-16 m.
+            let rounding: f64 = (0..n)
+                .flat_map(|i| graph.neighbours(i).iter().map(move |&j| (i, j as usize)))
+                .map(|(i, j)| (estimates[i].norm() + truth.norm()) * estimates[i].sub(&estimates[j]).norm())
+                .sum::<f64>()
+                * 1e-15
+                * m as f64;
             prop_assert!(
-                (disagreement - laplacian).abs() <= 1e-12 * scale,
+                (disagreement - laplacian).abs() <= rounding + 1e-14 * laplacian,
                 "disagreement {disagreement}, Laplacian form {laplacian}"
             );
         }
     }
 }
 
-/// The projection is active: a strongly negative measurement drives the unprojected estimate
-/// below a_min, and the step clamps those entries to a_min exactly.
+/// The projection is active: a strongly negative measurement drives the unprojected estimate far
+/// below a_min near the robot, and the step clamps those entries to a_min exactly. (Entries far
+/// from the robot can rise: the implicit solve couples them to the unprojected values through
+/// F. That is the documented projected backward-Euler step, not an active-set solve.)
 #[test]
 fn a_negative_measurement_clamps_at_a_min() {
     let basis = GaussianBasis::paper();
     let params = ControllerParams::paper_basic(9);
-    let mut ctl = Controller::new(Region::unit_square(), basis, params, IntegrationMethod::Exact).unwrap();
+    let a_min = params.gains.a_min;
+    let mut ctl = Controller::new(
+        Region::unit_square(),
+        basis,
+        params,
+        IntegrationMethod::Exact,
+    )
+    .unwrap();
     let own = ctl.initial_state(Point::new(0.2, 0.3));
     let eval = ctl.evaluate(0, &own, &[]).unwrap();
     let mut adaptation = Adaptation::new(9);
-    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], -1e4).unwrap();
-    assert!(step.next.estimate.as_slice().iter().all(|&a| a == params.gains.a_min), "{:?}", step.next.estimate);
+    let step = ctl
+        .advance(0, 0.0, &own, &eval, &mut adaptation, &[], -1e4)
+        .unwrap();
+    let a = step.next.estimate;
+    assert!(a.as_slice().iter().all(|&x| x >= a_min));
+    // The Gaussians around the robot's corner (centres (1/6, 1/6), (1/2, 1/6), (1/6, 1/2), ...).
+    for j in [0, 1, 3, 4] {
+        assert_eq!(a.as_slice()[j], a_min, "entry {j}: {:?}", a.as_slice());
+    }
     // A positive one raises the estimate near the robot above the bound.
     let mut adaptation = Adaptation::new(9);
-    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], 50.0).unwrap();
+    let step = ctl
+        .advance(0, 0.0, &own, &eval, &mut adaptation, &[], 50.0)
+        .unwrap();
     assert!(step.next.estimate.as_slice()[0] > 1.0);
 }
 
@@ -283,16 +370,27 @@ fn weightings_at_a_few_times() {
     assert!(sigmoid.weight(0.0, 0.0) > 0.999_9 && sigmoid.weight(0.0, 0.0) <= 1.0);
     assert!(sigmoid.weight(6.0, 0.0) < 1e-4 && sigmoid.weight(6.0, 0.0) >= 0.0);
     // 1/2 (erf(c - t) + 1) is symmetric about c.
-    assert!(close(sigmoid.weight(2.0, 0.0) + sigmoid.weight(4.0, 0.0), 1.0));
+    assert!(close(
+        sigmoid.weight(2.0, 0.0) + sigmoid.weight(4.0, 0.0),
+        1.0
+    ));
     let times: Vec<f64> = (0..60).map(|k| k as f64 * 0.1).collect();
-    assert!(times.windows(2).all(|t| sigmoid.weight(t[1], 0.0) <= sigmoid.weight(t[0], 0.0)));
+    assert!(times
+        .windows(2)
+        .all(|t| sigmoid.weight(t[1], 0.0) <= sigmoid.weight(t[0], 0.0)));
     let speed = Weighting::SpeedSquared { until: 1.0 };
     assert_eq!(speed.weight(0.5, 0.36), 0.36);
     assert_eq!(speed.weight(1.0, 0.36), 0.0);
     let forget = Weighting::Forgetting { rate: 2.0 };
     assert_eq!(forget.weight(7.0, 0.3), 1.0);
     assert!(close(forget.decay(0.01), (-0.02f64).exp()));
-    for w in [square, exp, sigmoid, speed, Weighting::Constant { value: 2.0 }] {
+    for w in [
+        square,
+        exp,
+        sigmoid,
+        speed,
+        Weighting::Constant { value: 2.0 },
+    ] {
         assert_eq!(w.decay(0.01), 1.0, "{w:?} does not forget");
     }
 }
@@ -307,7 +405,13 @@ fn weightings_drive_the_integrators() {
     let run = |weighting: Weighting, times: &[f64]| -> Vec<Adaptation> {
         let mut params = ControllerParams::paper_consensus(9);
         params.weighting = weighting;
-        let mut ctl = Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+        let mut ctl = Controller::new(
+            Region::unit_square(),
+            basis.clone(),
+            params,
+            IntegrationMethod::Exact,
+        )
+        .unwrap();
         let own = ctl.initial_state(p);
         let eval = ctl.evaluate(0, &own, &[]).unwrap();
         let mut a = Adaptation::new(9);
@@ -321,26 +425,40 @@ fn weightings_drive_the_integrators() {
     };
     let dt = 0.01;
     // Square wave: Lambda grows by dt K K^T before T_w, not at all from T_w on.
-    let a = run(Weighting::SquareWave { until: 0.02 }, &[0.0, 0.01, 0.02, 0.03]);
+    let a = run(
+        Weighting::SquareWave { until: 0.02 },
+        &[0.0, 0.01, 0.02, 0.03],
+    );
     let kk = |r: usize, c: usize| k.as_slice()[r] * k.as_slice()[c];
     assert!((a[0].lambda_matrix.get(1, 2) - dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
     assert!((a[1].lambda_matrix.get(1, 2) - 2.0 * dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
     assert_eq!(a[2], a[1]);
     assert_eq!(a[3], a[1]);
-    assert!((a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi);
+    assert!(
+        (a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi
+    );
     // Forgetting: Lambda <- e^{-r dt} Lambda + dt K K^T.
     let a = run(Weighting::Forgetting { rate: 3.0 }, &[0.0, 0.01, 0.02]);
     let decay = (-3.0 * dt).exp();
     for r in 0..9 {
         for c in 0..9 {
             let expected = dt * kk(r, c) * (1.0 + decay + decay * decay);
-            assert!((a[2].lambda_matrix.get(r, c) - expected).abs() <= 1e-14 * expected.abs().max(1e-300));
+            assert!(
+                (a[2].lambda_matrix.get(r, c) - expected).abs()
+                    <= 1e-14 * expected.abs().max(1e-300)
+            );
         }
     }
     // Speed squared: w = |u|^2.
     let mut params = ControllerParams::paper_consensus(9);
     params.weighting = Weighting::SpeedSquared { until: 1.0 };
-    let mut ctl = Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+    let mut ctl = Controller::new(
+        Region::unit_square(),
+        basis.clone(),
+        params,
+        IntegrationMethod::Exact,
+    )
+    .unwrap();
     let own = ctl.initial_state(p);
     let eval = ctl.evaluate(0, &own, &[]).unwrap();
     let mut a = Adaptation::new(9);

@@ -129,6 +129,8 @@ struct Discovery {
     epoch_sequence: u64,
     last_liveness_ns: u64,
     stop: Arc<AtomicBool>,
+    /// Lockstep wakes the robots for each graph; realtime robots read the newest at their tick.
+    notify_robots: bool,
 }
 
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
@@ -180,6 +182,7 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
         epoch_sequence: 0,
         last_liveness_ns: 0,
         stop,
+        notify_robots: spec.mode == Mode::Lockstep,
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
     let result = match spec.mode {
@@ -314,8 +317,10 @@ impl Discovery {
         self.epoch_sequence += 1;
         self.counters.samples_sent += 1;
         self.counters.steps += 1;
-        for &(id, _) in positions {
-            let _ = self.members[id].waker.notify();
+        if self.notify_robots {
+            for &(id, _) in positions {
+                let _ = self.members[id].waker.notify();
+            }
         }
         Ok(())
     }
