@@ -230,8 +230,10 @@ impl Robot {
         while let Ok(Some(sample)) = self.graph_sub.receive() {
             let g = sample.payload();
             if g.magic == covey_wire::MAGIC && g.version == covey_wire::LAYOUT_VERSION {
-                if self.graph.as_ref().is_none_or(|old| g.sequence > old.sequence) {
-                    self.graph = Some(Box::new(*g));
+                match &mut self.graph {
+                    Some(old) if g.sequence > old.sequence => **old = *g,
+                    Some(_) => {}
+                    None => self.graph = Some(Box::new(*g)),
                 }
             } else {
                 self.counters.reject("bad graph header");

@@ -12,7 +12,7 @@ use super::links::{GraphPublisher, Ipc, LinkError, Links, StateSubscriber, Wake,
 use super::{Mode, RunSpec};
 use crate::scenario::Scenario;
 use covey_core::{NeighbourGraph, Point};
-use covey_wire::{GraphSample, GRAPH_OVERFLOW, LAYOUT_VERSION, MAGIC, MAX_DEGREE, MAX_ROBOTS, STATE_FINISHED};
+use covey_wire::{GraphSample, MAX_ROBOTS, STATE_FINISHED};
 use iceoryx2::node::{Node, NodeState, NodeView};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::CallbackProgression;
@@ -131,6 +131,8 @@ struct Discovery {
     stop: Arc<AtomicBool>,
     /// Lockstep wakes the robots for each graph; realtime robots read the newest at their tick.
     notify_robots: bool,
+    /// The graph being published (kept, not rebuilt, between epochs).
+    graph: Box<GraphSample>,
 }
 
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
@@ -183,6 +185,7 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
         last_liveness_ns: 0,
         stop,
         notify_robots: spec.mode == Mode::Lockstep,
+        graph: Box::new(GraphSample::empty(n as u32)),
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
     let result = match spec.mode {
@@ -283,37 +286,18 @@ impl Discovery {
     fn publish(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
         let points: Vec<Point> = positions.iter().map(|(_, p)| *p).collect();
         let graph = NeighbourGraph::delaunay(&points).map_err(|e| DiscoveryError::Spec(e.to_string()))?;
-        let mut g: Box<GraphSample> = Box::new(GraphSample {
-            magic: MAGIC,
-            version: LAYOUT_VERSION,
-            flags: 0,
-            robot_count: self.members.len() as u32,
-            members: positions.len() as u32,
-            epoch,
-            sequence: self.epoch_sequence,
-            publish_time_ns: 0,
-            member: [0; MAX_ROBOTS],
-            overflow: [0; MAX_ROBOTS],
-            degree: [0; MAX_ROBOTS],
-            neighbours: [[0; MAX_DEGREE]; MAX_ROBOTS],
-        });
+        let mut lists: Vec<Option<Vec<u32>>> = vec![None; self.members.len()];
         for (a, &(id, _)) in positions.iter().enumerate() {
-            g.member[id] = 1;
-            let nbs = graph.neighbours(a);
-            if nbs.len() > MAX_DEGREE {
-                g.overflow[id] = 1;
-                g.flags |= GRAPH_OVERFLOW;
-                self.counters.graph_overflows += 1;
-            }
-            // Graph indices are ascending in id, so the lists stay ascending.
-            for (slot, &b) in nbs.iter().take(MAX_DEGREE).enumerate() {
-                g.neighbours[id][slot] = positions[b as usize].0 as u16;
-            }
-            g.degree[id] = nbs.len().min(MAX_DEGREE) as u16;
+            // Graph indices ascend with id, so the lists stay ascending.
+            lists[id] = Some(graph.neighbours(a).iter().map(|&b| positions[b as usize].0 as u32).collect());
         }
+        let g = &mut self.graph;
+        g.epoch = epoch;
+        g.sequence = self.epoch_sequence;
+        self.counters.graph_overflows += g.set_lists(lists.iter().map(|l| l.as_deref())) as u64;
         g.publish_time_ns = monotonic_ns();
         let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
-        sample.write_payload(*g).send().map_err(|e| link("a graph sample", e))?;
+        sample.write_payload(**g).send().map_err(|e| link("a graph sample", e))?;
         self.epoch_sequence += 1;
         self.counters.samples_sent += 1;
         self.counters.steps += 1;

@@ -66,14 +66,19 @@ impl RobotStateSample {
     }
 }
 
-/// The Delaunay neighbour graph as discovery publishes it.
+/// Neighbour-list entries a graph sample holds in all: a planar (Delaunay) graph has at most
+/// 3n - 6 edges, and each coincident robot adds one, so 6 per robot always suffice.
+pub const MAX_GRAPH_ENTRIES: usize = 6 * MAX_ROBOTS;
+
+/// The Delaunay neighbour graph as discovery publishes it, in compressed-row form: robot i's
+/// neighbours are `targets[offsets[i]..offsets[i + 1]]`, ascending.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("covey::GraphSample")]
 #[repr(C)]
 pub struct GraphSample {
     pub magic: u32,
     pub version: u16,
-    /// Bit 0: some robot has more neighbours than [`MAX_DEGREE`] (see `overflow`).
+    /// Bit 0 ([`GRAPH_OVERFLOW`]): some list was cut at [`MAX_DEGREE`] (see `overflow`).
     pub flags: u16,
     /// The robots the run was started with (ids 0..robot_count).
     pub robot_count: u32,
@@ -88,27 +93,101 @@ pub struct GraphSample {
     pub member: [u8; MAX_ROBOTS],
     /// 1 if robot i's neighbour list was cut at [`MAX_DEGREE`].
     pub overflow: [u8; MAX_ROBOTS],
-    /// The number of valid entries of `neighbours[i]`.
-    pub degree: [u16; MAX_ROBOTS],
-    /// Robot i's neighbours, ascending.
-    pub neighbours: [[u16; MAX_DEGREE]; MAX_ROBOTS],
+    pub offsets: [u32; MAX_ROBOTS + 1],
+    pub targets: [u16; MAX_GRAPH_ENTRIES],
 }
 
 /// [`GraphSample::flags`]: some neighbour list overflowed.
 pub const GRAPH_OVERFLOW: u16 = 1;
 
 impl GraphSample {
+    /// An empty graph with a valid header.
+    pub fn empty(robot_count: u32) -> Self {
+        GraphSample {
+            magic: MAGIC,
+            version: LAYOUT_VERSION,
+            flags: 0,
+            robot_count,
+            members: 0,
+            epoch: 0,
+            sequence: 0,
+            publish_time_ns: 0,
+            member: [0; MAX_ROBOTS],
+            overflow: [0; MAX_ROBOTS],
+            offsets: [0; MAX_ROBOTS + 1],
+            targets: [0; MAX_GRAPH_ENTRIES],
+        }
+    }
+
+    /// Fills the lists from `lists[i]` = robot i's neighbours (robots with `None` are not
+    /// members). Lists longer than [`MAX_DEGREE`] are cut and flagged, and the total is capped at
+    /// [`MAX_GRAPH_ENTRIES`] (flagged likewise); returns the number of robots cut.
+    pub fn set_lists<'a>(&mut self, lists: impl Iterator<Item = Option<&'a [u32]>>) -> usize {
+        let mut cut = 0;
+        let mut used = 0usize;
+        self.flags &= !GRAPH_OVERFLOW;
+        self.members = 0;
+        self.member = [0; MAX_ROBOTS];
+        self.overflow = [0; MAX_ROBOTS];
+        let mut count = 0;
+        for (i, list) in lists.take(MAX_ROBOTS).enumerate() {
+            self.offsets[i] = used as u32;
+            count = i + 1;
+            let Some(list) = list else { continue };
+            self.member[i] = 1;
+            self.members += 1;
+            let room = MAX_DEGREE.min(MAX_GRAPH_ENTRIES - used);
+            if list.len() > room {
+                self.overflow[i] = 1;
+                self.flags |= GRAPH_OVERFLOW;
+                cut += 1;
+            }
+            for &j in list.iter().take(room) {
+                self.targets[used] = j as u16;
+                used += 1;
+            }
+        }
+        for o in &mut self.offsets[count..] {
+            *o = used as u32;
+        }
+        cut
+    }
+
     /// Robot `i`'s neighbours (empty if `i` is not a member).
     pub fn neighbours_of(&self, i: usize) -> &[u16] {
         if i >= MAX_ROBOTS || self.member[i] == 0 {
             return &[];
         }
-        &self.neighbours[i][..usize::from(self.degree[i]).min(MAX_DEGREE)]
+        let (a, b) = (self.offsets[i] as usize, self.offsets[i + 1] as usize);
+        if a > b || b > MAX_GRAPH_ENTRIES {
+            return &[];
+        }
+        &self.targets[a..b]
     }
 
     /// Whether any list was cut.
     pub fn overflowed(&self) -> bool {
         self.flags & GRAPH_OVERFLOW != 0
+    }
+}
+
+#[cfg(test)]
+mod graph_tests {
+    use super::*;
+
+    #[test]
+    fn lists_round_trip_and_overflow_is_flagged() {
+        let mut g = GraphSample::empty(4);
+        let lists: Vec<Option<Vec<u32>>> = vec![Some(vec![1, 2]), None, Some(vec![0]), Some((0..100).collect())];
+        let cut = g.set_lists(lists.iter().map(|l| l.as_deref()));
+        assert_eq!(cut, 1);
+        assert_eq!(g.neighbours_of(0), &[1, 2]);
+        assert_eq!(g.neighbours_of(1), &[] as &[u16]);
+        assert_eq!(g.neighbours_of(2), &[0]);
+        assert_eq!(g.neighbours_of(3).len(), MAX_DEGREE);
+        assert!(g.overflowed() && g.overflow[3] == 1 && g.overflow[0] == 0);
+        assert_eq!(g.members, 3);
+        assert_eq!(g.neighbours_of(5000), &[] as &[u16]);
     }
 }
 
