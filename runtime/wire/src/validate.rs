@@ -116,7 +116,8 @@ mod tests {
     #[test]
     fn every_bad_sample_is_rejected_with_its_reason() {
         let r = Region::unit_square();
-        let cases: [(fn(&mut RobotStateSample), u32, Rejection); 7] = [
+        type Edit = fn(&mut RobotStateSample);
+        let cases: [(Edit, u32, Rejection); 7] = [
             (|s| s.magic = 7, 3, Rejection::BadMagic),
             (|s| s.version = 99, 3, Rejection::BadVersion),
             (|_| {}, 4, Rejection::WrongRobot),
