@@ -160,3 +160,36 @@ fn two_runs_at_the_same_time_do_not_interfere() {
     let p: Vec<String> = outs.iter().map(|o| read_json(&o.join("summary.json"))["iceoryx2_prefix"].to_string()).collect();
     assert_ne!(p[0], p[1], "two runs shared a prefix");
 }
+
+#[test]
+fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
+    let dir = Scratch::new("sigterm");
+    let out = dir.join("run");
+    let mut child = spawn_covey(
+        &["run", "--preset", "paper-consensus", "--mode", "realtime", "--duration", "60", "--out", out.to_str().unwrap(),
+          "--no-figures", "--quiet"],
+        dir.path(),
+    );
+    let record = out.join("processes").join("robot-0.csv");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::fs::metadata(&record).map_or(0, |m| m.len()) < 10_000 {
+        assert!(Instant::now() < deadline, "robot 0 never got going");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pids: Vec<u32> = children_of(child.id()).into_iter().map(|(p, _)| p).collect();
+    assert_eq!(pids.len(), 22, "20 robots, the oracle and discovery");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::SIGTERM).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(1), "an interrupted run says so in its exit code");
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["interrupted"], true);
+    assert_eq!(summary["failed_processes"].as_array().map(Vec::len), Some(0), "every child exited 0: {summary}");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!(steps > 0 && steps < 6000, "the outputs hold what was recorded before the stop ({steps} steps)");
+    let rows = std::fs::read_to_string(out.join("trajectory.csv")).unwrap().lines().count();
+    assert!(rows > 20, "trajectory.csv holds the recorded steps");
+    for pid in pids {
+        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "child {pid} is still alive");
+    }
+    assert_run_cleaned_up(&out);
+}
