@@ -15,7 +15,7 @@ use covey_wire::{
 };
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::ipc;
+use iceoryx2::prelude::{ipc, EventId};
 use std::fmt;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -297,7 +297,7 @@ impl Robot {
         let mut state = self.controller.initial_state(self.scenario.initial_positions[self.id as usize]);
         let mut k = 0u64;
         self.publish(0, &state, Point::ORIGIN, if steps == 0 { STATE_FINISHED } else { 0 })?;
-        let _ = self.discovery.notify();
+        let _ = self.discovery.notify_with_custom_event_id(EventId::new(self.id as usize));
         self.request(0, state.position)?;
         while k < steps {
             let got = self.wait_until(LOCKSTEP_WAIT, |r| {
@@ -352,7 +352,7 @@ impl Robot {
             let flags = if measurement.is_none() { STATE_NO_MEASUREMENT } else { 0 }
                 | if k == steps { STATE_FINISHED } else { 0 };
             self.publish(k, &state, out.control, flags)?;
-            let _ = self.discovery.notify();
+            let _ = self.discovery.notify_with_custom_event_id(EventId::new(self.id as usize));
             if k < steps {
                 self.request(k, state.position)?;
             }

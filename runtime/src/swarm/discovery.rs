@@ -133,12 +133,20 @@ struct Discovery {
     notify_robots: bool,
     /// The graph being published (kept, not rebuilt, between epochs).
     graph: Box<GraphSample>,
+    /// When the run started (robots that never spoke count as quiet from here).
+    started_ns: u64,
+    /// Robots that announced a sample since the last drain.
+    woken: Vec<usize>,
+    last_full_drain_ns: u64,
 }
 
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
 const HEARTBEAT_TIMEOUT_NS: u64 = 500_000_000;
-/// How often dead processes are looked for.
+/// How often dead processes are looked for while some robot is quiet (listing the nodes reads
+/// and locks a file per node: too costly to do at every tick of a large swarm).
 const LIVENESS_PERIOD_NS: u64 = 50_000_000;
+/// A robot quiet for this long makes discovery look for dead processes.
+const QUIET_NS: u64 = 60_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
 const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
 
@@ -186,8 +194,12 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
         stop,
         notify_robots: spec.mode == Mode::Lockstep,
         graph: Box::new(GraphSample::empty(n as u32)),
+        started_ns: 0,
+        woken: Vec::with_capacity(n),
+        last_full_drain_ns: 0,
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
+    d.started_ns = monotonic_ns();
     let result = match spec.mode {
         Mode::Lockstep => d.lockstep(),
         Mode::Realtime => d.realtime(spec.discovery_rate_hz),
@@ -203,29 +215,35 @@ impl Discovery {
         self.stop.load(Ordering::Relaxed)
     }
 
+    /// Takes every waiting sample of every robot.
     fn drain(&mut self) {
+        for id in 0..self.members.len() {
+            self.drain_one(id);
+        }
+    }
+
+    /// Takes robot `id`'s waiting samples; checks each and keeps the accepted ones by step.
+    fn drain_one(&mut self, id: usize) {
         let region = &self.scenario.region;
         let m = self.scenario.basis.len();
-        for (id, mem) in self.members.iter_mut().enumerate() {
-            while let Ok(Some(sample)) = mem.sub.receive() {
-                let s = *sample.payload();
-                self.counters.samples_received += 1;
-                match s.to_state(id as u32, region, m) {
-                    Ok(state) => {
-                        self.counters.samples_missed += mem.sequence.observe(s.sequence);
-                        let seen = Seen { step: s.step, position: state.position, publish_ns: s.publish_time_ns, flags: s.flags };
-                        let slot = mem
-                            .recent
-                            .iter()
-                            .position(|r| r.is_none_or(|r| r.step == seen.step))
-                            .unwrap_or_else(|| {
-                                (0..3).min_by_key(|&k| mem.recent[k].map_or(0, |r| r.step)).unwrap_or(0)
-                            });
-                        mem.recent[slot] = Some(seen);
-                        mem.last_seen_ns = monotonic_ns();
-                    }
-                    Err(why) => self.counters.reject(why),
+        let Some(mem) = self.members.get_mut(id) else { return };
+        while let Ok(Some(sample)) = mem.sub.receive() {
+            let s = *sample.payload();
+            self.counters.samples_received += 1;
+            match s.to_state(id as u32, region, m) {
+                Ok(state) => {
+                    self.counters.samples_missed += mem.sequence.observe(s.sequence);
+                    let seen =
+                        Seen { step: s.step, position: state.position, publish_ns: s.publish_time_ns, flags: s.flags };
+                    let slot = mem
+                        .recent
+                        .iter()
+                        .position(|r| r.is_none_or(|r| r.step == seen.step))
+                        .unwrap_or_else(|| (0..3).min_by_key(|&k| mem.recent[k].map_or(0, |r| r.step)).unwrap_or(0));
+                    mem.recent[slot] = Some(seen);
+                    mem.last_seen_ns = monotonic_ns();
                 }
+                Err(why) => self.counters.reject(why),
             }
         }
     }
@@ -258,6 +276,11 @@ impl Discovery {
     fn check_liveness(&mut self) {
         let now = monotonic_ns();
         if now < self.last_liveness_ns + LIVENESS_PERIOD_NS {
+            return;
+        }
+        let someone_quiet =
+            self.members.iter().any(|m| !m.dead && now.saturating_sub(m.last_seen_ns.max(self.started_ns)) > QUIET_NS);
+        if !someone_quiet {
             return;
         }
         self.last_liveness_ns = now;
@@ -309,8 +332,23 @@ impl Discovery {
         Ok(())
     }
 
-    fn wait(&mut self) {
-        let _ = self.wake.timed_wait(|_| {}, Duration::from_millis(2));
+    /// Sleeps until a robot announces a sample (or 2 ms pass), then takes the samples of the
+    /// robots that announced one; every 20 ms, of all robots (a robot may have published
+    /// without being able to notify).
+    fn wait_and_drain(&mut self) {
+        let mut woken = std::mem::take(&mut self.woken);
+        woken.clear();
+        let _ = self.wake.timed_wait(|a| woken.push(a.id.as_value()), Duration::from_millis(2));
+        let now = monotonic_ns();
+        if woken.is_empty() || now > self.last_full_drain_ns + 20_000_000 {
+            self.last_full_drain_ns = now;
+            self.drain();
+        } else {
+            for &id in &woken {
+                self.drain_one(id);
+            }
+        }
+        self.woken = woken;
         let _ = self.publisher.update_connections();
     }
 
@@ -319,7 +357,6 @@ impl Discovery {
         for k in 0..=steps {
             let started = monotonic_ns();
             loop {
-                self.drain();
                 self.check_liveness();
                 let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
                 match missing {
@@ -332,7 +369,7 @@ impl Discovery {
                 if self.stopped() {
                     return Ok(());
                 }
-                self.wait();
+                self.wait_and_drain();
             }
             if k == steps {
                 break; // every robot has sent its final state; nobody needs a graph of it

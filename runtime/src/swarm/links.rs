@@ -164,6 +164,8 @@ impl Links {
         self.node
             .service_builder(&name(service, what)?)
             .event()
+            // Robots notify discovery with their id as the event id.
+            .event_id_max_value(covey_wire::MAX_ROBOTS + 1)
             .max_notifiers(self.ports())
             .max_listeners(2)
             .max_nodes(self.ports() + 4)
