@@ -14,10 +14,7 @@ use std::time::Duration;
 
 fn steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("controller");
-    group
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(2));
+    group.sample_size(20).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
 
     for config in Configuration::ALL {
         let (sc, states) = config.paper();
@@ -61,9 +58,7 @@ fn steps(c: &mut Criterion) {
                         .expect("inside Q")
                 });
             });
-            let eval = ctl
-                .evaluate(hood.id, &hood.own, &hood.neighbours)
-                .expect("inside Q");
+            let eval = ctl.evaluate(hood.id, &hood.own, &hood.neighbours).expect("inside Q");
             let mut adaptation = Adaptation::new(sc.basis.len());
             group.bench_function("advance/converged-interior", |b| {
                 b.iter(|| {

@@ -10,10 +10,7 @@ use std::time::Duration;
 
 fn cells(c: &mut Criterion) {
     let mut group = c.benchmark_group("geometry");
-    group
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(2));
+    group.sample_size(20).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
 
     for config in Configuration::ALL {
         let (sc, states) = config.paper();

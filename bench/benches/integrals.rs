@@ -8,8 +8,8 @@
 //! reference integrals (level 5, order 24) for the same cells, so that accuracy sits next to time.
 
 use covey_bench::{
-    median, method_label, neighbourhoods, relative_error, typical_interior, Configuration,
-    Neighbourhood, REFERENCE_LEVEL, REFERENCE_ORDER,
+    median, method_label, neighbourhoods, relative_error, typical_interior, Configuration, Neighbourhood,
+    REFERENCE_LEVEL, REFERENCE_ORDER,
 };
 use covey_core::{CellMoments, GaussianBasis, IntegrationMethod, Integrator};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
@@ -47,10 +47,7 @@ fn report_accuracy(
 
 fn integrals(c: &mut Criterion) {
     let mut group = c.benchmark_group("integrals");
-    group
-        .sample_size(20)
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(2));
+    group.sample_size(20).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
 
     for config in Configuration::ALL {
         let (sc, states) = config.paper();

@@ -10,8 +10,8 @@
 use covey_core::geometry::{polygon, CellBuilder, Neighbour};
 use covey_core::integrals::reference;
 use covey_core::{
-    CellMoments, Controller, GaussianBasis, IntegrationMethod, Integrator, NeighbourGraph,
-    NeighbourState, Point, Region, RobotState,
+    CellMoments, Controller, GaussianBasis, IntegrationMethod, Integrator, NeighbourGraph, NeighbourState,
+    Point, Region, RobotState,
 };
 use covey_runtime::scenario::{self, Overrides, Scenario};
 use covey_runtime::simulate::Simulator;
@@ -36,15 +36,8 @@ pub const REFERENCE_ORDER: usize = 24;
 /// If the overrides make the preset invalid (for example a duration shorter than one step).
 pub fn paper_scenario(robots: Option<usize>, duration: Option<f64>) -> Scenario {
     let file = scenario::load_preset(PAPER_PRESET).expect("the paper preset is shipped");
-    Scenario::new(
-        file,
-        Overrides {
-            robots,
-            duration,
-            seed: None,
-        },
-    )
-    .expect("the paper preset with these overrides is valid")
+    Scenario::new(file, Overrides { robots, duration, seed: None })
+        .expect("the paper preset with these overrides is valid")
 }
 
 /// A controller for `scenario`'s region, basis and gains, integrating with `method`.
@@ -52,13 +45,8 @@ pub fn paper_scenario(robots: Option<usize>, duration: Option<f64>) -> Scenario 
 /// # Panics
 /// Never for a validated scenario.
 pub fn controller(scenario: &Scenario, method: IntegrationMethod) -> Controller {
-    Controller::new(
-        scenario.region.clone(),
-        scenario.basis.clone(),
-        scenario.params,
-        method,
-    )
-    .expect("a validated scenario has valid controller parameters")
+    Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, method)
+        .expect("a validated scenario has valid controller parameters")
 }
 
 /// Which state of the 20-robot paper swarm a benchmark starts from.
@@ -92,11 +80,7 @@ impl Configuration {
             Configuration::Initial => {
                 let sc = paper_scenario(None, None);
                 let ctl = controller(&sc, sc.method);
-                let states = sc
-                    .initial_positions
-                    .iter()
-                    .map(|p| ctl.initial_state(*p))
-                    .collect();
+                let states = sc.initial_positions.iter().map(|p| ctl.initial_state(*p)).collect();
                 (sc, states)
             }
             Configuration::Converged => {
@@ -126,10 +110,7 @@ pub struct Neighbourhood {
 impl Neighbourhood {
     /// The neighbours as [`CellBuilder::build`] takes them.
     pub fn cell_neighbours(&self) -> impl Iterator<Item = Neighbour> + '_ {
-        self.neighbours.iter().map(|n| Neighbour {
-            id: n.id,
-            position: n.state.position,
-        })
+        self.neighbours.iter().map(|n| Neighbour { id: n.id, position: n.state.position })
     }
 
     /// The cell's area.
@@ -141,10 +122,7 @@ impl Neighbourhood {
     /// the cell is a bisector with a neighbour.
     pub fn is_interior(&self, region: &Region) -> bool {
         self.cell.len() >= 3
-            && self
-                .cell
-                .iter()
-                .all(|v| polygon::contains(region.vertices(), *v, -region.tolerance()))
+            && self.cell.iter().all(|v| polygon::contains(region.vertices(), *v, -region.tolerance()))
     }
 }
 
@@ -161,20 +139,10 @@ pub fn neighbourhoods(region: &Region, states: &[RobotState]) -> Vec<Neighbourho
             let neighbours: Vec<NeighbourState> = graph
                 .neighbours(i)
                 .iter()
-                .map(|&j| NeighbourState {
-                    id: j,
-                    state: states[j as usize],
-                })
+                .map(|&j| NeighbourState { id: j, state: states[j as usize] })
                 .collect();
-            let mut hood = Neighbourhood {
-                id: i as u32,
-                own: states[i],
-                neighbours,
-                cell: Vec::new(),
-            };
-            hood.cell = builder
-                .build(region, hood.id, hood.own.position, hood.cell_neighbours())
-                .to_vec();
+            let mut hood = Neighbourhood { id: i as u32, own: states[i], neighbours, cell: Vec::new() };
+            hood.cell = builder.build(region, hood.id, hood.own.position, hood.cell_neighbours()).to_vec();
             hood
         })
         .collect()
@@ -188,8 +156,7 @@ pub fn neighbourhoods(region: &Region, states: &[RobotState]) -> Vec<Neighbourho
 /// If `hoods` is empty.
 pub fn typical_interior<'h>(region: &Region, hoods: &'h [Neighbourhood]) -> &'h Neighbourhood {
     assert!(!hoods.is_empty(), "no robots");
-    let mut candidates: Vec<&Neighbourhood> =
-        hoods.iter().filter(|h| h.is_interior(region)).collect();
+    let mut candidates: Vec<&Neighbourhood> = hoods.iter().filter(|h| h.is_interior(region)).collect();
     if candidates.is_empty() {
         candidates = hoods.iter().collect();
     }
@@ -202,10 +169,7 @@ pub fn typical_interior<'h>(region: &Region, hoods: &'h [Neighbourhood]) -> &'h 
         .into_iter()
         .filter(|h| h.neighbours.len() == degree)
         .min_by(|a, b| {
-            let (da, db) = (
-                (a.area() - median_area).abs(),
-                (b.area() - median_area).abs(),
-            );
+            let (da, db) = ((a.area() - median_area).abs(), (b.area() - median_area).abs());
             da.total_cmp(&db)
         })
         .expect("the median degree belongs to a candidate")

@@ -390,16 +390,9 @@ impl Robot {
                     self.data_age.record(now.saturating_sub(r.publish_ns));
                 }
             }
-            let mut measurement = self.poll_measurement(tick);
-            if measurement.is_none() {
-                // Give the oracle a quarter period, then step without a measurement.
-                let limit = Duration::from_nanos(period_ns / 4);
-                self.wait_until(limit, |r| {
-                    measurement = r.poll_measurement(tick);
-                    measurement.is_some()
-                })?;
-            }
-            let measurement = match measurement {
+            // The request went out a period ago; a late answer is not waited for (that would
+            // make a late tick later still): the step runs without it and it is counted.
+            let measurement = match self.poll_measurement(tick) {
                 Some(Ok(v)) => Some(v),
                 Some(Err(_)) => {
                     self.counters.oracle_errors += 1;

@@ -157,13 +157,14 @@ impl<'s> Simulator<'s> {
         let mut metrics = vec![None; n];
         let result: Result<(), StepError> = std::thread::scope(|scope| {
             let mut handles = Vec::new();
+            let mut inline = None;
             let work = self
                 .workers
                 .iter_mut()
                 .zip(self.evaluations.chunks_mut(chunk).zip(metrics.chunks_mut(chunk)))
                 .enumerate();
             for (w, (ctl, (evals, mets))) in work {
-                let mut job = move || -> Result<(), StepError> {
+                let job = move || -> Result<(), StepError> {
                     let mut nbs = Vec::new();
                     for (off, (e, mt)) in evals.iter_mut().zip(mets.iter_mut()).enumerate() {
                         let i = w * chunk + off;
@@ -174,13 +175,16 @@ impl<'s> Simulator<'s> {
                     }
                     Ok(())
                 };
+                // Worker 0 runs on this thread after the others have been started.
                 if n >= PARALLEL_THRESHOLD && w > 0 {
                     handles.push(scope.spawn(job));
                 } else {
-                    job()?;
+                    inline = Some(job);
                 }
             }
-            handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"))
+            let mine = inline.map_or(Ok(()), |mut job| job());
+            let others = handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"));
+            mine.and(others)
         });
         result.map_err(|source| SimulationError::Step { step, source })?;
         self.robot_metrics.clear();
@@ -199,6 +203,7 @@ impl<'s> Simulator<'s> {
         let chunk = chunk_len(n, self.workers.len());
         let result: Result<(), StepError> = std::thread::scope(|scope| {
             let mut handles = Vec::new();
+            let mut inline = None;
             let work = self
                 .workers
                 .iter()
@@ -209,7 +214,7 @@ impl<'s> Simulator<'s> {
                 )
                 .enumerate();
             for (w, (ctl, (next, (adapt, evals)))) in work {
-                let mut job = move || -> Result<(), StepError> {
+                let job = move || -> Result<(), StepError> {
                     let mut nbs = Vec::new();
                     for (off, ((nx, ad), ev)) in next.iter_mut().zip(adapt.iter_mut()).zip(evals).enumerate() {
                         let i = w * chunk + off;
@@ -221,13 +226,16 @@ impl<'s> Simulator<'s> {
                     }
                     Ok(())
                 };
+                // Worker 0 runs on this thread after the others have been started.
                 if n >= PARALLEL_THRESHOLD && w > 0 {
                     handles.push(scope.spawn(job));
                 } else {
-                    job()?;
+                    inline = Some(job);
                 }
             }
-            handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"))
+            let mine = inline.map_or(Ok(()), |mut job| job());
+            let others = handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"));
+            mine.and(others)
         });
         result.map_err(|source| SimulationError::Step { step, source })?;
         std::mem::swap(&mut self.states, &mut self.next);

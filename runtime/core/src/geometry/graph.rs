@@ -1,5 +1,6 @@
 use super::Point;
 use crate::error::GraphError;
+use alloc::collections::BTreeMap;
 use alloc::vec;
 use alloc::vec::Vec;
 use spade::{DelaunayTriangulation, Point2, Triangulation};
@@ -25,25 +26,37 @@ impl NeighbourGraph {
         if n > u32::MAX as usize {
             return Err(GraphError::TooManyRobots { count: n });
         }
-        let mut triangulation: DelaunayTriangulation<Point2<f64>> = DelaunayTriangulation::new();
-        // owner[v] = robot that vertex v stands for; duplicate[i] = owner of robot i if it is a
-        // coincident later robot.
+        // Robots at one position: the first is triangulated, the others are its duplicates.
+        let mut first_at: BTreeMap<(u64, u64), u32> = BTreeMap::new();
         let mut owner: Vec<u32> = Vec::with_capacity(n);
+        let mut unique: Vec<Point2<f64>> = Vec::with_capacity(n);
         let mut duplicate_of: Vec<Option<u32>> = vec![None; n];
         for (i, p) in positions.iter().enumerate() {
             if !p.is_finite() {
                 return Err(GraphError::NonFinitePosition { robot: i });
             }
             let q = spade::mitigate_underflow(Point2::new(p.x, p.y));
-            let handle = triangulation
-                .insert(q)
-                .map_err(|_| GraphError::OutOfRange { robot: i })?;
-            let v = handle.index();
-            if v < owner.len() {
-                duplicate_of[i] = Some(owner[v]);
-            } else {
-                owner.push(i as u32);
+            // +0.0 and -0.0 are one position.
+            let key = ((q.x + 0.0).to_bits(), (q.y + 0.0).to_bits());
+            match first_at.get(&key) {
+                Some(&o) => duplicate_of[i] = Some(o),
+                None => {
+                    first_at.insert(key, i as u32);
+                    owner.push(i as u32);
+                    unique.push(q);
+                }
             }
+        }
+        // Bulk loading (O(n log n)) keeps the input order: vertex k is owner[k].
+        let triangulation: DelaunayTriangulation<Point2<f64>> =
+            DelaunayTriangulation::bulk_load_stable(unique).map_err(|_| {
+                let robot = positions.iter().position(|p| p.x.abs() > 1e100 || p.y.abs() > 1e100).unwrap_or(0);
+                GraphError::OutOfRange { robot }
+            })?;
+        if triangulation.num_vertices() != owner.len() {
+            // Positions that differ in bits but not to spade (cannot happen after the key above,
+            // but a wrong graph would be worse than an error).
+            return Err(GraphError::OutOfRange { robot: 0 });
         }
         let mut degree = vec![0u32; n];
         let mut edges: Vec<(u32, u32)> = Vec::with_capacity(3 * n);
