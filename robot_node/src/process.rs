@@ -10,8 +10,8 @@ use covey_runtime::swarm::links::{
 };
 use covey_runtime::swarm::{Mode, RunSpec};
 use covey_wire::{
-    GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample, STATE_FINISHED,
-    STATE_NO_MEASUREMENT,
+    GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample,
+    STATE_FINISHED, STATE_NO_MEASUREMENT,
 };
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -49,7 +49,9 @@ impl fmt::Display for RobotError {
             RobotError::Timeout(e) => write!(f, "timed out waiting for {e}"),
             RobotError::Step(e) => e.fmt(f),
             RobotError::Io(e) => write!(f, "cannot write the robot's record: {e}"),
-            RobotError::GraphOverflow => write!(f, "the graph cut this robot's neighbour list (more than the wire's maximum degree)"),
+            RobotError::GraphOverflow => {
+                write!(f, "the graph cut this robot's neighbour list (more than the wire's maximum degree)")
+            }
             RobotError::Interrupted => write!(f, "interrupted"),
         }
     }
@@ -122,8 +124,9 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
     if id as usize >= n {
         return Err(RobotError::Spec(format!("robot id {id} is not below the robot count {n}")));
     }
-    let controller = Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
-        .map_err(|e| RobotError::Spec(e.to_string()))?;
+    let controller =
+        Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
+            .map_err(|e| RobotError::Spec(e.to_string()))?;
     let links = Links::open(&spec.prefix(), n, &robot_node_name(id))?;
     let publisher = links.state_publisher(id)?;
     let wake = links.robot_wake(id)?;
@@ -182,7 +185,13 @@ impl Robot {
         self.stop.load(Ordering::Relaxed)
     }
 
-    fn publish(&mut self, step: u64, state: &RobotState, control: Point, flags: u16) -> Result<(), RobotError> {
+    fn publish(
+        &mut self,
+        step: u64,
+        state: &RobotState,
+        control: Point,
+        flags: u16,
+    ) -> Result<(), RobotError> {
         let mut s = RobotStateSample::new(self.id, state.estimate.len());
         s.set_state(state);
         s.control = [control.x, control.y];
@@ -344,7 +353,15 @@ impl Robot {
             let nbs = self.neighbour_states(&ids, Some(k));
             let eval = self.controller.evaluate(self.id, &state, &nbs)?;
             let t = self.scenario.time_of(k);
-            let out = self.controller.advance_with(self.id, t, &state, &eval, &mut self.adaptation, &nbs, measurement)?;
+            let out = self.controller.advance_with(
+                self.id,
+                t,
+                &state,
+                &eval,
+                &mut self.adaptation,
+                &nbs,
+                measurement,
+            )?;
             self.write_record(k, &state)?;
             self.counters.steps += 1;
             state = out.next;
@@ -408,8 +425,15 @@ impl Robot {
                 let nbs = self.neighbour_states(&ids, None);
                 let eval = self.controller.evaluate(self.id, &state, &nbs)?;
                 let t = self.scenario.time_of(tick);
-                let out =
-                    self.controller.advance_with(self.id, t, &state, &eval, &mut self.adaptation, &nbs, measurement)?;
+                let out = self.controller.advance_with(
+                    self.id,
+                    t,
+                    &state,
+                    &eval,
+                    &mut self.adaptation,
+                    &nbs,
+                    measurement,
+                )?;
                 (out.next, out.control)
             } else {
                 // No graph yet: hold position rather than treat the whole region as this cell.

@@ -73,7 +73,12 @@ impl CsvFile {
 pub fn metrics_line(step: u64, t: f64, m: &SwarmMetrics) -> String {
     format!(
         "{step},{t},{},{},{},{},{},{}",
-        m.true_position_error, m.estimated_position_error, m.lyapunov, m.parameter_error, m.disagreement, m.cost
+        m.true_position_error,
+        m.estimated_position_error,
+        m.lyapunov,
+        m.parameter_error,
+        m.disagreement,
+        m.cost
     )
 }
 
@@ -99,7 +104,13 @@ impl Recorder {
     ///
     /// # Errors
     /// A file cannot be created.
-    pub fn create(dir: &Path, robots: usize, m: usize, last_step: u64, output_every: u64) -> Result<Self, OutputError> {
+    pub fn create(
+        dir: &Path,
+        robots: usize,
+        m: usize,
+        last_step: u64,
+        output_every: u64,
+    ) -> Result<Self, OutputError> {
         create_dir(dir)?;
         Ok(Recorder {
             trajectory: CsvFile::create(dir.join("trajectory.csv"), &trajectory_header(m))?,

@@ -89,7 +89,8 @@ impl SimulationReport {
 /// The simulation stopped (a robot left Q) or a file could not be written.
 pub fn simulate(scenario: &Scenario, opts: &SimulateOptions) -> Result<SimulationReport, RunError> {
     let m = scenario.basis.len();
-    let mut recorder = Recorder::create(&opts.out, scenario.robots(), m, scenario.steps, scenario.output_every)?;
+    let mut recorder =
+        Recorder::create(&opts.out, scenario.robots(), m, scenario.steps, scenario.output_every)?;
     let mut sim = Simulator::new(scenario, opts.threads);
     let mut progress = Progress::new(&scenario.name, scenario.steps, opts.quiet);
     let mut final_metrics = SwarmMetrics::default();
@@ -139,7 +140,11 @@ pub fn simulate(scenario: &Scenario, opts: &SimulateOptions) -> Result<Simulatio
 ///
 /// # Errors
 /// The image cannot be written.
-pub fn trajectory_figure(scenario: &Scenario, report: &SimulationReport, path: &Path) -> Result<(), PlotError> {
+pub fn trajectory_figure(
+    scenario: &Scenario,
+    report: &SimulationReport,
+    path: &Path,
+) -> Result<(), PlotError> {
     let a_min = scenario.params.gains.a_min;
     let centres: Vec<(Point, bool)> = scenario
         .basis

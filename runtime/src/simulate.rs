@@ -70,11 +70,8 @@ impl<'s> Simulator<'s> {
     /// # Panics
     /// Never for a validated scenario (its parameters were checked when it was built).
     pub fn new(scenario: &'s Scenario, threads: usize) -> Self {
-        let threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
-        };
+        let threads =
+            if threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { threads };
         let controller = Controller::new(
             scenario.region.clone(),
             scenario.basis.clone(),
@@ -84,7 +81,8 @@ impl<'s> Simulator<'s> {
         .expect("a validated scenario has valid controller parameters");
         let n = scenario.robots();
         let m = scenario.basis.len();
-        let states: Vec<RobotState> = scenario.initial_positions.iter().map(|p| controller.initial_state(*p)).collect();
+        let states: Vec<RobotState> =
+            scenario.initial_positions.iter().map(|p| controller.initial_state(*p)).collect();
         Simulator {
             scenario,
             workers: vec![controller; threads.max(1)],
@@ -150,7 +148,8 @@ impl<'s> Simulator<'s> {
     fn evaluate(&mut self) -> Result<SwarmMetrics, SimulationError> {
         let step = self.step;
         let positions: Vec<Point> = self.states.iter().map(|s| s.position).collect();
-        self.graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step, source })?;
+        self.graph =
+            NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step, source })?;
         let (graph, states, truth) = (&self.graph, &self.states, &self.scenario.truth);
         let n = states.len();
         let chunk = chunk_len(n, self.workers.len());
@@ -216,7 +215,8 @@ impl<'s> Simulator<'s> {
             for (w, (ctl, (next, (adapt, evals)))) in work {
                 let job = move || -> Result<(), StepError> {
                     let mut nbs = Vec::new();
-                    for (off, ((nx, ad), ev)) in next.iter_mut().zip(adapt.iter_mut()).zip(evals).enumerate() {
+                    for (off, ((nx, ad), ev)) in next.iter_mut().zip(adapt.iter_mut()).zip(evals).enumerate()
+                    {
                         let i = w * chunk + off;
                         gather(graph, states, i, &mut nbs);
                         let own = &states[i];
@@ -271,13 +271,20 @@ pub fn swarm_metrics(
     truth: &covey_core::ParamVector,
 ) -> Result<SwarmMetrics, SimulationError> {
     let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
-    let graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
+    let graph =
+        NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
     let mut nbs = Vec::new();
     let mut robots = Vec::with_capacity(states.len());
     for (a, st) in states.iter().enumerate() {
         nbs.clear();
-        nbs.extend(graph.neighbours(a).iter().map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }));
-        let eval = ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
+        nbs.extend(
+            graph
+                .neighbours(a)
+                .iter()
+                .map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }),
+        );
+        let eval =
+            ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
         robots.push(ctl.metrics(st, &eval, &nbs, truth));
     }
     Ok(SwarmMetrics::from_robots(&robots))
@@ -287,14 +294,24 @@ pub fn swarm_metrics(
 ///
 /// # Errors
 /// As [`swarm_metrics`].
-pub fn cells_of(ctl: &mut Controller, ids: &[u32], states: &[RobotState]) -> Result<Vec<Vec<Point>>, SimulationError> {
+pub fn cells_of(
+    ctl: &mut Controller,
+    ids: &[u32],
+    states: &[RobotState],
+) -> Result<Vec<Vec<Point>>, SimulationError> {
     let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
-    let graph = NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
+    let graph =
+        NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
     let mut nbs = Vec::new();
     let mut cells = Vec::with_capacity(states.len());
     for (a, st) in states.iter().enumerate() {
         nbs.clear();
-        nbs.extend(graph.neighbours(a).iter().map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }));
+        nbs.extend(
+            graph
+                .neighbours(a)
+                .iter()
+                .map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }),
+        );
         ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
         cells.push(ctl.last_cell().to_vec());
     }

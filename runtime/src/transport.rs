@@ -102,7 +102,9 @@ fn resources_with_prefix(prefix: &str) -> Vec<PathBuf> {
 fn remove_all(paths: &[PathBuf]) -> usize {
     paths
         .iter()
-        .filter(|p| if p.is_dir() { std::fs::remove_dir_all(p).is_ok() } else { std::fs::remove_file(p).is_ok() })
+        .filter(
+            |p| if p.is_dir() { std::fs::remove_dir_all(p).is_ok() } else { std::fs::remove_file(p).is_ok() },
+        )
         .count()
 }
 

@@ -8,12 +8,12 @@
 //! Start-up as the robots: a ready file, then `go <start_ns>` on stdin. It serves until
 //! SIGTERM or SIGINT.
 
+use covey_core::Point;
 use covey_runtime::measure::SensorModel;
 use covey_runtime::swarm::counters::ProcessCounters;
 use covey_runtime::swarm::links::{LinkError, Links, WakeNotifier};
 use covey_runtime::swarm::RunSpec;
 use covey_wire::{MeasurementResponse, MeasurementStatus};
-use covey_core::Point;
 use std::collections::HashMap;
 use std::fmt;
 use std::path::Path;
@@ -69,7 +69,12 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
     let links = Links::open(&spec.prefix(), robots, "oracle")?;
     let server = links.oracle_server()?;
     let wake = links.oracle_wake()?;
-    let sensor = SensorModel { basis: &scenario.basis, truth: &scenario.truth, noise: scenario.noise, seed: scenario.seed };
+    let sensor = SensorModel {
+        basis: &scenario.basis,
+        truth: &scenario.truth,
+        noise: scenario.noise,
+        seed: scenario.seed,
+    };
     let mut wakers: HashMap<u32, WakeNotifier> = HashMap::new();
     let mut counters = ProcessCounters::new("oracle", None);
 

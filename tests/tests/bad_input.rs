@@ -7,10 +7,32 @@ const PRESET: &str = include_str!("../../presets/paper-consensus.toml");
 
 /// (case, edit of the preset text: (find, replace), text the error must contain)
 const CASES: &[(&str, (&str, &str), &str)] = &[
-    ("non-convex region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0], [0.3, 0.3], [0.0, 1.0]]"), "region.vertices"),
-    ("two-vertex region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0]]"), "region.vertices"),
-    ("collinear region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]"), "region.vertices"),
-    ("self-intersecting region", ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]"), "region.vertices"),
+    (
+        "non-convex region",
+        (
+            "[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]",
+            "[[0.0, 0.0], [1.0, 0.0], [0.3, 0.3], [0.0, 1.0]]",
+        ),
+        "region.vertices",
+    ),
+    (
+        "two-vertex region",
+        ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0]]"),
+        "region.vertices",
+    ),
+    (
+        "collinear region",
+        ("[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]", "[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]"),
+        "region.vertices",
+    ),
+    (
+        "self-intersecting region",
+        (
+            "[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]",
+            "[[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]",
+        ),
+        "region.vertices",
+    ),
     ("a_min zero", ("a_min = 0.1", "a_min = 0.0"), "controller.a_min"),
     ("a_min negative", ("a_min = 0.1", "a_min = -1.0"), "controller.a_min"),
     ("true weight below a_min", ("weights = [100.0, 0.1,", "weights = [100.0, 0.05,"), "truth.weights[1]"),
@@ -35,11 +57,26 @@ const CASES: &[(&str, (&str, &str), &str)] = &[
     ("k dt above one", ("k = 3.0", "k = 300.0"), "controller.k"),
     ("zero sigma", ("sigma = 0.18", "sigma = 0.0"), "basis.sigma"),
     ("unknown weighting", ("kind = \"constant\"", "kind = \"sometimes\""), "sometimes"),
-    ("negative forgetting rate", ("kind = \"constant\"\nvalue = 1.0", "kind = \"forgetting\"\nrate = -1.0"), "weighting"),
-    ("explicit position outside", ("count = 20\nplacement = \"uniform\"", "placement = \"explicit\"\npositions = [[0.5, 0.5], [1.5, 0.5]]"), "robots.positions[1]"),
+    (
+        "negative forgetting rate",
+        ("kind = \"constant\"\nvalue = 1.0", "kind = \"forgetting\"\nrate = -1.0"),
+        "weighting",
+    ),
+    (
+        "explicit position outside",
+        (
+            "count = 20\nplacement = \"uniform\"",
+            "placement = \"explicit\"\npositions = [[0.5, 0.5], [1.5, 0.5]]",
+        ),
+        "robots.positions[1]",
+    ),
     ("zero duration", ("duration = 30.0", "duration = 0.0"), "time.duration"),
     ("zero output cadence", ("output_every = 1", "output_every = 0"), "time.output_every"),
-    ("grid points with exact", ("method = \"exact\"", "method = \"exact\"\ngrid_points = 7"), "integration.grid_points"),
+    (
+        "grid points with exact",
+        ("method = \"exact\"", "method = \"exact\"\ngrid_points = 7"),
+        "integration.grid_points",
+    ),
 ];
 
 fn assert_clean_failure(case: &str, o: &std::process::Output, expect: &str) {
@@ -60,7 +97,10 @@ fn invalid_scenarios_fail_with_one_line_naming_the_field() {
         let path = dir.join(&format!("case{i}.toml"));
         std::fs::write(&path, text).unwrap();
         let out = dir.join(&format!("out{i}"));
-        let o = covey(&["simulate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"], dir.path());
+        let o = covey(
+            &["simulate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"],
+            dir.path(),
+        );
         assert_clean_failure(case, &o, expect);
         assert!(!out.exists(), "{case}: an output folder was created for an invalid scenario");
     }

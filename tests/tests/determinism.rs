@@ -6,8 +6,17 @@ fn simulate(dir: &Scratch, sub: &str, seed: &str) -> (Vec<u8>, Vec<u8>) {
     let out = dir.join(sub);
     let o = covey(
         &[
-            "simulate", "--preset", "paper-consensus", "--duration", "2", "--seed", seed, "--out",
-            out.to_str().unwrap(), "--no-figures", "--quiet",
+            "simulate",
+            "--preset",
+            "paper-consensus",
+            "--duration",
+            "2",
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
         ],
         dir.path(),
     );
@@ -35,8 +44,19 @@ fn thread_count_does_not_change_the_result() {
         let out = dir.join(threads);
         let o = covey(
             &[
-                "simulate", "--preset", "paper-consensus", "--robots", "300", "--duration", "0.1", "--threads",
-                threads, "--out", out.to_str().unwrap(), "--no-figures", "--quiet",
+                "simulate",
+                "--preset",
+                "paper-consensus",
+                "--robots",
+                "300",
+                "--duration",
+                "0.1",
+                "--threads",
+                threads,
+                "--out",
+                out.to_str().unwrap(),
+                "--no-figures",
+                "--quiet",
             ],
             dir.path(),
         );

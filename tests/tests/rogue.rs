@@ -18,8 +18,21 @@ fn malformed_samples_and_requests_are_refused_and_counted() {
     let dir = Scratch::new("rogue");
     let out = dir.join("run");
     let mut child = spawn_covey(
-        &["run", "--preset", "paper-consensus", "--mode", "realtime", "--duration", "4", "--external-robots", "3",
-          "--out", out.to_str().unwrap(), "--no-figures", "--quiet"],
+        &[
+            "run",
+            "--preset",
+            "paper-consensus",
+            "--mode",
+            "realtime",
+            "--duration",
+            "4",
+            "--external-robots",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
         dir.path(),
     );
     let spec_path = out.join("processes").join("run.json");
@@ -111,11 +124,21 @@ fn malformed_samples_and_requests_are_refused_and_counted() {
     drop((client, publisher, links));
 
     let status = child.wait().unwrap();
-    assert!(status.success(), "the run failed: {}", String::from_utf8_lossy(&child.stderr.take().map(|mut e| {
-        let mut s = Vec::new();
-        std::io::Read::read_to_end(&mut e, &mut s).unwrap();
-        s
-    }).unwrap_or_default()));
+    assert!(
+        status.success(),
+        "the run failed: {}",
+        String::from_utf8_lossy(
+            &child
+                .stderr
+                .take()
+                .map(|mut e| {
+                    let mut s = Vec::new();
+                    std::io::Read::read_to_end(&mut e, &mut s).unwrap();
+                    s
+                })
+                .unwrap_or_default()
+        )
+    );
 
     // Discovery and the rogue's neighbours dropped every bad sample, by reason.
     let summary = read_json(&out.join("summary.json"));

@@ -4,18 +4,47 @@
 use covey_tests::*;
 use std::time::{Duration, Instant};
 
-fn run_and_simulate(dir: &Scratch, preset: &str, duration: &str, seed: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+fn run_and_simulate(
+    dir: &Scratch,
+    preset: &str,
+    duration: &str,
+    seed: &str,
+) -> (std::path::PathBuf, std::path::PathBuf) {
     let run_out = dir.join(&format!("run-{preset}-{seed}"));
     let sim_out = dir.join(&format!("sim-{preset}-{seed}"));
     let r = covey(
-        &["run", "--preset", preset, "--mode", "lockstep", "--duration", duration, "--seed", seed, "--out",
-          run_out.to_str().unwrap(), "--no-figures", "--quiet"],
+        &[
+            "run",
+            "--preset",
+            preset,
+            "--mode",
+            "lockstep",
+            "--duration",
+            duration,
+            "--seed",
+            seed,
+            "--out",
+            run_out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
         dir.path(),
     );
     assert!(r.status.success(), "covey run failed: {}", stderr(&r));
     let s = covey(
-        &["simulate", "--preset", preset, "--duration", duration, "--seed", seed, "--out", sim_out.to_str().unwrap(),
-          "--no-figures", "--quiet"],
+        &[
+            "simulate",
+            "--preset",
+            preset,
+            "--duration",
+            duration,
+            "--seed",
+            seed,
+            "--out",
+            sim_out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
         dir.path(),
     );
     assert!(s.status.success(), "covey simulate failed: {}", stderr(&s));
@@ -42,8 +71,21 @@ fn every_robot_is_its_own_process_and_realtime_converges() {
     let dir = Scratch::new("realtime");
     let out = dir.join("rt");
     let mut child = spawn_covey(
-        &["run", "--preset", "paper-consensus", "--mode", "realtime", "--rate-hz", "100", "--duration", "8", "--out",
-          out.to_str().unwrap(), "--no-figures", "--quiet"],
+        &[
+            "run",
+            "--preset",
+            "paper-consensus",
+            "--mode",
+            "realtime",
+            "--rate-hz",
+            "100",
+            "--duration",
+            "8",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
         dir.path(),
     );
     // While the run is up, the launcher has one child per robot (plus oracle and discovery).
@@ -85,8 +127,19 @@ fn a_robot_killed_mid_run_leaves_the_graph_within_a_second() {
         let out = dir.join(mode);
         let duration = if mode == "realtime" { "5" } else { "12" };
         let mut child = spawn_covey(
-            &["run", "--preset", "paper-consensus", "--mode", mode, "--duration", duration, "--out", out.to_str().unwrap(),
-              "--no-figures", "--quiet"],
+            &[
+                "run",
+                "--preset",
+                "paper-consensus",
+                "--mode",
+                mode,
+                "--duration",
+                duration,
+                "--out",
+                out.to_str().unwrap(),
+                "--no-figures",
+                "--quiet",
+            ],
             dir.path(),
         );
         // Wait until robot 7 is stepping, then kill it.
@@ -134,8 +187,19 @@ fn two_runs_at_the_same_time_do_not_interfere() {
         .zip(seeds)
         .map(|(out, seed)| {
             spawn_covey(
-                &["run", "--preset", "paper-consensus", "--duration", "1.5", "--seed", seed, "--out", out.to_str().unwrap(),
-                  "--no-figures", "--quiet"],
+                &[
+                    "run",
+                    "--preset",
+                    "paper-consensus",
+                    "--duration",
+                    "1.5",
+                    "--seed",
+                    seed,
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--no-figures",
+                    "--quiet",
+                ],
                 dir.path(),
             )
         })
@@ -146,18 +210,31 @@ fn two_runs_at_the_same_time_do_not_interfere() {
     for (out, seed) in outs.iter().zip(seeds) {
         let sim = dir.join(&format!("sim-{seed}"));
         let s = covey(
-            &["simulate", "--preset", "paper-consensus", "--duration", "1.5", "--seed", seed, "--out", sim.to_str().unwrap(),
-              "--no-figures", "--quiet"],
+            &[
+                "simulate",
+                "--preset",
+                "paper-consensus",
+                "--duration",
+                "1.5",
+                "--seed",
+                seed,
+                "--out",
+                sim.to_str().unwrap(),
+                "--no-figures",
+                "--quiet",
+            ],
             dir.path(),
         );
         assert!(s.status.success());
         assert!(
-            std::fs::read(out.join("trajectory.csv")).unwrap() == std::fs::read(sim.join("trajectory.csv")).unwrap(),
+            std::fs::read(out.join("trajectory.csv")).unwrap()
+                == std::fs::read(sim.join("trajectory.csv")).unwrap(),
             "run with seed {seed} was disturbed by the other"
         );
         assert_run_cleaned_up(out);
     }
-    let p: Vec<String> = outs.iter().map(|o| read_json(&o.join("summary.json"))["iceoryx2_prefix"].to_string()).collect();
+    let p: Vec<String> =
+        outs.iter().map(|o| read_json(&o.join("summary.json"))["iceoryx2_prefix"].to_string()).collect();
     assert_ne!(p[0], p[1], "two runs shared a prefix");
 }
 
@@ -166,8 +243,19 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
     let dir = Scratch::new("sigterm");
     let out = dir.join("run");
     let mut child = spawn_covey(
-        &["run", "--preset", "paper-consensus", "--mode", "realtime", "--duration", "60", "--out", out.to_str().unwrap(),
-          "--no-figures", "--quiet"],
+        &[
+            "run",
+            "--preset",
+            "paper-consensus",
+            "--mode",
+            "realtime",
+            "--duration",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
         dir.path(),
     );
     let record = out.join("processes").join("robot-0.csv");
@@ -183,7 +271,11 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
     assert_eq!(status.code(), Some(1), "an interrupted run says so in its exit code");
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["interrupted"], true);
-    assert_eq!(summary["failed_processes"].as_array().map(Vec::len), Some(0), "every child exited 0: {summary}");
+    assert_eq!(
+        summary["failed_processes"].as_array().map(Vec::len),
+        Some(0),
+        "every child exited 0: {summary}"
+    );
     let steps = summary["steps"].as_u64().unwrap();
     assert!(steps > 0 && steps < 6000, "the outputs hold what was recorded before the stop ({steps} steps)");
     let rows = std::fs::read_to_string(out.join("trajectory.csv")).unwrap().lines().count();

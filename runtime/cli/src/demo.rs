@@ -23,8 +23,9 @@ pub struct DemoOptions {
 /// A run failed; the message says which and why.
 pub fn run(opts: &DemoOptions) -> Result<PathBuf, String> {
     let overrides = Overrides { duration: opts.duration, robots: None, seed: None };
-    let consensus = Scenario::new(scenario::load_preset("paper-consensus").map_err(|e| e.to_string())?, overrides)
-        .map_err(|e| e.to_string())?;
+    let consensus =
+        Scenario::new(scenario::load_preset("paper-consensus").map_err(|e| e.to_string())?, overrides)
+            .map_err(|e| e.to_string())?;
     let basic = Scenario::new(scenario::load_preset("paper-basic").map_err(|e| e.to_string())?, overrides)
         .map_err(|e| e.to_string())?;
     let say = |m: &str| {
@@ -50,7 +51,12 @@ pub fn run(opts: &DemoOptions) -> Result<PathBuf, String> {
     say("2/3 the same scenario in process, for the bit-for-bit check ...");
     let sim = report::simulate(
         &consensus,
-        &SimulateOptions { out: opts.out.join("simulate-consensus"), threads: 1, figures: false, quiet: true },
+        &SimulateOptions {
+            out: opts.out.join("simulate-consensus"),
+            threads: 1,
+            figures: false,
+            quiet: true,
+        },
     )
     .map_err(|e| e.to_string())?;
     let identical = files_equal(&swarm_dir.join("trajectory.csv"), &sim.out.join("trajectory.csv"));
@@ -61,7 +67,8 @@ pub fn run(opts: &DemoOptions) -> Result<PathBuf, String> {
         &SimulateOptions { out: opts.out.join("simulate-basic"), threads: 1, figures: true, quiet: true },
     )
     .map_err(|e| e.to_string())?;
-    let figures = report::comparison_figures(&opts.out, &[&outcome.report, &basic_report]).map_err(|e| e.to_string())?;
+    let figures = report::comparison_figures(&opts.out, &[&outcome.report, &basic_report])
+        .map_err(|e| e.to_string())?;
 
     let report_path = opts.out.join("report.md");
     let text = report_text(&outcome, &basic_report, identical, &figures, &opts.out);
@@ -83,7 +90,13 @@ fn rel(path: &Path, base: &Path) -> String {
     path.strip_prefix(base).unwrap_or(path).display().to_string()
 }
 
-fn report_text(o: &RunOutcome, basic: &SimulationReport, identical: bool, figures: &[PathBuf], base: &Path) -> String {
+fn report_text(
+    o: &RunOutcome,
+    basic: &SimulationReport,
+    identical: bool,
+    figures: &[PathBuf],
+    base: &Path,
+) -> String {
     let c = &o.report.final_metrics;
     let b = &basic.final_metrics;
     let robots: Vec<_> = o.counters.iter().filter(|c| c.role == "robot").collect();
@@ -104,11 +117,31 @@ fn report_text(o: &RunOutcome, basic: &SimulationReport, identical: bool, figure
     let _ = writeln!(t, "## Result\n");
     let _ = writeln!(t, "| metric (final) | consensus, processes | basic, in process | paper's claim |");
     let _ = writeln!(t, "|---|---|---|---|");
-    let _ = writeln!(t, "| mean parameter error ‖ã‖ | {:.3e} | {:.3e} | consensus converges, basic does not (Fig. 6) |", c.parameter_error, b.parameter_error);
-    let _ = writeln!(t, "| mean true position error ‖C - p‖ | {:.3e} | {:.3e} | zero only with consensus (Fig. 4a) |", c.true_position_error, b.true_position_error);
-    let _ = writeln!(t, "| mean estimated position error ‖Ĉ - p‖ | {:.3e} | {:.3e} | zero for both (Fig. 4b) |", c.estimated_position_error, b.estimated_position_error);
-    let _ = writeln!(t, "| Lyapunov function V | {:.4e} | {:.4e} | consensus far lower (Fig. 5) |", c.lyapunov, b.lyapunov);
-    let _ = writeln!(t, "| disagreement | {:.3e} | {:.3e} | zero only with consensus (Fig. 7) |", c.disagreement, b.disagreement);
+    let _ = writeln!(
+        t,
+        "| mean parameter error ‖ã‖ | {:.3e} | {:.3e} | consensus converges, basic does not (Fig. 6) |",
+        c.parameter_error, b.parameter_error
+    );
+    let _ = writeln!(
+        t,
+        "| mean true position error ‖C - p‖ | {:.3e} | {:.3e} | zero only with consensus (Fig. 4a) |",
+        c.true_position_error, b.true_position_error
+    );
+    let _ = writeln!(
+        t,
+        "| mean estimated position error ‖Ĉ - p‖ | {:.3e} | {:.3e} | zero for both (Fig. 4b) |",
+        c.estimated_position_error, b.estimated_position_error
+    );
+    let _ = writeln!(
+        t,
+        "| Lyapunov function V | {:.4e} | {:.4e} | consensus far lower (Fig. 5) |",
+        c.lyapunov, b.lyapunov
+    );
+    let _ = writeln!(
+        t,
+        "| disagreement | {:.3e} | {:.3e} | zero only with consensus (Fig. 7) |",
+        c.disagreement, b.disagreement
+    );
     let _ = writeln!(t, "| coverage cost H | {:.5} | {:.5} | |\n", c.cost, b.cost);
     let _ = writeln!(
         t,
@@ -116,12 +149,34 @@ fn report_text(o: &RunOutcome, basic: &SimulationReport, identical: bool, figure
         if identical { "byte-identical to" } else { "DIFFERENT from" }
     );
     let _ = writeln!(t, "## The processes\n");
-    let _ = writeln!(t, "- connected in {:.2} s; {} lockstep steps in {:.2} s ({:.0} steps/s)", o.facts.connected_s, o.report.steps, o.facts.wall_s, if o.facts.wall_s > 0.0 { o.report.steps as f64 / o.facts.wall_s } else { 0.0 });
+    let _ = writeln!(
+        t,
+        "- connected in {:.2} s; {} lockstep steps in {:.2} s ({:.0} steps/s)",
+        o.facts.connected_s,
+        o.report.steps,
+        o.facts.wall_s,
+        if o.facts.wall_s > 0.0 { o.report.steps as f64 / o.facts.wall_s } else { 0.0 }
+    );
     let _ = writeln!(t, "- robot samples: {sent} sent, {received} received, {rejected} rejected, {missed} lost (sequence gaps)");
     let _ = writeln!(t, "- peak memory per robot process: {rss_max:.1} MB");
-    let _ = writeln!(t, "- processes that did not exit cleanly: {}", if o.failed.is_empty() { "none".to_string() } else { o.failed.join("; ") });
-    let _ = writeln!(t, "- iceoryx2 resources left after the run: {}\n", if o.facts.leftover_resources.is_empty() { "none".to_string() } else { o.facts.leftover_resources.join(", ") });
-    let _ = writeln!(t, "Per-process counters: `swarm/processes.csv`; everything else in `swarm/summary.json`.\n");
+    let _ = writeln!(
+        t,
+        "- processes that did not exit cleanly: {}",
+        if o.failed.is_empty() { "none".to_string() } else { o.failed.join("; ") }
+    );
+    let _ = writeln!(
+        t,
+        "- iceoryx2 resources left after the run: {}\n",
+        if o.facts.leftover_resources.is_empty() {
+            "none".to_string()
+        } else {
+            o.facts.leftover_resources.join(", ")
+        }
+    );
+    let _ = writeln!(
+        t,
+        "Per-process counters: `swarm/processes.csv`; everything else in `swarm/summary.json`.\n"
+    );
     let _ = writeln!(t, "## Figures\n");
     let _ = writeln!(t, "![Fig. 3, consensus](swarm/fig3_trajectories.png)\n");
     let _ = writeln!(t, "![Fig. 3, basic](simulate-basic/fig3_trajectories.png)\n");

@@ -12,7 +12,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "covey", version, about = "A zero-copy shared-memory swarm runtime for consensus-learning coverage control")]
+#[command(
+    name = "covey",
+    version,
+    about = "A zero-copy shared-memory swarm runtime for consensus-learning coverage control"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -242,9 +246,13 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         ModeArg::Realtime => Mode::Realtime,
     };
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
-    let exe = std::env::current_exe().map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
+    let exe = std::env::current_exe()
+        .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
     if let Some(bad) = args.external_robots.iter().find(|&&id| id as usize >= sc.robots()) {
-        return Err(Failure::BadInput(format!("--external-robots: robot {bad} is not below the robot count {}", sc.robots())));
+        return Err(Failure::BadInput(format!(
+            "--external-robots: robot {bad} is not below the robot count {}",
+            sc.robots()
+        )));
     }
     let opts = RunOptions {
         mode,
@@ -299,7 +307,10 @@ fn demo_command(out: PathBuf, duration: Option<f64>, quiet: bool) -> Result<(), 
         }
     }
     let report = demo::run(&demo::DemoOptions { out, duration, quiet }).map_err(Failure::Run)?;
-    println!("{}", std::fs::read_to_string(&report).unwrap_or_default().lines().take(17).collect::<Vec<_>>().join("\n"));
+    println!(
+        "{}",
+        std::fs::read_to_string(&report).unwrap_or_default().lines().take(17).collect::<Vec<_>>().join("\n")
+    );
     println!("\nreport: {}", report.display());
     Ok(())
 }

@@ -50,7 +50,9 @@ impl fmt::Display for BasisError {
             BasisError::TooMany { count, max } => {
                 write!(f, "the basis has {count} Gaussians, more than the maximum of {max}")
             }
-            BasisError::NonFiniteCentre { index } => write!(f, "the centre of Gaussian {index} is not finite"),
+            BasisError::NonFiniteCentre { index } => {
+                write!(f, "the centre of Gaussian {index} is not finite")
+            }
             BasisError::BadSigma { index, sigma } => {
                 write!(f, "the sigma of Gaussian {index} must be positive and finite, got {sigma}")
             }
@@ -73,7 +75,9 @@ impl fmt::Display for GraphError {
             GraphError::OutOfRange { robot } => {
                 write!(f, "robot {robot} has a coordinate too large to triangulate")
             }
-            GraphError::TooManyRobots { count } => write!(f, "{count} robots are more than a graph can index"),
+            GraphError::TooManyRobots { count } => {
+                write!(f, "{count} robots are more than a graph can index")
+            }
         }
     }
 }
@@ -96,7 +100,9 @@ pub enum ParamsError {
 impl fmt::Display for ParamsError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ParamsError::NotPositive { name, value } => write!(f, "{name} must be positive and finite, got {value}"),
+            ParamsError::NotPositive { name, value } => {
+                write!(f, "{name} must be positive and finite, got {value}")
+            }
             ParamsError::Negative { name, value } => {
                 write!(f, "{name} must be non-negative and finite, got {value}")
             }

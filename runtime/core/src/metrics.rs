@@ -31,18 +31,11 @@ impl RobotMetrics {
         inverse_gain: &ParamVector,
     ) -> Self {
         let mass = eval.moments.weighted_mass(truth);
-        let true_offset = if mass > 0.0 {
-            eval.moments.weighted_first(truth) * (1.0 / mass)
-        } else {
-            Point::ORIGIN
-        };
+        let true_offset =
+            if mass > 0.0 { eval.moments.weighted_first(truth) * (1.0 / mass) } else { Point::ORIGIN };
         let error = own.estimate.sub(truth);
-        let lyap: f64 = error
-            .as_slice()
-            .iter()
-            .zip(inverse_gain.as_slice())
-            .map(|(e, g)| 0.5 * k * e * e * g)
-            .sum();
+        let lyap: f64 =
+            error.as_slice().iter().zip(inverse_gain.as_slice()).map(|(e, g)| 0.5 * k * e * e * g).sum();
         let mut disagreement = 0.0;
         for n in neighbours {
             disagreement += error.dot(&own.estimate.sub(&n.state.estimate));

@@ -82,10 +82,8 @@ const SPECS: [MetricSpec; 6] = [
 /// # Errors
 /// The directory cannot be created, or a PNG cannot be drawn or written.
 pub fn metric_figures(dir: &Path, runs: &[RunSeries]) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir).map_err(|source| PlotError::CreateDir {
-        path: dir.to_path_buf(),
-        source,
-    })?;
+    std::fs::create_dir_all(dir)
+        .map_err(|source| PlotError::CreateDir { path: dir.to_path_buf(), source })?;
     let mut written = Vec::with_capacity(SPECS.len());
     for spec in &SPECS {
         let path = dir.join(spec.file);
@@ -114,11 +112,8 @@ fn draw_metric(path: &Path, spec: &MetricSpec, runs: &[RunSeries]) -> Result<(),
         .zip(&series)
         .enumerate()
         .map(|(i, (run, points))| {
-            let label = if run.label.trim().is_empty() {
-                format!("run {}", i + 1)
-            } else {
-                run.label.to_string()
-            };
+            let label =
+                if run.label.trim().is_empty() { format!("run {}", i + 1) } else { run.label.to_string() };
             if points.is_empty() {
                 format!("{label} (no data)")
             } else {
@@ -128,42 +123,22 @@ fn draw_metric(path: &Path, spec: &MetricSpec, runs: &[RunSeries]) -> Result<(),
         .collect();
     let x = Axis::log(series.iter().flatten().map(|p| p.0), (0.1, 10.0));
     let values = series.iter().flatten().map(|p| p.1);
-    let y = if spec.log_y {
-        Axis::log(values, (0.1, 10.0))
-    } else {
-        Axis::linear(values)
-    };
+    let y = if spec.log_y { Axis::log(values, (0.1, 10.0)) } else { Axis::linear(values) };
 
     // Plot in rescaled units (see `Axis::rescaled`); tick labels undo the factors.
     let (x, sx) = x.rescaled();
     let (y, sy) = y.rescaled();
-    let series: Vec<Vec<(f64, f64)>> = series
-        .iter()
-        .map(|s| s.iter().map(|&(t, v)| (t * sx, v * sy)).collect())
-        .collect();
+    let series: Vec<Vec<(f64, f64)>> =
+        series.iter().map(|s| s.iter().map(|&(t, v)| (t * sx, v * sy)).collect()).collect();
     let scales = (sx, sy);
 
     let root = BitMapBackend::new(path, METRIC_SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| PlotError::draw(path, e))?;
     let drawn = match y {
-        Axis::Linear { .. } => draw_chart(
-            &root,
-            spec,
-            &labels,
-            &series,
-            (x, y),
-            scales,
-            y.plot_range(),
-        ),
-        Axis::Log { .. } => draw_chart(
-            &root,
-            spec,
-            &labels,
-            &series,
-            (x, y),
-            scales,
-            y.plot_range().log_scale(),
-        ),
+        Axis::Linear { .. } => draw_chart(&root, spec, &labels, &series, (x, y), scales, y.plot_range()),
+        Axis::Log { .. } => {
+            draw_chart(&root, spec, &labels, &series, (x, y), scales, y.plot_range().log_scale())
+        }
     };
     drawn.map_err(|e| PlotError::draw(path, e))?;
     root.present().map_err(|e| PlotError::draw(path, e))
@@ -216,9 +191,7 @@ where
         chart
             .draw_series(LineSeries::new(points.iter().copied(), c.stroke_width(2)))?
             .label(label.as_str())
-            .legend(move |(px, py)| {
-                PathElement::new(vec![(px, py), (px + 24, py)], c.stroke_width(3))
-            });
+            .legend(move |(px, py)| PathElement::new(vec![(px, py), (px + 24, py)], c.stroke_width(3)));
         if points.len() <= MARKER_LIMIT {
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
         }
@@ -253,18 +226,11 @@ where
         let legend_h = labels.len() as f64 * 20.0 + 10.0;
         let curves: Vec<Vec<(f64, f64)>> = series
             .iter()
-            .map(|s| {
-                s.iter()
-                    .map(|&(t, v)| (x.normalise(t), y.normalise(v)))
-                    .collect()
-            })
+            .map(|s| s.iter().map(|&(t, v)| (x.normalise(t), y.normalise(v))).collect())
             .collect();
         let corner = quietest_corner(
             &curves,
-            (
-                legend_w / f64::from(area_w.max(1)),
-                legend_h / f64::from(area_h.max(1)),
-            ),
+            (legend_w / f64::from(area_w.max(1)), legend_h / f64::from(area_h.max(1))),
         );
         chart
             .configure_series_labels()

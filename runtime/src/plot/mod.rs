@@ -47,10 +47,7 @@ pub struct TrajectoryFigure<'a> {
 #[derive(Debug)]
 pub enum PlotError {
     /// The output directory could not be created.
-    CreateDir {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    CreateDir { path: PathBuf, source: std::io::Error },
     /// The embedded font could not be registered with plotters.
     Font { path: PathBuf },
     /// plotters failed while drawing or encoding the PNG (this includes an unwritable path or a
@@ -62,20 +59,14 @@ impl PlotError {
     /// The file (or directory) concerned.
     pub fn path(&self) -> &Path {
         match self {
-            PlotError::CreateDir { path, .. }
-            | PlotError::Font { path }
-            | PlotError::Draw { path, .. } => path,
+            PlotError::CreateDir { path, .. } | PlotError::Font { path } | PlotError::Draw { path, .. } => {
+                path
+            }
         }
     }
 
-    fn draw<E: std::error::Error + Send + Sync>(
-        path: &Path,
-        err: DrawingAreaErrorKind<E>,
-    ) -> PlotError {
-        PlotError::Draw {
-            path: path.to_path_buf(),
-            message: err.to_string(),
-        }
+    fn draw<E: std::error::Error + Send + Sync>(path: &Path, err: DrawingAreaErrorKind<E>) -> PlotError {
+        PlotError::Draw { path: path.to_path_buf(), message: err.to_string() }
     }
 }
 
@@ -83,18 +74,10 @@ impl fmt::Display for PlotError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             PlotError::CreateDir { path, source } => {
-                write!(
-                    f,
-                    "could not create the figure directory {}: {source}",
-                    path.display()
-                )
+                write!(f, "could not create the figure directory {}: {source}", path.display())
             }
             PlotError::Font { path } => {
-                write!(
-                    f,
-                    "could not load the embedded font to draw {}",
-                    path.display()
-                )
+                write!(f, "could not load the embedded font to draw {}", path.display())
             }
             PlotError::Draw { path, message } => {
                 write!(f, "could not draw the figure {}: {message}", path.display())
@@ -127,9 +110,7 @@ fn ensure_font(path: &Path) -> Result<(), PlotError> {
     if FONT_OK.load(Ordering::Acquire) {
         Ok(())
     } else {
-        Err(PlotError::Font {
-            path: path.to_path_buf(),
-        })
+        Err(PlotError::Font { path: path.to_path_buf() })
     }
 }
 

@@ -53,10 +53,7 @@ impl Axis {
     /// are labelled; wider spans get 2% padding (in log space) on each side.
     pub(super) fn log<I: IntoIterator<Item = f64>>(values: I, fallback: (f64, f64)) -> Axis {
         let Some((min, max)) = finite_extent(values, |v| v >= f64::MIN_POSITIVE) else {
-            return Axis::Log {
-                lo: fallback.0,
-                hi: fallback.1,
-            };
+            return Axis::Log { lo: fallback.0, hi: fallback.1 };
         };
         let (lmin, lmax) = (min.log10(), max.log10());
         let decades = lmax - lmin;
@@ -74,10 +71,7 @@ impl Axis {
         if lo > 0.0 && hi.is_finite() && lo < hi {
             Axis::Log { lo, hi }
         } else {
-            Axis::Log {
-                lo: fallback.0,
-                hi: fallback.1,
-            }
+            Axis::Log { lo: fallback.0, hi: fallback.1 }
         }
     }
 
@@ -97,10 +91,7 @@ impl Axis {
                 };
                 let (elo, ehi) = (snap(lo.log10()), snap(hi.log10()));
                 let k = elo.floor();
-                let axis = Axis::Log {
-                    lo: 10f64.powf(elo - k),
-                    hi: 10f64.powf(ehi - k),
-                };
+                let axis = Axis::Log { lo: 10f64.powf(elo - k), hi: 10f64.powf(ehi - k) };
                 (axis, 10f64.powf(-k))
             }
             other => (other, 1.0),
@@ -146,13 +137,10 @@ where
     I: IntoIterator<Item = f64>,
     F: Fn(f64) -> bool,
 {
-    values
-        .into_iter()
-        .filter(|v| v.is_finite() && keep(*v))
-        .fold(None, |acc, v| match acc {
-            None => Some((v, v)),
-            Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
-        })
+    values.into_iter().filter(|v| v.is_finite() && keep(*v)).fold(None, |acc, v| match acc {
+        None => Some((v, v)),
+        Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+    })
 }
 
 /// A tick label: plain decimals between 1e-3 and 1e5, otherwise `2.5e-7` style; never more than
@@ -168,11 +156,7 @@ pub(super) fn tick_label(v: f64) -> String {
     if (1e-3..1e5).contains(&a) {
         let digits = (5 - a.log10().floor() as i32).clamp(0, 12) as usize;
         let s = format!("{v:.digits$}");
-        let s = if s.contains('.') {
-            s.trim_end_matches('0').trim_end_matches('.').to_string()
-        } else {
-            s
-        };
+        let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
         if s == "-0" {
             "0".to_string()
         } else {
@@ -206,10 +190,7 @@ pub(super) fn decimate<T: Copy>(items: &[T], max: usize) -> Vec<T> {
 
 /// The legend corner crossed by the fewest curve cells. `curves` are in normalised chart
 /// coordinates (0..1, y up); `legend` is the legend's size as fractions of the plot area.
-pub(super) fn quietest_corner(
-    curves: &[Vec<(f64, f64)>],
-    legend: (f64, f64),
-) -> SeriesLabelPosition {
+pub(super) fn quietest_corner(curves: &[Vec<(f64, f64)>], legend: (f64, f64)) -> SeriesLabelPosition {
     const GX: usize = 64;
     const GY: usize = 48;
     let mut occupied = vec![false; GX * GY];
@@ -224,11 +205,7 @@ pub(super) fn quietest_corner(
         for pair in curve.windows(2) {
             let ((x0, y0), (x1, y1)) = (pair[0], pair[1]);
             let cells = ((x1 - x0).abs() * GX as f64).max((y1 - y0).abs() * GY as f64);
-            let steps = if cells.is_finite() {
-                (cells.ceil() as usize).clamp(1, 4 * GX)
-            } else {
-                1
-            };
+            let steps = if cells.is_finite() { (cells.ceil() as usize).clamp(1, 4 * GX) } else { 1 };
             for s in 0..=steps {
                 let f = s as f64 / steps as f64;
                 mark(x0 + f * (x1 - x0), y0 + f * (y1 - y0));
@@ -243,9 +220,7 @@ pub(super) fn quietest_corner(
     let count = |left: bool, top: bool| {
         let xs = if left { 0..w } else { GX - w..GX };
         let ys = if top { GY - h..GY } else { 0..h };
-        ys.flat_map(|j| xs.clone().map(move |i| j * GX + i))
-            .filter(|&k| occupied[k])
-            .count()
+        ys.flat_map(|j| xs.clone().map(move |i| j * GX + i)).filter(|&k| occupied[k]).count()
     };
     let candidates = [
         (SeriesLabelPosition::UpperRight, count(false, true)),
@@ -269,59 +244,33 @@ mod tests {
     #[test]
     fn linear_axis_edge_cases() {
         assert_eq!(Axis::linear([]), Axis::Linear { lo: 0.0, hi: 1.0 });
-        assert_eq!(
-            Axis::linear([f64::NAN, f64::INFINITY]),
-            Axis::Linear { lo: 0.0, hi: 1.0 }
-        );
-        let Axis::Linear { lo, hi } = Axis::linear([2.0, 2.0]) else {
-            panic!()
-        };
+        assert_eq!(Axis::linear([f64::NAN, f64::INFINITY]), Axis::Linear { lo: 0.0, hi: 1.0 });
+        let Axis::Linear { lo, hi } = Axis::linear([2.0, 2.0]) else { panic!() };
         assert!(lo < 2.0 && hi > 2.0);
-        let Axis::Linear { lo, hi } = Axis::linear([0.0, 0.0]) else {
-            panic!()
-        };
+        let Axis::Linear { lo, hi } = Axis::linear([0.0, 0.0]) else { panic!() };
         assert!(lo <= 0.0 && hi > 0.0);
-        let Axis::Linear { lo, hi } = Axis::linear([-3.0, 1.0, f64::NAN]) else {
-            panic!()
-        };
+        let Axis::Linear { lo, hi } = Axis::linear([-3.0, 1.0, f64::NAN]) else { panic!() };
         assert!(lo < -3.0 && hi > 1.0);
-        let Axis::Linear { lo, hi } = Axis::linear([0.01, 1.0]) else {
-            panic!()
-        };
+        let Axis::Linear { lo, hi } = Axis::linear([0.01, 1.0]) else { panic!() };
         assert!(lo < 0.0 && lo > -0.02 && hi > 1.0);
-        let Axis::Linear { lo, hi } = Axis::linear([-f64::MAX, f64::MAX]) else {
-            panic!()
-        };
+        let Axis::Linear { lo, hi } = Axis::linear([-f64::MAX, f64::MAX]) else { panic!() };
         assert!(lo.is_finite() && hi.is_finite() && lo < hi);
     }
 
     #[test]
     fn log_axis_edge_cases() {
-        assert_eq!(
-            Axis::log([0.0, -1.0], (0.1, 10.0)),
-            Axis::Log { lo: 0.1, hi: 10.0 }
-        );
-        let Axis::Log { lo, hi } = Axis::log([0.5], (0.1, 10.0)) else {
-            panic!()
-        };
+        assert_eq!(Axis::log([0.0, -1.0], (0.1, 10.0)), Axis::Log { lo: 0.1, hi: 10.0 });
+        let Axis::Log { lo, hi } = Axis::log([0.5], (0.1, 10.0)) else { panic!() };
         assert!((lo - 0.1).abs() < 1e-12 && (hi - 1.0).abs() < 1e-12);
-        let Axis::Log { lo, hi } = Axis::log([0.01, 30.0], (0.1, 10.0)) else {
-            panic!()
-        };
+        let Axis::Log { lo, hi } = Axis::log([0.01, 30.0], (0.1, 10.0)) else { panic!() };
         assert!(lo < 0.01 && hi > 30.0 && hi < 100.0);
-        let Axis::Log { lo, hi } = Axis::log([1e-320, 1e308], (0.1, 10.0)) else {
-            panic!()
-        };
+        let Axis::Log { lo, hi } = Axis::log([1e-320, 1e308], (0.1, 10.0)) else { panic!() };
         assert!(lo > 0.0 && hi.is_finite() && lo < hi);
         let tiny = Axis::log([1e-320, 1e-100], (0.1, 10.0));
         let (lo, _) = tiny.bounds();
-        let (Axis::Log { lo: l, hi: h }, s) = tiny.rescaled() else {
-            panic!()
-        };
+        let (Axis::Log { lo: l, hi: h }, s) = tiny.rescaled() else { panic!() };
         assert!((1.0..10.0).contains(&l) && h.is_finite() && (l / s - lo).abs() <= 1e-9 * lo);
-        let (Axis::Log { lo, hi }, s) = Axis::log([3e-40, 50.0], (0.1, 10.0)).rescaled() else {
-            panic!()
-        };
+        let (Axis::Log { lo, hi }, s) = Axis::log([3e-40, 50.0], (0.1, 10.0)).rescaled() else { panic!() };
         assert!((1.0..10.0).contains(&lo) && hi > 50.0 * s && (lo / s) < 3e-40);
         assert_eq!(Axis::log([0.5], (0.1, 10.0)).rescaled().1, 1.0);
     }
@@ -353,18 +302,11 @@ mod tests {
     #[test]
     fn legend_avoids_curves() {
         // A curve falling from the upper left to the lower right leaves the upper right free...
-        let falling: Vec<(f64, f64)> = (0..=100)
-            .map(|i| (i as f64 / 100.0, 1.0 - i as f64 / 100.0))
-            .collect();
-        assert!(matches!(
-            quietest_corner(&[falling], (0.3, 0.2)),
-            SeriesLabelPosition::UpperRight
-        ));
+        let falling: Vec<(f64, f64)> =
+            (0..=100).map(|i| (i as f64 / 100.0, 1.0 - i as f64 / 100.0)).collect();
+        assert!(matches!(quietest_corner(&[falling], (0.3, 0.2)), SeriesLabelPosition::UpperRight));
         // ...while a flat curve along the top pushes the legend down.
         let top: Vec<(f64, f64)> = (0..=100).map(|i| (i as f64 / 100.0, 0.95)).collect();
-        assert!(matches!(
-            quietest_corner(&[top], (0.3, 0.2)),
-            SeriesLabelPosition::LowerLeft
-        ));
+        assert!(matches!(quietest_corner(&[top], (0.3, 0.2)), SeriesLabelPosition::LowerLeft));
     }
 }

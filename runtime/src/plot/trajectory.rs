@@ -50,19 +50,10 @@ impl Layout {
         let plot_w = ((w * scale).round() as u32).max(1);
         let plot_h = ((h * scale).round() as u32).max(1);
         // Fit the data range to the rounded pixel counts so both axes keep the same scale.
-        let range = (
-            x0,
-            x0 + f64::from(plot_w) / scale,
-            y0,
-            y0 + f64::from(plot_h) / scale,
-        );
+        let range = (x0, x0 + f64::from(plot_w) / scale, y0, y0 + f64::from(plot_h) / scale);
         let width = (plot_w + 2 * MARGIN + Y_LABEL_AREA).max(MIN_WIDTH);
         let height = TITLE_HEIGHT + plot_h + 2 * MARGIN + X_LABEL_AREA + footer;
-        Layout {
-            size: (width, height),
-            plot: (plot_w, plot_h),
-            range,
-        }
+        Layout { size: (width, height), plot: (plot_w, plot_h), range }
     }
 }
 
@@ -110,10 +101,7 @@ fn key_layout(keys: &[Key], width: u32) -> Vec<(u32, i32)> {
     let mut out = Vec::with_capacity(keys.len());
     let (mut row, mut x) = (0u32, 10i32);
     for key in keys {
-        let text_w = font
-            .box_size(key.text())
-            .map(|s| s.0 as i32)
-            .unwrap_or(8 * key.text().len() as i32);
+        let text_w = font.box_size(key.text()).map(|s| s.0 as i32).unwrap_or(8 * key.text().len() as i32);
         let item_w = KEY_SAMPLE + 6 + text_w + 22;
         if x > 10 && x + item_w > width as i32 - 10 {
             row += 1;
@@ -130,22 +118,11 @@ pub(super) fn draw_trajectory(path: &Path, fig: &TrajectoryFigure) -> Result<Lay
     ensure_font(path)?;
     let (min, max) = fig.region.bounding_box();
 
-    let paths: Vec<Vec<Point>> = fig
-        .paths
-        .iter()
-        .map(|p| p.iter().copied().filter(|q| q.is_finite()).collect())
-        .collect();
-    let cells: Vec<&Vec<Point>> = fig
-        .final_cells
-        .iter()
-        .filter(|c| c.len() >= 2 && c.iter().all(|q| q.is_finite()))
-        .collect();
-    let centres: Vec<(Point, bool)> = fig
-        .centres
-        .iter()
-        .copied()
-        .filter(|c| c.0.is_finite())
-        .collect();
+    let paths: Vec<Vec<Point>> =
+        fig.paths.iter().map(|p| p.iter().copied().filter(|q| q.is_finite()).collect()).collect();
+    let cells: Vec<&Vec<Point>> =
+        fig.final_cells.iter().filter(|c| c.len() >= 2 && c.iter().all(|q| q.is_finite())).collect();
+    let centres: Vec<(Point, bool)> = fig.centres.iter().copied().filter(|c| c.0.is_finite()).collect();
 
     let mut keys = Vec::new();
     if paths.iter().any(|p| !p.is_empty()) {
@@ -163,24 +140,12 @@ pub(super) fn draw_trajectory(path: &Path, fig: &TrajectoryFigure) -> Result<Lay
     // Width does not depend on the footer, so lay the key out against a footer-less layout.
     let width = Layout::new(min, max, 0).size.0;
     let key_pos = key_layout(&keys, width);
-    let footer = key_pos
-        .last()
-        .map_or(8, |(row, _)| (row + 1) * FOOTER_ROW + 10);
+    let footer = key_pos.last().map_or(8, |(row, _)| (row + 1) * FOOTER_ROW + 10);
     let layout = Layout::new(min, max, footer);
 
     let root = BitMapBackend::new(path, layout.size).into_drawing_area();
-    draw_all(
-        &root,
-        fig.title,
-        fig.region.vertices(),
-        &layout,
-        &paths,
-        &cells,
-        &centres,
-        &keys,
-        &key_pos,
-    )
-    .map_err(|e| PlotError::draw(path, e))?;
+    draw_all(&root, fig.title, fig.region.vertices(), &layout, &paths, &cells, &centres, &keys, &key_pos)
+        .map_err(|e| PlotError::draw(path, e))?;
     root.present().map_err(|e| PlotError::draw(path, e))?;
     Ok(layout)
 }
@@ -245,12 +210,7 @@ fn draw_all<DB: DrawingBackend>(
 
     // Title, shrunk until it fits the width.
     let mut size = 24u32;
-    while size > 12
-        && (FONT, size)
-            .into_font()
-            .box_size(title)
-            .is_ok_and(|s| s.0 + 60 > width)
-    {
+    while size > 12 && (FONT, size).into_font().box_size(title).is_ok_and(|s| s.0 + 60 > width) {
         size -= 1;
     }
     let style = TextStyle::from((FONT, size).into_font()).pos(Pos::new(HPos::Center, VPos::Center));
@@ -279,12 +239,8 @@ fn draw_all<DB: DrawingBackend>(
         .draw()?;
     debug_assert_eq!(chart.plotting_area().dim_in_pixel(), layout.plot);
 
-    let closed = |poly: &[Point]| -> Vec<(f64, f64)> {
-        poly.iter()
-            .chain(poly.first())
-            .map(|p| (p.x, p.y))
-            .collect()
-    };
+    let closed =
+        |poly: &[Point]| -> Vec<(f64, f64)> { poly.iter().chain(poly.first()).map(|p| (p.x, p.y)).collect() };
     // Backend pixel of a point, clamped to the plotting area as plotters does for chart elements.
     let (px, py) = chart.plotting_area().get_pixel_range();
     let plotting = chart.plotting_area().clone();
@@ -296,10 +252,7 @@ fn draw_all<DB: DrawingBackend>(
         let pixels: Vec<(i32, i32)> = cell.iter().chain(cell.first()).map(&to_pixel).collect();
         draw_pixel_lines(root, &pixel_polylines(&pixels, usize::MAX), CELL_COLOUR)?;
     }
-    chart.draw_series(std::iter::once(PathElement::new(
-        closed(region),
-        BLACK.stroke_width(2),
-    )))?;
+    chart.draw_series(std::iter::once(PathElement::new(closed(region), BLACK.stroke_width(2))))?;
 
     let minor = MINOR_CENTRE_COLOUR.stroke_width(2);
     chart.draw_series(centres.iter().filter(|c| !c.1).map(|&(p, _)| {
@@ -359,16 +312,13 @@ fn draw_key<DB: DrawingBackend>(
     key_pos: &[(u32, i32)],
     r: i32,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let text_style =
-        TextStyle::from((FONT, KEY_FONT).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    let text_style = TextStyle::from((FONT, KEY_FONT).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
     for (&key, &(row, x)) in keys.iter().zip(key_pos) {
         let y = (row * FOOTER_ROW + FOOTER_ROW / 2 + 2) as i32;
         let cx = x + KEY_SAMPLE / 2;
         match key {
-            Key::Path => footer.draw(&PathElement::new(
-                vec![(x, y), (x + KEY_SAMPLE, y)],
-                colour(0).stroke_width(1),
-            ))?,
+            Key::Path => footer
+                .draw(&PathElement::new(vec![(x, y), (x + KEY_SAMPLE, y)], colour(0).stroke_width(1)))?,
             Key::Start => footer.draw(&Circle::new((cx, y), r + 1, colour(0).stroke_width(1)))?,
             Key::Final => {
                 footer.draw(&Circle::new((cx, y), r, colour(0).filled()))?;

@@ -61,10 +61,7 @@ impl std::error::Error for ScenarioError {}
 /// Malformed TOML, a wrong type, a missing or unknown key.
 pub fn parse(text: &str, origin: &str) -> Result<ScenarioFile, ScenarioError> {
     toml::from_str::<ScenarioFile>(text).map_err(|e| {
-        let (line, column) = e
-            .span()
-            .map(|span| line_column(text, span.start))
-            .unwrap_or((1, 1));
+        let (line, column) = e.span().map(|span| line_column(text, span.start)).unwrap_or((1, 1));
         // toml's message can span lines; keep the error on one.
         let mut message = e.message().split_whitespace().collect::<Vec<_>>().join(" ");
         if let Some(key) = key_at_line(text, line) {

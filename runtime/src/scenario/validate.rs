@@ -141,10 +141,16 @@ impl Scenario {
         let duration = positive("time.duration", tm.duration)?;
         let steps = (duration / dt).round();
         if steps < 1.0 {
-            return Err(ScenarioError::invalid("time.duration", format!("{duration} s is shorter than one step of {dt} s")));
+            return Err(ScenarioError::invalid(
+                "time.duration",
+                format!("{duration} s is shorter than one step of {dt} s"),
+            ));
         }
         if steps > 1e12 {
-            return Err(ScenarioError::invalid("time.duration", format!("{duration} s is more than 1e12 steps of {dt} s")));
+            return Err(ScenarioError::invalid(
+                "time.duration",
+                format!("{duration} s is more than 1e12 steps of {dt} s"),
+            ));
         }
         if tm.output_every == 0 {
             return Err(ScenarioError::invalid("time.output_every", "must be at least 1"));
@@ -264,9 +270,9 @@ fn controller_params(file: &ScenarioFile, m: usize) -> Result<ControllerParams> 
         let field = match e {
             ParamsError::StepTooLong { .. } => "controller.k",
             ParamsError::NotPositive { name: "dt", .. } => "time.dt",
-            ParamsError::NotPositive { .. } | ParamsError::GainDimension { .. } | ParamsError::GainEntry { .. } => {
-                "controller"
-            }
+            ParamsError::NotPositive { .. }
+            | ParamsError::GainDimension { .. }
+            | ParamsError::GainEntry { .. } => "controller",
             ParamsError::Negative { .. } => "weighting",
         };
         ScenarioError::invalid(field, e)
@@ -278,7 +284,10 @@ fn initial_positions(r: &RobotsSpec, region: &Region, seed: u64) -> Result<Vec<P
     match r.placement {
         Placement::Explicit => {
             let Some(list) = &r.positions else {
-                return Err(ScenarioError::invalid("robots.positions", "is required by placement = \"explicit\""));
+                return Err(ScenarioError::invalid(
+                    "robots.positions",
+                    "is required by placement = \"explicit\"",
+                ));
             };
             let ps = points("robots.positions", list)?;
             if ps.is_empty() {
@@ -302,7 +311,10 @@ fn initial_positions(r: &RobotsSpec, region: &Region, seed: u64) -> Result<Vec<P
         }
         Placement::Uniform => {
             if r.positions.is_some() {
-                return Err(ScenarioError::invalid("robots.positions", "only applies to placement = \"explicit\""));
+                return Err(ScenarioError::invalid(
+                    "robots.positions",
+                    "only applies to placement = \"explicit\"",
+                ));
             }
             let n = r.count.ok_or_else(|| ScenarioError::invalid("robots.count", "is missing"))?;
             if n == 0 {

@@ -31,8 +31,13 @@ pub enum DiscoveryError {
     Io(std::io::Error),
     Handshake(String),
     /// A live robot sent nothing for too long in lockstep.
-    Stalled { step: u64, robot: u32 },
-    TooManyRobots { robots: usize },
+    Stalled {
+        step: u64,
+        robot: u32,
+    },
+    TooManyRobots {
+        robots: usize,
+    },
 }
 
 impl fmt::Display for DiscoveryError {
@@ -233,13 +238,16 @@ impl Discovery {
             match s.to_state(id as u32, region, m) {
                 Ok(state) => {
                     self.counters.samples_missed += mem.sequence.observe(s.sequence);
-                    let seen =
-                        Seen { step: s.step, position: state.position, publish_ns: s.publish_time_ns, flags: s.flags };
-                    let slot = mem
-                        .recent
-                        .iter()
-                        .position(|r| r.is_none_or(|r| r.step == seen.step))
-                        .unwrap_or_else(|| (0..3).min_by_key(|&k| mem.recent[k].map_or(0, |r| r.step)).unwrap_or(0));
+                    let seen = Seen {
+                        step: s.step,
+                        position: state.position,
+                        publish_ns: s.publish_time_ns,
+                        flags: s.flags,
+                    };
+                    let slot =
+                        mem.recent.iter().position(|r| r.is_none_or(|r| r.step == seen.step)).unwrap_or_else(
+                            || (0..3).min_by_key(|&k| mem.recent[k].map_or(0, |r| r.step)).unwrap_or(0),
+                        );
                     mem.recent[slot] = Some(seen);
                     mem.last_seen_ns = monotonic_ns();
                 }
@@ -278,8 +286,10 @@ impl Discovery {
         if now < self.last_liveness_ns + LIVENESS_PERIOD_NS {
             return;
         }
-        let someone_quiet =
-            self.members.iter().any(|m| !m.dead && now.saturating_sub(m.last_seen_ns.max(self.started_ns)) > QUIET_NS);
+        let someone_quiet = self
+            .members
+            .iter()
+            .any(|m| !m.dead && now.saturating_sub(m.last_seen_ns.max(self.started_ns)) > QUIET_NS);
         if !someone_quiet {
             return;
         }
@@ -288,7 +298,10 @@ impl Discovery {
         let _ = Node::<Ipc>::list(self.links.node.config(), |state| {
             if let NodeState::Dead(view) = state {
                 let name = view.details().as_ref().map(|d| d.name().to_string());
-                let robot = name.as_deref().and_then(|n| n.strip_prefix("robot-")).and_then(|i| i.parse::<usize>().ok());
+                let robot = name
+                    .as_deref()
+                    .and_then(|n| n.strip_prefix("robot-"))
+                    .and_then(|i| i.parse::<usize>().ok());
                 if let Some(robot) = robot {
                     dead.push(robot);
                 }
@@ -421,7 +434,11 @@ impl Discovery {
                 break;
             }
             if !positions.is_empty() {
-                let epoch = positions.iter().map(|(id, _)| self.members[*id].newest().map_or(0, |s| s.step)).max().unwrap_or(0);
+                let epoch = positions
+                    .iter()
+                    .map(|(id, _)| self.members[*id].newest().map_or(0, |s| s.step))
+                    .max()
+                    .unwrap_or(0);
                 self.publish(epoch, &positions)?;
             }
             let _ = self.publisher.update_connections();

@@ -83,7 +83,10 @@ fn read_record(path: &Path, m: usize) -> Result<Vec<(u64, RobotState)>, GatherEr
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(GatherError::Read { path: path.to_path_buf(), message: e.to_string() }),
     };
-    let bad = |line: usize, why: &str| GatherError::Read { path: path.to_path_buf(), message: format!("line {line}: {why}") };
+    let bad = |line: usize, why: &str| GatherError::Read {
+        path: path.to_path_buf(),
+        message: format!("line {line}: {why}"),
+    };
     let mut rows = Vec::new();
     for (n, line) in text.lines().enumerate().skip(1) {
         let fields: Vec<&str> = line.split(',').collect();
@@ -97,7 +100,13 @@ fn read_record(path: &Path, m: usize) -> Result<Vec<(u64, RobotState)>, GatherEr
         let step: u64 = fields[0].parse().map_err(|_| bad(n + 1, "bad step"))?;
         let nums: Result<Vec<f64>, _> = fields[1..].iter().map(|f| f.parse::<f64>()).collect();
         let nums = nums.map_err(|_| bad(n + 1, "bad number"))?;
-        rows.push((step, RobotState { position: Point::new(nums[0], nums[1]), estimate: ParamVector::from_slice(&nums[2..]) }));
+        rows.push((
+            step,
+            RobotState {
+                position: Point::new(nums[0], nums[1]),
+                estimate: ParamVector::from_slice(&nums[2..]),
+            },
+        ));
     }
     Ok(rows)
 }
@@ -112,18 +121,20 @@ pub fn progress_of(spec: &RunSpec, id: u32) -> u64 {
     }
     let mut tail = String::new();
     let _ = f.read_to_string(&mut tail);
-    tail.lines()
-        .rev()
-        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
-        .next()
-        .unwrap_or(0)
+    tail.lines().rev().filter_map(|l| l.split(',').next()?.parse::<u64>().ok()).next().unwrap_or(0)
 }
 
 /// Merges the run's records and counters into `out`.
 ///
 /// # Errors
 /// A record is corrupt, or an output cannot be written.
-pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, facts: RunFacts) -> Result<RunOutcome, GatherError> {
+pub fn gather(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    out: &Path,
+    figures: bool,
+    facts: RunFacts,
+) -> Result<RunOutcome, GatherError> {
     let n = scenario.robots();
     let m = scenario.basis.len();
     let mut records = Vec::with_capacity(n);
@@ -131,8 +142,9 @@ pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, fa
         records.push(read_record(&spec.robot_record(id), m)?);
     }
     let last_step = records.iter().filter_map(|r| r.last().map(|(s, _)| *s)).max().unwrap_or(0);
-    let mut ctl = Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
-        .map_err(|e| GatherError::Metrics(e.to_string()))?;
+    let mut ctl =
+        Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
+            .map_err(|e| GatherError::Metrics(e.to_string()))?;
     let mut recorder = Recorder::create(out, n, m, last_step, scenario.output_every)?;
     let mut cursor = vec![0usize; n];
     let mut final_metrics = SwarmMetrics::default();
@@ -156,7 +168,8 @@ pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, fa
         }
         let on_cadence = step % scenario.output_every == 0 || step == last_step;
         let metrics = if on_cadence {
-            swarm_metrics(&mut ctl, &ids, &states, &scenario.truth).map_err(|e| GatherError::Metrics(e.to_string()))?
+            swarm_metrics(&mut ctl, &ids, &states, &scenario.truth)
+                .map_err(|e| GatherError::Metrics(e.to_string()))?
         } else {
             SwarmMetrics::default()
         };
@@ -188,7 +201,10 @@ pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, fa
     drop(recorder);
 
     let mut counters = Vec::new();
-    for name in ["oracle".to_string(), "discovery".to_string()].into_iter().chain((0..n).map(|i| format!("robot-{i}"))) {
+    for name in ["oracle".to_string(), "discovery".to_string()]
+        .into_iter()
+        .chain((0..n).map(|i| format!("robot-{i}")))
+    {
         if let Ok(text) = std::fs::read_to_string(spec.counters_path(&name)) {
             if let Ok(c) = serde_json::from_str::<ProcessCounters>(&text) {
                 counters.push(c);
@@ -214,7 +230,10 @@ pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, fa
         let fig = out.join("fig3_trajectories.png");
         trajectory_figure(scenario, &report, &fig)?;
         report.files.push(fig);
-        report.files.extend(plot::metric_figures(out, &[RunSeries { label: &scenario.name, metrics: &report.rows }])?);
+        report.files.extend(plot::metric_figures(
+            out,
+            &[RunSeries { label: &scenario.name, metrics: &report.rows }],
+        )?);
     }
     let processes_csv = out.join("processes.csv");
     write_processes_csv(&processes_csv, &counters, &facts)?;
@@ -226,7 +245,11 @@ pub fn gather(scenario: &Scenario, spec: &RunSpec, out: &Path, figures: bool, fa
     Ok(outcome)
 }
 
-fn write_processes_csv(path: &Path, counters: &[ProcessCounters], facts: &RunFacts) -> Result<(), OutputError> {
+fn write_processes_csv(
+    path: &Path,
+    counters: &[ProcessCounters],
+    facts: &RunFacts,
+) -> Result<(), OutputError> {
     let mut text = String::from(
         "process,pid,exit_code,signal,steps,samples_sent,samples_received,samples_rejected,samples_missed,deadline_misses,measurements_missing,oracle_errors,subscriptions,max_rss_kb,open_fds,wake_lateness_p50_ns,wake_lateness_p99_ns,wake_lateness_max_ns,data_age_p50_ns,data_age_p99_ns,data_age_max_ns\n",
     );
@@ -271,7 +294,11 @@ fn summary_json(scenario: &Scenario, o: &RunOutcome) -> serde_json::Value {
     let robots: Vec<&ProcessCounters> = o.counters.iter().filter(|c| c.role == "robot").collect();
     let sum = |f: fn(&ProcessCounters) -> u64| robots.iter().map(|c| f(c)).sum::<u64>();
     let max_rss = robots.iter().map(|c| c.max_rss_kb).max().unwrap_or(0);
-    let mean_rss = if robots.is_empty() { 0 } else { robots.iter().map(|c| c.max_rss_kb).sum::<u64>() / robots.len() as u64 };
+    let mean_rss = if robots.is_empty() {
+        0
+    } else {
+        robots.iter().map(|c| c.max_rss_kb).sum::<u64>() / robots.len() as u64
+    };
     serde_json::json!({
         "covey_version": env!("CARGO_PKG_VERSION"),
         "command": "run",

@@ -35,7 +35,10 @@ pub struct RunOptions {
 /// Why a run failed.
 #[derive(Debug)]
 pub enum LaunchError {
-    Io { what: String, source: std::io::Error },
+    Io {
+        what: String,
+        source: std::io::Error,
+    },
     /// A process did not get ready in time, or exited during start-up.
     Startup(String),
     /// Interrupted during start-up (nothing to gather).
@@ -88,7 +91,10 @@ impl Proc {
     fn terminate(&mut self) {
         if self.status.is_none() {
             // Only processes this launcher started, by their PID.
-            let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(self.pid() as i32), nix::sys::signal::SIGTERM);
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(self.pid() as i32),
+                nix::sys::signal::SIGTERM,
+            );
         }
     }
 
@@ -108,7 +114,8 @@ pub struct Processes {
 
 impl Processes {
     fn spawn(&mut self, spec: &RunSpec, exe: &Path, name: &str, args: &[String]) -> Result<(), LaunchError> {
-        let log = File::create(spec.dir.join(format!("{name}.log"))).map_err(io(format!("create the log of {name}")))?;
+        let log = File::create(spec.dir.join(format!("{name}.log")))
+            .map_err(io(format!("create the log of {name}")))?;
         let child = Command::new(exe)
             .args(args)
             .stdin(Stdio::piped())
@@ -183,19 +190,38 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
             say(format!("removed {swept} iceoryx2 resources left by earlier crashed runs"));
         }
         procs.spawn(&spec, &opts.exe, "oracle", &["oracle".into(), "--spec".into(), spec_arg.clone()])?;
-        procs.spawn(&spec, &opts.exe, "discovery", &["discovery".into(), "--spec".into(), spec_arg.clone()])?;
-        wait_ready(&spec, &mut procs, &["oracle".to_string(), "discovery".to_string()], Duration::from_secs(20), &stop)?;
+        procs.spawn(
+            &spec,
+            &opts.exe,
+            "discovery",
+            &["discovery".into(), "--spec".into(), spec_arg.clone()],
+        )?;
+        wait_ready(
+            &spec,
+            &mut procs,
+            &["oracle".to_string(), "discovery".to_string()],
+            Duration::from_secs(20),
+            &stop,
+        )?;
         let robot_names: Vec<String> = (0..n).map(|i| format!("robot-{i}")).collect();
         for (i, name) in robot_names.iter().enumerate() {
             if opts.external_robots.contains(&(i as u32)) {
                 continue;
             }
-            procs.spawn(&spec, &opts.exe, name, &["robot".into(), "--spec".into(), spec_arg.clone(), "--id".into(), i.to_string()])?;
+            procs.spawn(
+                &spec,
+                &opts.exe,
+                name,
+                &["robot".into(), "--spec".into(), spec_arg.clone(), "--id".into(), i.to_string()],
+            )?;
         }
         let limit = Duration::from_secs(20) + Duration::from_millis(200 * n as u64);
         wait_ready(&spec, &mut procs, &robot_names, limit, &stop)?;
         let connected_s = started.elapsed().as_secs_f64();
-        say(format!("{n} robots, the oracle and discovery connected in {connected_s:.2} s ({:?} mode)", opts.mode));
+        say(format!(
+            "{n} robots, the oracle and discovery connected in {connected_s:.2} s ({:?} mode)",
+            opts.mode
+        ));
         // A common start slightly ahead, so every realtime loop begins on the same deadline.
         let start_ns = monotonic_ns() + 50_000_000;
         for p in &mut procs.all {
@@ -259,10 +285,15 @@ fn wait_ready(
         if stop.load(Ordering::Relaxed) {
             return Err(LaunchError::Interrupted);
         }
-        if let Some(p) = procs.all.iter_mut().filter(|p| names.contains(&p.name)).find_map(|p| p.poll().then_some(p)) {
+        if let Some(p) =
+            procs.all.iter_mut().filter(|p| names.contains(&p.name)).find_map(|p| p.poll().then_some(p))
+        {
             let log = std::fs::read_to_string(spec.dir.join(format!("{}.log", p.name))).unwrap_or_default();
             let last = log.lines().last().unwrap_or("no output").to_string();
-            return Err(LaunchError::Startup(format!("{} exited during start-up ({:?}): {last}", p.name, p.status)));
+            return Err(LaunchError::Startup(format!(
+                "{} exited during start-up ({:?}): {last}",
+                p.name, p.status
+            )));
         }
         if Instant::now() > until {
             return Err(LaunchError::Startup(format!(

@@ -91,8 +91,10 @@ impl Links {
     fn state_service(
         &self,
         id: u32,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, RobotStateSample, ()>, LinkError>
-    {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, RobotStateSample, ()>,
+        LinkError,
+    > {
         let what = format!("the state service of robot {id}");
         self.node
             .service_builder(&name(ServiceNames::robot_state(id), &what)?)
@@ -130,7 +132,10 @@ impl Links {
 
     fn graph_service(
         &self,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, GraphSample, ()>, LinkError> {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, GraphSample, ()>,
+        LinkError,
+    > {
         let what = "the graph service";
         self.node
             .service_builder(&name(ServiceNames::graph(), what)?)
@@ -179,7 +184,10 @@ impl Links {
     /// The service cannot be opened.
     pub fn robot_wake(&self, id: u32) -> Result<Wake, LinkError> {
         let what = format!("the wake event of robot {id}");
-        self.event_service(ServiceNames::robot_wake(id), &what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::robot_wake(id), &what)?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     /// A notifier that wakes robot `id`.
@@ -188,35 +196,50 @@ impl Links {
     /// The service cannot be opened.
     pub fn robot_waker(&self, id: u32) -> Result<WakeNotifier, LinkError> {
         let what = format!("a notifier of robot {id}");
-        self.event_service(ServiceNames::robot_wake(id), &what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::robot_wake(id), &what)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn discovery_wake(&self) -> Result<Wake, LinkError> {
         let what = "the wake event of discovery";
-        self.event_service(ServiceNames::discovery_wake(), what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::discovery_wake(), what)?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn discovery_waker(&self) -> Result<WakeNotifier, LinkError> {
         let what = "a notifier of discovery";
-        self.event_service(ServiceNames::discovery_wake(), what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::discovery_wake(), what)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn oracle_wake(&self) -> Result<Wake, LinkError> {
         let what = "the wake event of the oracle";
-        self.event_service(ServiceNames::oracle_wake(), what)?.listener_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::oracle_wake(), what)?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn oracle_waker(&self) -> Result<WakeNotifier, LinkError> {
         let what = "a notifier of the oracle";
-        self.event_service(ServiceNames::oracle_wake(), what)?.notifier_builder().create().map_err(|e| fail(what)(&e))
+        self.event_service(ServiceNames::oracle_wake(), what)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(what)(&e))
     }
 
     fn oracle_service(

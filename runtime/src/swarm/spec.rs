@@ -65,7 +65,8 @@ impl RunSpec {
     /// # Errors
     /// The file is missing or malformed.
     pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
         serde_json::from_str(&text).map_err(|e| format!("{} is not a run spec: {e}", path.display()))
     }
 
@@ -97,7 +98,8 @@ impl RunSpec {
         std::fs::write(self.ready_path(process), b"ready\n")
             .map_err(|e| format!("cannot mark {process} ready: {e}"))?;
         let mut line = String::new();
-        let read = std::io::stdin().lock().read_line(&mut line).map_err(|e| format!("cannot read stdin: {e}"))?;
+        let read =
+            std::io::stdin().lock().read_line(&mut line).map_err(|e| format!("cannot read stdin: {e}"))?;
         if read == 0 {
             return Err("the launcher closed stdin before `go`".into());
         }

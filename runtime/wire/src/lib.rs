@@ -15,7 +15,8 @@ mod validate;
 
 pub use names::ServiceNames;
 pub use samples::{
-    GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample, LAYOUT_VERSION,
-    GRAPH_OVERFLOW, MAGIC, MAX_BASIS, MAX_DEGREE, MAX_GRAPH_ENTRIES, MAX_ROBOTS, STATE_FINISHED, STATE_NO_MEASUREMENT,
+    GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample,
+    GRAPH_OVERFLOW, LAYOUT_VERSION, MAGIC, MAX_BASIS, MAX_DEGREE, MAX_GRAPH_ENTRIES, MAX_ROBOTS,
+    STATE_FINISHED, STATE_NO_MEASUREMENT,
 };
 pub use validate::Rejection;

@@ -178,7 +178,8 @@ mod graph_tests {
     #[test]
     fn lists_round_trip_and_overflow_is_flagged() {
         let mut g = GraphSample::empty(4);
-        let lists: Vec<Option<Vec<u32>>> = vec![Some(vec![1, 2]), None, Some(vec![0]), Some((0..100).collect())];
+        let lists: Vec<Option<Vec<u32>>> =
+            vec![Some(vec![1, 2]), None, Some(vec![0]), Some((0..100).collect())];
         let cut = g.set_lists(lists.iter().map(|l| l.as_deref()));
         assert_eq!(cut, 1);
         assert_eq!(g.neighbours_of(0), &[1, 2]);
@@ -207,7 +208,15 @@ pub struct MeasurementRequest {
 
 impl MeasurementRequest {
     pub fn new(robot_id: u32, step: u64, position: [f64; 2]) -> Self {
-        MeasurementRequest { magic: MAGIC, version: LAYOUT_VERSION, _reserved: 0, robot_id, _pad: 0, step, position }
+        MeasurementRequest {
+            magic: MAGIC,
+            version: LAYOUT_VERSION,
+            _reserved: 0,
+            robot_id,
+            _pad: 0,
+            step,
+            position,
+        }
     }
 }
 

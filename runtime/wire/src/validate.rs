@@ -42,7 +42,12 @@ impl RobotStateSample {
     ///
     /// # Errors
     /// The first check that fails.
-    pub fn to_state(&self, expected_robot: u32, region: &Region, basis_len: usize) -> Result<RobotState, Rejection> {
+    pub fn to_state(
+        &self,
+        expected_robot: u32,
+        region: &Region,
+        basis_len: usize,
+    ) -> Result<RobotState, Rejection> {
         if self.magic != MAGIC {
             return Err(Rejection::BadMagic);
         }
@@ -137,7 +142,10 @@ mod tests {
     fn oracle_requests_are_checked() {
         let r = Region::unit_square();
         assert_eq!(MeasurementRequest::new(0, 0, [0.5, 0.5]).check(&r, 20), MeasurementStatus::Ok);
-        assert_eq!(MeasurementRequest::new(0, 0, [f64::NAN, 0.5]).check(&r, 20), MeasurementStatus::NonFinite);
+        assert_eq!(
+            MeasurementRequest::new(0, 0, [f64::NAN, 0.5]).check(&r, 20),
+            MeasurementStatus::NonFinite
+        );
         assert_eq!(MeasurementRequest::new(0, 0, [2.0, 0.5]).check(&r, 20), MeasurementStatus::OutsideRegion);
         assert_eq!(MeasurementRequest::new(20, 0, [0.5, 0.5]).check(&r, 20), MeasurementStatus::UnknownRobot);
         let mut bad = MeasurementRequest::new(0, 0, [0.5, 0.5]);

@@ -50,7 +50,8 @@ impl NeighbourGraph {
         // Bulk loading (O(n log n)) keeps the input order: vertex k is owner[k].
         let triangulation: DelaunayTriangulation<Point2<f64>> =
             DelaunayTriangulation::bulk_load_stable(unique).map_err(|_| {
-                let robot = positions.iter().position(|p| p.x.abs() > 1e100 || p.y.abs() > 1e100).unwrap_or(0);
+                let robot =
+                    positions.iter().position(|p| p.x.abs() > 1e100 || p.y.abs() > 1e100).unwrap_or(0);
                 GraphError::OutOfRange { robot }
             })?;
         if triangulation.num_vertices() != owner.len() {

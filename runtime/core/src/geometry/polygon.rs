@@ -61,10 +61,7 @@ pub fn contains(vertices: &[Point], p: Point, tolerance: f64) -> bool {
 pub fn bounding_box(vertices: &[Point]) -> Option<(Point, Point)> {
     let first = *vertices.first()?;
     Some(vertices.iter().fold((first, first), |(lo, hi), v| {
-        (
-            Point::new(lo.x.min(v.x), lo.y.min(v.y)),
-            Point::new(hi.x.max(v.x), hi.y.max(v.y)),
-        )
+        (Point::new(lo.x.min(v.x), lo.y.min(v.y)), Point::new(hi.x.max(v.x), hi.y.max(v.y)))
     }))
 }
 

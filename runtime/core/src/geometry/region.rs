@@ -82,12 +82,7 @@ impl Region {
 
     /// The unit square `[0, 1]^2`, the paper's environment.
     pub fn unit_square() -> Self {
-        let square = [
-            Point::new(0.0, 0.0),
-            Point::new(1.0, 0.0),
-            Point::new(1.0, 1.0),
-            Point::new(0.0, 1.0),
-        ];
+        let square = [Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 1.0), Point::new(0.0, 1.0)];
         Region::new(&square).expect("the unit square is convex")
     }
 

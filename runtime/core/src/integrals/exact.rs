@@ -15,18 +15,31 @@
 //! and for the upper tail (J0 with erfc(+u/(s sqrt 2))) J1 = a J0 + s^2 E,
 //! J2 = (a^2 + s^2) J0 + s^2 (x + a) E, taken with a minus sign.
 //!
+//! # Centres beside the cell
+//! The far-side tail keeps G small only if the centre's x lies outside the cell's x range. When it
+//! lies inside that range but the centre is far above or below the cell (or beside a slanted cell),
+//! the ray of G from some boundary points passes close to the centre: G there is larger than the
+//! result by up to exp((dist^2 - dy^2) / 2 s^2) (dist: from the centre to the cell, dy: to the
+//! cell's y range), and that much cancels between edges (a lone Gaussian 25 sigma above a cell came
+//! out 24% off). Such a Gaussian, when the loss relative to the basis's largest moment would exceed
+//! ROTATE_LOSS e-folds, is integrated alone in a rotated frame whose x axis points from the cell's
+//! nearest point to the centre: the cell lies entirely on the near side, so the lower tail's rays
+//! all run away from the centre. Gaussians are isotropic, so the formulas are the same.
+//!
 //! # Boundary layers
 //! Along an edge, each Gaussian's terms behave like `exp(-(t - t0)^2 / 2 s^2)` in the arc length t,
-//! with t0 the foot of its centre on the edge's line. When t0 lies a distance D beyond an end, the
-//! integrand falls off from that end at the rate D / s^2: for a centre many sigmas away, a layer far
-//! thinner than the sigma-sized pieces resolve (without this, a lone Gaussian 15-20 sigma from a
-//! cell kept only three or four correct digits). Such an end gets graded pieces: the first spans
-//! LAYER_DECAY e-folds of the fastest decay (8-point Gauss-Legendre integrates exp(-4 t) on [0, 1]
-//! to 4e-14), each next one is LAYER_GROWTH times longer (the later pieces decay faster but hold
-//! exponentially less), until they reach the regular length. A Gaussian whose peak in the cell lies
-//! `gap` e-folds below the largest Gaussian's may have a relative error larger by e^gap, so its
-//! first piece may span `gap / 2` more e-folds, and from LAYER_NEGLIGIBLE on it gets no layer at
-//! all: bases centred around the cell (the paper's) get about 1% more pieces.
+//! with t0 the foot of its centre on the edge's line where G is in its tail, and like the y factor
+//! alone, `exp(-(y(t) - b)^2 / 2 s^2)`, where G is saturated. When the foot of either lies a
+//! distance D beyond an end, the integrand falls off from that end at the rate D / s_t^2 (s_t = s,
+//! or s over the edge's y slope): for a centre many sigmas away, a layer far thinner than the
+//! sigma-sized pieces resolve (without this, a lone Gaussian 15-20 sigma from a cell kept only three
+//! or four correct digits). Such an end gets graded pieces: the first spans LAYER_DECAY e-folds of
+//! the fastest decay (8-point Gauss-Legendre integrates exp(-4 t) on [0, 1] to 4e-14), each next one
+//! is LAYER_GROWTH times longer (the later pieces decay faster but hold exponentially less), until
+//! they reach the regular length. A Gaussian whose peak in the cell lies `gap` e-folds below the
+//! largest Gaussian's may have a relative error larger by e^gap, so its first piece may span
+//! `gap / 2` more e-folds, and from LAYER_NEGLIGIBLE on it gets no layer at all: bases centred
+//! around the cell (the paper's) get a few percent more pieces.
 
 use super::quadrature::Rule;
 use super::CellMoments;
@@ -43,6 +56,51 @@ const LAYER_GROWTH: f64 = 1.25;
 /// Boundary layers: a Gaussian whose largest value in the cell is this many e-folds below the
 /// largest Gaussian's is negligible (e^-46 ~ 1e-20) and gets no layer of its own.
 const LAYER_NEGLIGIBLE: f64 = 46.0;
+/// Centres beside the cell: the cancellation (in e-folds, relative to the largest moment) above
+/// which a Gaussian is integrated in its own rotated frame (e^4.6 ~ 100).
+const ROTATE_LOSS: f64 = 4.6;
+
+/// The antiderivative keys of one pass, in the pass's frame: per x key the centre a relative to
+/// the origin, its sigma and tail; per y key the centre b; and each Gaussian's pair of keys.
+struct Keys {
+    nx: usize,
+    ny: usize,
+    a: [f64; MAX_BASIS],
+    s: [f64; MAX_BASIS],
+    upper: [bool; MAX_BASIS],
+    b: [f64; MAX_BASIS],
+    s_y: [f64; MAX_BASIS],
+    key_of: [(usize, usize); MAX_BASIS],
+}
+
+/// A rotation: frame coordinates of a vector d are (d . e1, d . e2).
+#[derive(Clone, Copy)]
+struct Frame {
+    e1: Point,
+    e2: Point,
+}
+
+impl Frame {
+    const IDENTITY: Frame = Frame { e1: Point::new(1.0, 0.0), e2: Point::new(0.0, 1.0) };
+
+    fn apply(&self, d: Point) -> Point {
+        Point::new(d.dot(self.e1), d.dot(self.e2))
+    }
+}
+
+/// Per Gaussian: the moments accumulated so far, and what the passes need to know of it.
+struct Work {
+    m0: [f64; MAX_BASIS],
+    m1x: [f64; MAX_BASIS],
+    m1y: [f64; MAX_BASIS],
+    m2: [f64; MAX_BASIS],
+    scale: [f64; MAX_BASIS],
+    /// e-folds below the basis's largest peak in the cell (see "Boundary layers").
+    gap: [f64; MAX_BASIS],
+    /// e-folds below the basis's largest peak of G's saturated part (its y factor at the cell's y
+    /// range), clamped at 0 (see "Centres beside the cell").
+    gap_y: [f64; MAX_BASIS],
+}
 
 pub(super) fn integrate(
     basis: &GaussianBasis,
@@ -53,58 +111,132 @@ pub(super) fn integrate(
     out: &mut CellMoments,
 ) {
     let m = basis.len();
-    let nx = basis.x_keys.len();
-    let ny = basis.y_keys.len();
-    // Per x key (relative centre a, sigma s): which tail, and constants.
-    let mut a = [0.0; MAX_BASIS];
-    let mut s = [0.0; MAX_BASIS];
-    let mut inv_s_sqrt2 = [0.0; MAX_BASIS];
-    let mut upper = [false; MAX_BASIS];
+    let gaussians = basis.gaussians();
+    let mut work = Work {
+        m0: [0.0; MAX_BASIS],
+        m1x: [0.0; MAX_BASIS],
+        m1y: [0.0; MAX_BASIS],
+        m2: [0.0; MAX_BASIS],
+        scale: [0.0; MAX_BASIS],
+        gap: [0.0; MAX_BASIS],
+        gap_y: [0.0; MAX_BASIS],
+    };
+    // How much each Gaussian matters in this cell: the exponent of its largest value there, relative
+    // to the largest over the basis (a gap in nats).
+    let mut nearest = [Point::ORIGIN; MAX_BASIS];
+    let mut dist = [0.0; MAX_BASIS];
+    for (j, g) in gaussians.iter().enumerate() {
+        work.scale[j] = g.scale();
+        let (d, q) = nearest_point(cell, g.centre);
+        (dist[j], nearest[j]) = (d, q);
+        work.gap[j] = d * d / (2.0 * g.sigma * g.sigma);
+    }
+    let closest = work.gap[..m].iter().copied().fold(f64::INFINITY, f64::min);
+    let (lo, hi) = crate::geometry::polygon::bounding_box(cell).unwrap_or((origin, origin));
+    let mut rotate = [false; MAX_BASIS];
+    for (j, g) in gaussians.iter().enumerate() {
+        work.gap[j] -= closest;
+        let dy = (lo.y - g.centre.y).max(g.centre.y - hi.y).max(0.0);
+        let gap_y = dy * dy / (2.0 * g.sigma * g.sigma) - closest;
+        work.gap_y[j] = gap_y.max(0.0);
+        let in_x_range = lo.x <= g.centre.x && g.centre.x <= hi.x;
+        rotate[j] = in_x_range && dist[j] > 0.0 && work.gap[j] <= LAYER_NEGLIGIBLE && -gap_y > ROTATE_LOSS;
+    }
+
+    // The Gaussians that need no rotation, in one pass sharing the basis's separable keys.
+    let mut keys = Keys {
+        nx: basis.x_keys.len(),
+        ny: basis.y_keys.len(),
+        a: [0.0; MAX_BASIS],
+        s: [0.0; MAX_BASIS],
+        upper: [false; MAX_BASIS],
+        b: [0.0; MAX_BASIS],
+        s_y: [0.0; MAX_BASIS],
+        key_of: [(0, 0); MAX_BASIS],
+    };
     let mean_x = cell.iter().map(|v| v.x - origin.x).sum::<f64>() / cell.len() as f64;
     for (k, key) in basis.x_keys.iter().enumerate() {
-        a[k] = key.centre - origin.x;
-        s[k] = key.sigma;
-        inv_s_sqrt2[k] = 1.0 / (key.sigma * core::f64::consts::SQRT_2);
-        upper[k] = mean_x > a[k];
+        keys.a[k] = key.centre - origin.x;
+        keys.s[k] = key.sigma;
+        keys.upper[k] = mean_x > keys.a[k];
     }
-    let mut b = [0.0; MAX_BASIS];
-    let mut inv_2s2_y = [0.0; MAX_BASIS];
     for (k, key) in basis.y_keys.iter().enumerate() {
-        b[k] = key.centre - origin.y;
-        inv_2s2_y[k] = 1.0 / (2.0 * key.sigma * key.sigma);
+        keys.b[k] = key.centre - origin.y;
+        keys.s_y[k] = key.sigma;
     }
-    let mut scale = [0.0; MAX_BASIS];
-    for (c, g) in scale.iter_mut().zip(basis.gaussians()) {
-        *c = g.scale();
+    keys.key_of[..m].copy_from_slice(&basis.key_of);
+    let mut members = [false; MAX_BASIS];
+    for j in 0..m {
+        members[j] = !rotate[j];
+    }
+    pass(&keys, &members[..m], &mut work, rule, segment, cell, origin, Frame::IDENTITY);
+
+    // Each Gaussian beside the cell alone, in the frame whose x axis points from the cell to it.
+    for (j, g) in gaussians.iter().enumerate() {
+        if !rotate[j] {
+            continue;
+        }
+        let e1 = (g.centre - nearest[j]) * (1.0 / dist[j]);
+        let frame = Frame { e1, e2: Point::new(-e1.y, e1.x) };
+        let centre = frame.apply(g.centre - origin);
+        keys.nx = 1;
+        keys.ny = 1;
+        (keys.a[0], keys.s[0], keys.upper[0]) = (centre.x, g.sigma, false);
+        (keys.b[0], keys.s_y[0]) = (centre.y, g.sigma);
+        keys.key_of[j] = (0, 0);
+        let mut only = [false; MAX_BASIS];
+        only[j] = true;
+        pass(&keys, &only[..m], &mut work, rule, segment, cell, origin, frame);
+        // Back to the plane's axes: q - p = u e1 + v e2.
+        let first = e1 * work.m1x[j] + frame.e2 * work.m1y[j];
+        (work.m1x[j], work.m1y[j]) = (first.x, first.y);
     }
 
-    let (mut m0, mut m1x, mut m1y, mut m2) = ([0.0; MAX_BASIS], [0.0; MAX_BASIS], [0.0; MAX_BASIS], [0.0; MAX_BASIS]);
+    for j in 0..m {
+        out.mass[j] = work.m0[j];
+        out.first[j] = Point::new(work.m1x[j], work.m1y[j]);
+        out.second[j] = work.m2[j];
+    }
+}
+
+/// Green's theorem over the cell, in `frame`, for the Gaussians of `members`, accumulated into
+/// `work` (first moments in the frame's axes).
+#[allow(clippy::too_many_arguments)]
+fn pass(
+    keys: &Keys,
+    members: &[bool],
+    work: &mut Work,
+    rule: &Rule,
+    segment: f64,
+    cell: &[Point],
+    origin: Point,
+    frame: Frame,
+) {
+    let (nx, ny) = (keys.nx, keys.ny);
+    let (a, s, upper, b) = (&keys.a, &keys.s, &keys.upper, &keys.b);
+    let mut inv_s_sqrt2 = [0.0; MAX_BASIS];
+    for k in 0..nx {
+        inv_s_sqrt2[k] = 1.0 / (s[k] * core::f64::consts::SQRT_2);
+    }
+    let mut inv_2s2_y = [0.0; MAX_BASIS];
+    for k in 0..ny {
+        inv_2s2_y[k] = 1.0 / (2.0 * keys.s_y[k] * keys.s_y[k]);
+    }
     let (mut i0, mut i1, mut i2) = ([0.0; MAX_BASIS], [0.0; MAX_BASIS], [0.0; MAX_BASIS]);
     let mut gy = [0.0; MAX_BASIS];
-
-    // How much each Gaussian matters in this cell: the exponent of its largest value there, relative to
-    // the largest over the basis (a gap in nats; see "Boundary layers" in the module docs).
-    let mut gap = [0.0; MAX_BASIS];
-    for (gap, g) in gap.iter_mut().zip(basis.gaussians()) {
-        let r = distance_to_polygon(cell, g.centre);
-        *gap = r * r / (2.0 * g.sigma * g.sigma);
-    }
-    let nearest = gap[..m].iter().copied().fold(f64::INFINITY, f64::min);
-    for g in &mut gap[..m] {
-        *g -= nearest;
-    }
+    let Work { m0, m1x, m1y, m2, scale, gap, gap_y } = work;
 
     let n = cell.len();
     for e in 0..n {
-        let p0 = cell[e] - origin;
-        let p1 = cell[(e + 1) % n] - origin;
+        let p0 = frame.apply(cell[e] - origin);
+        let p1 = frame.apply(cell[(e + 1) % n] - origin);
         let d = p1 - p0;
         if d.y == 0.0 {
             continue; // dy = 0: a horizontal edge contributes nothing to oint G dy.
         }
         let extent = d.x.abs().max(d.y.abs());
         let pieces = math::ceil(extent / segment).max(1.0);
-        let first = layer_starts(basis, &gap, origin, p0, d, pieces);
+        let first = layer_starts(keys, members, gap, gap_y, p0, d, pieces);
         let mut piece = |lo: f64, hi: f64, index: f64, count: f64| {
             for (t, w) in rule.points() {
                 let tau = lo + (index + t) * (hi - lo) / count;
@@ -134,8 +266,8 @@ pub(super) fn integrate(
                     gy[k] = math::exp(-v * v * inv_2s2_y[k]);
                 }
                 let yy = y * y;
-                for j in 0..m {
-                    let (kx, ky) = basis.key_of[j];
+                for (j, _) in members.iter().enumerate().filter(|(_, &member)| member) {
+                    let (kx, ky) = keys.key_of[j];
                     let g = weight * scale[j] * gy[ky];
                     let base = g * i0[kx];
                     m0[j] += base;
@@ -166,44 +298,55 @@ pub(super) fn integrate(
             }
         }
     }
-    for j in 0..m {
-        out.mass[j] = m0[j];
-        out.first[j] = Point::new(m1x[j], m1y[j]);
-        out.second[j] = m2[j];
-    }
 }
 
 /// Boundary layers: the first piece of each end's graded layer, as a fraction of the edge `d` from
-/// `p0` (infinite: no layer at that end).
-fn layer_starts(basis: &GaussianBasis, gap: &[f64], origin: Point, p0: Point, d: Point, pieces: f64) -> [f64; 2] {
+/// `p0` (infinite: no layer at that end), for the Gaussians of `members`.
+fn layer_starts(
+    keys: &Keys,
+    members: &[bool],
+    gap: &[f64],
+    gap_y: &[f64],
+    p0: Point,
+    d: Point,
+    pieces: f64,
+) -> [f64; 2] {
     let length = d.norm();
     let dir = d * (1.0 / length);
     let mut first = [f64::INFINITY; 2];
-    for (g, &gap) in basis.gaussians().iter().zip(gap) {
-        if gap > LAYER_NEGLIGIBLE {
+    let mut consider = |foot: f64, width: f64, gap: f64| {
+        // How far beyond the nearer end the foot lies; the decay over the first piece is
+        // LAYER_DECAY for a dominant Gaussian, more for one that matters less (its relative error
+        // may be larger by the same factor).
+        let (side, beyond) = if foot < 0.0 { (0, -foot) } else { (1, foot - length) };
+        if beyond > 0.0 {
+            let h = (LAYER_DECAY + gap / 2.0) * width * width / (beyond * length);
+            if h * pieces < 1.0 {
+                first[side] = first[side].min(h);
+            }
+        }
+    };
+    for (j, _) in members.iter().enumerate().filter(|(_, &member)| member) {
+        if gap[j] > LAYER_NEGLIGIBLE {
             continue;
         }
-        // The foot of the centre on the edge's line, and how far beyond the nearer end it lies.
-        let t0 = (g.centre - origin - p0).dot(dir);
-        let (side, beyond) = if t0 < 0.0 { (0, -t0) } else { (1, t0 - length) };
-        if beyond <= 0.0 {
-            continue;
-        }
-        // Decay over the first piece: LAYER_DECAY for a dominant Gaussian, more for one that matters
-        // less (its relative error may be larger by the same factor).
-        let decay = LAYER_DECAY + gap / 2.0;
-        let h = decay * g.sigma * g.sigma / (beyond * length);
-        if h * pieces < 1.0 {
-            first[side] = first[side].min(h);
+        let (kx, ky) = keys.key_of[j];
+        let sigma = keys.s[kx];
+        // Where G is in its tail: the foot of the centre on the edge's line.
+        consider((Point::new(keys.a[kx], keys.b[ky]) - p0).dot(dir), sigma, gap[j]);
+        // Where G is saturated: the y factor alone, a Gaussian of width sigma / |dir.y| in t.
+        if gap_y[j] <= LAYER_NEGLIGIBLE {
+            consider((keys.b[ky] - p0.y) / dir.y, sigma / dir.y.abs(), gap_y[j]);
         }
     }
     first
 }
 
-/// The distance from `q` to the convex counter-clockwise polygon (0 inside).
-fn distance_to_polygon(cell: &[Point], q: Point) -> f64 {
+/// The distance from `q` to the convex counter-clockwise polygon and the polygon's point nearest
+/// to `q` (`q` itself inside).
+fn nearest_point(cell: &[Point], q: Point) -> (f64, Point) {
     if crate::geometry::polygon::contains(cell, q, 0.0) {
-        return 0.0;
+        return (0.0, q);
     }
     let n = cell.len();
     (0..n)
@@ -212,7 +355,8 @@ fn distance_to_polygon(cell: &[Point], q: Point) -> f64 {
             let ab = b - a;
             let l2 = ab.norm_squared();
             let t = if l2 > 0.0 { ((q - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-            (q - (a + ab * t)).norm()
+            let p = a + ab * t;
+            ((q - p).norm(), p)
         })
-        .fold(f64::INFINITY, f64::min)
+        .fold((f64::INFINITY, q), |best, c| if c.0 < best.0 { c } else { best })
 }

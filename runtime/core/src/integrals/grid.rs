@@ -5,7 +5,13 @@ use super::CellMoments;
 use crate::basis::GaussianBasis;
 use crate::geometry::{polygon, Point};
 
-pub(super) fn integrate(basis: &GaussianBasis, n: usize, cell: &[Point], origin: Point, out: &mut CellMoments) {
+pub(super) fn integrate(
+    basis: &GaussianBasis,
+    n: usize,
+    cell: &[Point],
+    origin: Point,
+    out: &mut CellMoments,
+) {
     let Some((lo, hi)) = polygon::bounding_box(cell) else {
         return;
     };

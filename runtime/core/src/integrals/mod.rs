@@ -147,9 +147,7 @@ impl CellMoments {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max)
             / first_scale;
-        rel(self.mass(), reference.mass())
-            .max(first_err)
-            .max(rel(self.second(), reference.second()))
+        rel(self.mass(), reference.mass()).max(first_err).max(rel(self.second(), reference.second()))
     }
 }
 
@@ -188,8 +186,12 @@ impl Integrator {
         }
         out.area = crate::geometry::polygon::area(cell);
         match self.method {
-            IntegrationMethod::Exact => exact::integrate(basis, &self.edge_rule, self.segment, cell, origin, out),
-            IntegrationMethod::Grid { points_per_side } => grid::integrate(basis, points_per_side, cell, origin, out),
+            IntegrationMethod::Exact => {
+                exact::integrate(basis, &self.edge_rule, self.segment, cell, origin, out)
+            }
+            IntegrationMethod::Grid { points_per_side } => {
+                grid::integrate(basis, points_per_side, cell, origin, out)
+            }
         }
     }
 }

@@ -9,7 +9,13 @@ use crate::basis::GaussianBasis;
 use crate::geometry::Point;
 
 /// Reference moments of `basis` over the convex `cell` about `origin`.
-pub fn moments(basis: &GaussianBasis, cell: &[Point], origin: Point, level: u32, order: usize) -> CellMoments {
+pub fn moments(
+    basis: &GaussianBasis,
+    cell: &[Point],
+    origin: Point,
+    level: u32,
+    order: usize,
+) -> CellMoments {
     let mut out = CellMoments::zeros(basis.len());
     if cell.len() < 3 {
         return out;
@@ -22,7 +28,14 @@ pub fn moments(basis: &GaussianBasis, cell: &[Point], origin: Point, level: u32,
     out
 }
 
-fn triangle(basis: &GaussianBasis, rule: &Rule, t: [Point; 3], origin: Point, level: u32, out: &mut CellMoments) {
+fn triangle(
+    basis: &GaussianBasis,
+    rule: &Rule,
+    t: [Point; 3],
+    origin: Point,
+    level: u32,
+    out: &mut CellMoments,
+) {
     if level > 0 {
         let (m01, m12, m20) = (t[0].midpoint(t[1]), t[1].midpoint(t[2]), t[2].midpoint(t[0]));
         for sub in [[t[0], m01, m20], [m01, t[1], m12], [m20, m12, t[2]], [m01, m12, m20]] {

@@ -11,11 +11,7 @@ use crate::plot::{metric_figures, RunSeries};
 use crate::record::MetricsRow;
 
 fn row(step: u64, t: f64, m: SwarmMetrics) -> MetricsRow {
-    MetricsRow {
-        step,
-        t,
-        metrics: m,
-    }
+    MetricsRow { step, t, metrics: m }
 }
 
 /// A run shaped like the paper's: errors decaying with rate `rate`, a disagreement that rises
@@ -61,14 +57,8 @@ fn metric_figures_for_two_long_runs() {
     let consensus = synthetic_run(3000, 3.0, 0.0);
     let basic = synthetic_run(3000, 0.3, 0.05);
     let runs = [
-        RunSeries {
-            label: "consensus",
-            metrics: &consensus,
-        },
-        RunSeries {
-            label: "basic",
-            metrics: &basic,
-        },
+        RunSeries { label: "consensus", metrics: &consensus },
+        RunSeries { label: "basic", metrics: &basic },
     ];
     let start = Instant::now();
     let written = metric_figures(&dir.0, &runs).unwrap();
@@ -80,14 +70,7 @@ fn metric_figures_for_two_long_runs() {
 fn metric_figures_decimate_very_long_runs() {
     let dir = TempDir::new("metrics-long");
     let long = synthetic_run(50_000, 1.0, 0.01);
-    let written = metric_figures(
-        &dir.0,
-        &[RunSeries {
-            label: "long",
-            metrics: &long,
-        }],
-    )
-    .unwrap();
+    let written = metric_figures(&dir.0, &[RunSeries { label: "long", metrics: &long }]).unwrap();
     assert_metric_files(&written, &dir.0);
 }
 
@@ -121,11 +104,7 @@ fn metric_figures_edge_cases() {
     let flat: Vec<MetricsRow> = (0..100).map(|k| row(k, k as f64 * 0.1, equal)).collect();
     let negative: Vec<MetricsRow> = (1..100)
         .map(|k| {
-            let m = SwarmMetrics {
-                disagreement: -(k as f64),
-                parameter_error: -1.0,
-                ..equal
-            };
+            let m = SwarmMetrics { disagreement: -(k as f64), parameter_error: -1.0, ..equal };
             row(k, k as f64 * 0.1, m)
         })
         .collect();
@@ -133,61 +112,16 @@ fn metric_figures_edge_cases() {
 
     let cases: Vec<(&str, Vec<RunSeries>)> = vec![
         ("no-runs", vec![]),
-        (
-            "empty",
-            vec![RunSeries {
-                label: "empty",
-                metrics: &empty,
-            }],
-        ),
-        (
-            "only-t0",
-            vec![RunSeries {
-                label: "t0",
-                metrics: &only_t0,
-            }],
-        ),
-        (
-            "single",
-            vec![RunSeries {
-                label: "single",
-                metrics: &single,
-            }],
-        ),
-        (
-            "all-nan",
-            vec![RunSeries {
-                label: "nan",
-                metrics: &all_nan,
-            }],
-        ),
+        ("empty", vec![RunSeries { label: "empty", metrics: &empty }]),
+        ("only-t0", vec![RunSeries { label: "t0", metrics: &only_t0 }]),
+        ("single", vec![RunSeries { label: "single", metrics: &single }]),
+        ("all-nan", vec![RunSeries { label: "nan", metrics: &all_nan }]),
         (
             "some-nan",
-            vec![
-                RunSeries {
-                    label: "",
-                    metrics: &some_nan,
-                },
-                RunSeries {
-                    label: "flat",
-                    metrics: &flat,
-                },
-            ],
+            vec![RunSeries { label: "", metrics: &some_nan }, RunSeries { label: "flat", metrics: &flat }],
         ),
-        (
-            "flat",
-            vec![RunSeries {
-                label: "flat",
-                metrics: &flat,
-            }],
-        ),
-        (
-            "negative",
-            vec![RunSeries {
-                label: "negative",
-                metrics: &negative,
-            }],
-        ),
+        ("flat", vec![RunSeries { label: "flat", metrics: &flat }]),
+        ("negative", vec![RunSeries { label: "negative", metrics: &negative }]),
     ];
     for (name, runs) in cases {
         let dir = TempDir::new(name);
@@ -201,13 +135,6 @@ fn metric_figures_create_the_directory() {
     let dir = TempDir::new("mkdir");
     let nested = dir.0.join("a").join("b");
     let run = synthetic_run(20, 1.0, 0.0);
-    let written = metric_figures(
-        &nested,
-        &[RunSeries {
-            label: "r",
-            metrics: &run,
-        }],
-    )
-    .unwrap();
+    let written = metric_figures(&nested, &[RunSeries { label: "r", metrics: &run }]).unwrap();
     assert_metric_files(&written, &nested);
 }

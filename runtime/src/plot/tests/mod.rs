@@ -18,11 +18,8 @@ pub(super) struct TempDir(pub PathBuf);
 impl TempDir {
     pub(super) fn new(name: &str) -> TempDir {
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let unique = format!(
-            "covey-plot-{name}-{}-{}",
-            std::process::id(),
-            COUNTER.fetch_add(1, Ordering::Relaxed)
-        );
+        let unique =
+            format!("covey-plot-{name}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed));
         let dir = std::env::temp_dir().join(unique);
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -43,17 +40,8 @@ impl Drop for TempDir {
 /// Width and height from the IHDR chunk, after checking the PNG signature.
 pub(super) fn png_size(path: &Path) -> (u32, u32) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert!(
-        bytes.len() > 24,
-        "{} is too short for a PNG",
-        path.display()
-    );
-    assert_eq!(
-        &bytes[..8],
-        b"\x89PNG\r\n\x1a\n",
-        "{} lacks the PNG signature",
-        path.display()
-    );
+    assert!(bytes.len() > 24, "{} is too short for a PNG", path.display());
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} lacks the PNG signature", path.display());
     assert_eq!(&bytes[12..16], b"IHDR");
     let word = |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
     (word(16), word(20))
@@ -69,13 +57,7 @@ fn errors_name_the_file() {
     assert!(err.to_string().contains("not-a-dir"), "{err}");
 
     let region = Region::unit_square();
-    let fig = TrajectoryFigure {
-        title: "t",
-        region: &region,
-        centres: &[],
-        paths: &[],
-        final_cells: &[],
-    };
+    let fig = TrajectoryFigure { title: "t", region: &region, centres: &[], paths: &[], final_cells: &[] };
     let target = dir.0.join("missing").join("fig3.png");
     let err = trajectory_figure(&target, &fig).unwrap_err();
     assert!(matches!(err, PlotError::Draw { .. }));
