@@ -1,7 +1,7 @@
 //! A robot's subscriptions to other robots and the states it has received from them.
 
 use covey_core::{Region, RobotState};
-use covey_runtime::swarm::counters::{ProcessCounters, SequenceTracker};
+use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
 use covey_runtime::swarm::links::{LinkError, Links, StateSubscriber};
 use std::collections::BTreeMap;
 
@@ -16,6 +16,8 @@ pub struct Received {
 /// The last few samples of one subscription (a neighbour may run one step ahead in lockstep).
 struct Link {
     subscriber: StateSubscriber,
+    /// The last step at which this robot was a neighbour.
+    last_needed: u64,
     sequence: SequenceTracker,
     recent: [Option<Received>; 3],
 }
@@ -23,6 +25,8 @@ struct Link {
 /// Subscriptions by robot id.
 pub struct NeighbourTable {
     links: BTreeMap<u32, Link>,
+    /// How long opening a subscription took.
+    pub subscribe_time: NanosHistogram,
     region: Region,
     basis_len: usize,
 }
@@ -35,7 +39,12 @@ impl std::fmt::Debug for NeighbourTable {
 
 impl NeighbourTable {
     pub fn new(region: Region, basis_len: usize) -> Self {
-        NeighbourTable { links: BTreeMap::new(), region, basis_len }
+        NeighbourTable {
+            links: BTreeMap::new(),
+            subscribe_time: NanosHistogram::default(),
+            region,
+            basis_len,
+        }
     }
 
     pub fn is_subscribed(&self, id: u32) -> bool {
@@ -56,10 +65,29 @@ impl NeighbourTable {
         if self.links.contains_key(&id) {
             return Ok(());
         }
+        let started = covey_runtime::swarm::clock::monotonic_ns();
         let subscriber = links.state_subscriber(id)?;
+        self.subscribe_time.record(covey_runtime::swarm::clock::monotonic_ns() - started);
         counters.subscriptions += 1;
-        self.links.insert(id, Link { subscriber, sequence: SequenceTracker::default(), recent: [None; 3] });
+        self.links.insert(
+            id,
+            Link { subscriber, last_needed: 0, sequence: SequenceTracker::default(), recent: [None; 3] },
+        );
         Ok(())
+    }
+
+    /// Notes that `ids` are the neighbours at `step`, and drops the subscriptions to robots that
+    /// have not been neighbours for `keep` steps: a robot's subscriptions (and the memory and file
+    /// descriptors they hold, on both sides) stay about its degree, not everyone it ever met.
+    pub fn retain_recent(&mut self, ids: &[u32], step: u64, keep: u64) -> usize {
+        for id in ids {
+            if let Some(l) = self.links.get_mut(id) {
+                l.last_needed = step;
+            }
+        }
+        let before = self.links.len();
+        self.links.retain(|_, l| l.last_needed + keep >= step);
+        before - self.links.len()
     }
 
     /// Takes every waiting sample of every subscription; checks each (dropped and counted if it

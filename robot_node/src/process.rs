@@ -77,6 +77,8 @@ impl From<std::io::Error> for RobotError {
 
 /// How long a lockstep robot waits for its graph, neighbours and measurement before giving up.
 const LOCKSTEP_WAIT: Duration = Duration::from_secs(20);
+/// A subscription to a robot that has not been a neighbour for this many steps is dropped.
+const KEEP_UNUSED_STEPS: u64 = 100;
 /// How long to wait for one missing neighbour sample before stepping without it (it died).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
 
@@ -101,6 +103,7 @@ struct Robot {
     counters: ProcessCounters,
     lateness: NanosHistogram,
     data_age: NanosHistogram,
+    tick_work: NanosHistogram,
     sequence: u64,
     record: BufWriter<std::fs::File>,
     stop: Arc<AtomicBool>,
@@ -159,11 +162,13 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
         counters: ProcessCounters::new("robot", Some(id)),
         lateness: NanosHistogram::default(),
         data_age: NanosHistogram::default(),
+        tick_work: NanosHistogram::default(),
         sequence: 0,
         record,
         stop,
         lockstep: spec.mode == Mode::Lockstep,
     };
+    robot.subscribe_initial_neighbours()?;
     let start_ns = spec.handshake(&format!("robot-{id}")).map_err(RobotError::Handshake)?;
     let result = match spec.mode {
         Mode::Lockstep => robot.lockstep(),
@@ -172,6 +177,8 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
     robot.record.flush()?;
     robot.counters.wake_lateness = robot.lateness.summary();
     robot.counters.data_age = robot.data_age.summary();
+    robot.counters.subscribe_time = robot.table.subscribe_time.summary();
+    robot.counters.tick_work = robot.tick_work.summary();
     robot.counters.sample_resources();
     robot.counters.save(&spec.counters_path(&format!("robot-{id}")))?;
     match result {
@@ -181,6 +188,18 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
 }
 
 impl Robot {
+    /// Subscribes, before the run starts, to the neighbours of the initial placement (every
+    /// process knows it from the scenario): opening a subscription costs milliseconds, and tens of
+    /// milliseconds when hundreds of processes do it at once, which must not happen in the loop.
+    fn subscribe_initial_neighbours(&mut self) -> Result<(), RobotError> {
+        let graph = covey_core::NeighbourGraph::delaunay(&self.scenario.initial_positions)
+            .map_err(|e| RobotError::Spec(e.to_string()))?;
+        for &j in graph.neighbours(self.id as usize) {
+            self.table.ensure(&self.links, j, &mut self.counters)?;
+        }
+        Ok(())
+    }
+
     fn stopped(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }
@@ -325,6 +344,7 @@ impl Robot {
             for &j in &ids {
                 self.table.ensure(&self.links, j, &mut self.counters)?;
             }
+            self.table.retain_recent(&ids, k, KEEP_UNUSED_STEPS);
             let complete = self.wait_until(NEIGHBOUR_WAIT, |r| {
                 r.table.drain(&mut r.counters);
                 ids.iter().all(|&j| r.table.at_step(j, k).is_some())
@@ -381,7 +401,11 @@ impl Robot {
     fn realtime(&mut self, start_ns: u64, rate_hz: f64) -> Result<(), RobotError> {
         let steps = self.scenario.steps;
         let period_ns = (1e9 / rate_hz).round() as u64;
-        let clock = Periodic { start_ns, period_ns };
+        // Robots are spread over the period by id (a phase offset), so that hundreds of them do
+        // not all wake on the same instant and queue for two cores.
+        let robots = self.scenario.robots() as u64;
+        let phase = period_ns * u64::from(self.id) / robots.max(1);
+        let clock = Periodic { start_ns: start_ns + phase, period_ns };
         let mut state = self.controller.initial_state(self.scenario.initial_positions[self.id as usize]);
         self.request(0, state.position)?;
         for tick in 0..steps {
@@ -445,9 +469,13 @@ impl Robot {
                 | if tick + 1 == steps { STATE_FINISHED } else { 0 };
             self.publish(tick + 1, &state, control, flags)?;
             self.request(tick + 1, state.position)?;
-            // Off the control path: open missing subscriptions while the next deadline is far.
-            for &j in &ids {
-                if !self.table.is_subscribed(j) && monotonic_ns() + 4_000_000 < clock.deadline(tick + 1) {
+            self.tick_work.record(monotonic_ns().saturating_sub(clock.deadline(tick) + late));
+            // Off the control path: drop stale subscriptions, open missing ones while the next
+            // deadline is far.
+            self.table.retain_recent(&ids, tick, KEEP_UNUSED_STEPS);
+            // At most one per tick, and only with half a period to spare.
+            if let Some(&j) = ids.iter().find(|&&j| !self.table.is_subscribed(j)) {
+                if monotonic_ns() + period_ns / 2 < clock.deadline(tick + 1) {
                     self.table.ensure(&self.links, j, &mut self.counters)?;
                 }
             }

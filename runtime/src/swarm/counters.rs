@@ -70,6 +70,10 @@ pub struct ProcessCounters {
     pub graph_overflows: u64,
     /// Neighbour subscriptions opened over the run.
     pub subscriptions: u64,
+    /// How long opening one subscription took.
+    pub subscribe_time: Percentiles,
+    /// Realtime: how long the work of one tick took (wake-up to publish).
+    pub tick_work: Percentiles,
     /// Realtime: lateness of each periodic wake-up against its deadline.
     pub wake_lateness: Percentiles,
     /// Realtime: age of the neighbour data a step used (now minus its publish time).

@@ -148,8 +148,10 @@ struct Discovery {
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
 const HEARTBEAT_TIMEOUT_NS: u64 = 500_000_000;
 /// How often dead processes are looked for while some robot is quiet (listing the nodes reads
-/// and locks a file per node: too costly to do at every tick of a large swarm).
-const LIVENESS_PERIOD_NS: u64 = 50_000_000;
+/// and locks a file per node: too costly to do at every tick of a large swarm). Lockstep waits
+/// on the quiet robot, so it looks more often.
+const LIVENESS_PERIOD_LOCKSTEP_NS: u64 = 50_000_000;
+const LIVENESS_PERIOD_REALTIME_NS: u64 = 200_000_000;
 /// A robot quiet for this long makes discovery look for dead processes.
 const QUIET_NS: u64 = 60_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
@@ -283,7 +285,9 @@ impl Discovery {
     /// Marks robots whose process died as gone and removes their stale resources.
     fn check_liveness(&mut self) {
         let now = monotonic_ns();
-        if now < self.last_liveness_ns + LIVENESS_PERIOD_NS {
+        let period =
+            if self.notify_robots { LIVENESS_PERIOD_LOCKSTEP_NS } else { LIVENESS_PERIOD_REALTIME_NS };
+        if now < self.last_liveness_ns + period {
             return;
         }
         let someone_quiet = self
