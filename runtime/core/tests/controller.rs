@@ -6,9 +6,8 @@ mod common;
 
 use common::{random_basis, random_region, robots_in, Rng};
 use covey_core::{
-    Adaptation, Controller, ControllerParams, Gains, GaussianBasis, IntegrationMethod, Law,
-    NeighbourGraph, NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics,
-    Weighting,
+    Adaptation, Controller, ControllerParams, Gains, GaussianBasis, IntegrationMethod, Law, NeighbourGraph,
+    NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics, Weighting,
 };
 use proptest::prelude::*;
 
@@ -16,32 +15,14 @@ use proptest::prelude::*;
 fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
     let dt = rng.log_range(1e-3, 0.05);
     let k = rng.range(0.1, 3.0).min(1.0 / dt);
-    let law = if rng.chance(0.5) {
-        Law::Basic
-    } else {
-        Law::Consensus {
-            zeta: rng.log_range(0.1, 10.0),
-        }
-    };
+    let law = if rng.chance(0.5) { Law::Basic } else { Law::Consensus { zeta: rng.log_range(0.1, 10.0) } };
     let weighting = match rng.int(0, 5) {
-        0 => Weighting::Constant {
-            value: rng.range(0.0, 2.0),
-        },
-        1 => Weighting::SquareWave {
-            until: rng.range(0.0, 2.0),
-        },
-        2 => Weighting::ExponentialDecay {
-            rate: rng.range(0.0, 3.0),
-        },
-        3 => Weighting::DecayingSigmoid {
-            centre: rng.range(0.0, 2.0),
-        },
-        4 => Weighting::SpeedSquared {
-            until: rng.range(0.0, 2.0),
-        },
-        _ => Weighting::Forgetting {
-            rate: rng.range(0.0, 3.0),
-        },
+        0 => Weighting::Constant { value: rng.range(0.0, 2.0) },
+        1 => Weighting::SquareWave { until: rng.range(0.0, 2.0) },
+        2 => Weighting::ExponentialDecay { rate: rng.range(0.0, 3.0) },
+        3 => Weighting::DecayingSigmoid { centre: rng.range(0.0, 2.0) },
+        4 => Weighting::SpeedSquared { until: rng.range(0.0, 2.0) },
+        _ => Weighting::Forgetting { rate: rng.range(0.0, 3.0) },
     };
     let gain: Vec<f64> = (0..m).map(|_| rng.log_range(0.1, 10.0)).collect();
     let params = ControllerParams {
@@ -61,15 +42,8 @@ fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
 
 /// An estimate with entries at a_min or above it (some exactly at it).
 fn random_estimate(rng: &mut Rng, m: usize, a_min: f64) -> ParamVector {
-    let v: Vec<f64> = (0..m)
-        .map(|_| {
-            if rng.chance(0.3) {
-                a_min
-            } else {
-                a_min * rng.log_range(1.0, 1000.0)
-            }
-        })
-        .collect();
+    let v: Vec<f64> =
+        (0..m).map(|_| if rng.chance(0.3) { a_min } else { a_min * rng.log_range(1.0, 1000.0) }).collect();
     ParamVector::from_slice(&v)
 }
 
@@ -79,8 +53,7 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
     let mut a = Adaptation::new(m);
     for _ in 0..rng.int(0, 20) {
         let k = basis.eval(common::point_in(rng, region.vertices()));
-        a.lambda_matrix
-            .decay_add_outer(1.0, rng.range(0.0, 0.05), &k);
+        a.lambda_matrix.decay_add_outer(1.0, rng.range(0.0, 0.05), &k);
         let phi = rng.range(-50.0, 200.0);
         for (l, kj) in a.lambda_vector.as_mut_slice().iter_mut().zip(k.as_slice()) {
             *l += 0.02 * phi * kj;
@@ -93,15 +66,14 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
 fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     let n = b.len();
     for col in 0..n {
-        let pivot = (col..n)
-            .max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))
-            .unwrap();
+        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap();
         a.swap(col, pivot);
         b.swap(col, pivot);
+        let pivot_row = a[col].clone();
         for row in col + 1..n {
-            let f = a[row][col] / a[col][col];
-            for c in col..n {
-                a[row][c] -= f * a[col][c];
+            let f = a[row][col] / pivot_row[col];
+            for (x, y) in a[row][col..].iter_mut().zip(&pivot_row[col..]) {
+                *x -= f * y;
             }
             b[row] -= f * b[col];
         }
@@ -132,21 +104,14 @@ fn expected_step(
     let m = basis.len();
     let (dt, g) = (params.dt, &params.gains);
     let u = eval.estimated_offset * g.k;
-    let k_i: Vec<f64> = basis
-        .gaussians()
-        .iter()
-        .map(|gauss| gauss.eval(own.position))
-        .collect();
+    let k_i: Vec<f64> = basis.gaussians().iter().map(|gauss| gauss.eval(own.position)).collect();
     let w = params.weighting.weight(t, u.norm_squared());
     let decay = params.weighting.decay(dt);
     let lam: Vec<f64> = (0..m * m)
-        .map(|rc| {
-            decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m]
-        })
+        .map(|rc| decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m])
         .collect();
-    let lv: Vec<f64> = (0..m)
-        .map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j])
-        .collect();
+    let lv: Vec<f64> =
+        (0..m).map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j]).collect();
     let zeta = match g.law {
         Law::Basic => 0.0,
         Law::Consensus { zeta } => zeta,
@@ -157,38 +122,20 @@ fn expected_step(
     let mut rhs = vec![0.0; m];
     for r in 0..m {
         for c in 0..m {
-            let f = if mass > 0.0 {
-                b[r].dot(b[c]) / mass
-            } else {
-                0.0
-            };
+            let f = if mass > 0.0 { b[r].dot(b[c]) / mass } else { 0.0 };
             s[r][c] = dt * (f + g.gamma * lam[r * m + c]);
         }
         let inv = 1.0 / g.adaptation_gain.as_slice()[r];
         s[r][r] += inv + dt * zeta * neighbours.len() as f64;
-        let coupling: f64 = neighbours
-            .iter()
-            .map(|n| n.state.estimate.as_slice()[r])
-            .sum();
+        let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
         rhs[r] = inv * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
     }
     let trace: f64 = (0..m).map(|r| s[r][r]).sum();
-    let smallest = g
-        .adaptation_gain
-        .as_slice()
-        .iter()
-        .map(|x| 1.0 / x)
-        .fold(f64::INFINITY, f64::min);
+    let smallest = g.adaptation_gain.as_slice().iter().map(|x| 1.0 / x).fold(f64::INFINITY, f64::min);
     let unprojected = solve(s, rhs);
     let size = unprojected.iter().map(|x| x * x).sum::<f64>().sqrt();
     let a: Vec<f64> = unprojected.into_iter().map(|x| x.max(g.a_min)).collect();
-    (
-        own.position + u * dt,
-        ParamVector::from_slice(&a),
-        lam,
-        lv,
-        1e-14 * size * trace / smallest,
-    )
+    (own.position + u * dt, ParamVector::from_slice(&a), lam, lv, 1e-14 * size * trace / smallest)
 }
 
 proptest! {
@@ -326,19 +273,11 @@ fn a_negative_measurement_clamps_at_a_min() {
     let basis = GaussianBasis::paper();
     let params = ControllerParams::paper_basic(9);
     let a_min = params.gains.a_min;
-    let mut ctl = Controller::new(
-        Region::unit_square(),
-        basis,
-        params,
-        IntegrationMethod::Exact,
-    )
-    .unwrap();
+    let mut ctl = Controller::new(Region::unit_square(), basis, params, IntegrationMethod::Exact).unwrap();
     let own = ctl.initial_state(Point::new(0.2, 0.3));
     let eval = ctl.evaluate(0, &own, &[]).unwrap();
     let mut adaptation = Adaptation::new(9);
-    let step = ctl
-        .advance(0, 0.0, &own, &eval, &mut adaptation, &[], -1e4)
-        .unwrap();
+    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], -1e4).unwrap();
     let a = step.next.estimate;
     assert!(a.as_slice().iter().all(|&x| x >= a_min));
     // The Gaussians around the robot's corner (centres (1/6, 1/6), (1/2, 1/6), (1/6, 1/2), ...).
@@ -347,9 +286,7 @@ fn a_negative_measurement_clamps_at_a_min() {
     }
     // A positive one raises the estimate near the robot above the bound.
     let mut adaptation = Adaptation::new(9);
-    let step = ctl
-        .advance(0, 0.0, &own, &eval, &mut adaptation, &[], 50.0)
-        .unwrap();
+    let step = ctl.advance(0, 0.0, &own, &eval, &mut adaptation, &[], 50.0).unwrap();
     assert!(step.next.estimate.as_slice()[0] > 1.0);
 }
 
@@ -370,27 +307,16 @@ fn weightings_at_a_few_times() {
     assert!(sigmoid.weight(0.0, 0.0) > 0.999_9 && sigmoid.weight(0.0, 0.0) <= 1.0);
     assert!(sigmoid.weight(6.0, 0.0) < 1e-4 && sigmoid.weight(6.0, 0.0) >= 0.0);
     // 1/2 (erf(c - t) + 1) is symmetric about c.
-    assert!(close(
-        sigmoid.weight(2.0, 0.0) + sigmoid.weight(4.0, 0.0),
-        1.0
-    ));
+    assert!(close(sigmoid.weight(2.0, 0.0) + sigmoid.weight(4.0, 0.0), 1.0));
     let times: Vec<f64> = (0..60).map(|k| k as f64 * 0.1).collect();
-    assert!(times
-        .windows(2)
-        .all(|t| sigmoid.weight(t[1], 0.0) <= sigmoid.weight(t[0], 0.0)));
+    assert!(times.windows(2).all(|t| sigmoid.weight(t[1], 0.0) <= sigmoid.weight(t[0], 0.0)));
     let speed = Weighting::SpeedSquared { until: 1.0 };
     assert_eq!(speed.weight(0.5, 0.36), 0.36);
     assert_eq!(speed.weight(1.0, 0.36), 0.0);
     let forget = Weighting::Forgetting { rate: 2.0 };
     assert_eq!(forget.weight(7.0, 0.3), 1.0);
     assert!(close(forget.decay(0.01), (-0.02f64).exp()));
-    for w in [
-        square,
-        exp,
-        sigmoid,
-        speed,
-        Weighting::Constant { value: 2.0 },
-    ] {
+    for w in [square, exp, sigmoid, speed, Weighting::Constant { value: 2.0 }] {
         assert_eq!(w.decay(0.01), 1.0, "{w:?} does not forget");
     }
 }
@@ -405,13 +331,8 @@ fn weightings_drive_the_integrators() {
     let run = |weighting: Weighting, times: &[f64]| -> Vec<Adaptation> {
         let mut params = ControllerParams::paper_consensus(9);
         params.weighting = weighting;
-        let mut ctl = Controller::new(
-            Region::unit_square(),
-            basis.clone(),
-            params,
-            IntegrationMethod::Exact,
-        )
-        .unwrap();
+        let mut ctl =
+            Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
         let own = ctl.initial_state(p);
         let eval = ctl.evaluate(0, &own, &[]).unwrap();
         let mut a = Adaptation::new(9);
@@ -425,40 +346,27 @@ fn weightings_drive_the_integrators() {
     };
     let dt = 0.01;
     // Square wave: Lambda grows by dt K K^T before T_w, not at all from T_w on.
-    let a = run(
-        Weighting::SquareWave { until: 0.02 },
-        &[0.0, 0.01, 0.02, 0.03],
-    );
+    let a = run(Weighting::SquareWave { until: 0.02 }, &[0.0, 0.01, 0.02, 0.03]);
     let kk = |r: usize, c: usize| k.as_slice()[r] * k.as_slice()[c];
     assert!((a[0].lambda_matrix.get(1, 2) - dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
     assert!((a[1].lambda_matrix.get(1, 2) - 2.0 * dt * kk(1, 2)).abs() <= 1e-15 * kk(1, 2));
     assert_eq!(a[2], a[1]);
     assert_eq!(a[3], a[1]);
-    assert!(
-        (a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi
-    );
+    assert!((a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi);
     // Forgetting: Lambda <- e^{-r dt} Lambda + dt K K^T.
     let a = run(Weighting::Forgetting { rate: 3.0 }, &[0.0, 0.01, 0.02]);
     let decay = (-3.0 * dt).exp();
     for r in 0..9 {
         for c in 0..9 {
             let expected = dt * kk(r, c) * (1.0 + decay + decay * decay);
-            assert!(
-                (a[2].lambda_matrix.get(r, c) - expected).abs()
-                    <= 1e-14 * expected.abs().max(1e-300)
-            );
+            assert!((a[2].lambda_matrix.get(r, c) - expected).abs() <= 1e-14 * expected.abs().max(1e-300));
         }
     }
     // Speed squared: w = |u|^2.
     let mut params = ControllerParams::paper_consensus(9);
     params.weighting = Weighting::SpeedSquared { until: 1.0 };
-    let mut ctl = Controller::new(
-        Region::unit_square(),
-        basis.clone(),
-        params,
-        IntegrationMethod::Exact,
-    )
-    .unwrap();
+    let mut ctl =
+        Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
     let own = ctl.initial_state(p);
     let eval = ctl.evaluate(0, &own, &[]).unwrap();
     let mut a = Adaptation::new(9);
@@ -466,4 +374,56 @@ fn weightings_drive_the_integrators() {
     let w = out.control.norm_squared();
     assert!(w > 0.0);
     assert!((a.lambda_matrix.get(3, 3) - dt * w * kk(3, 3)).abs() <= 1e-14 * kk(3, 3) * w);
+}
+
+/// Each robot's metric terms are the paper's quantities, and the swarm metrics combine them.
+#[test]
+fn metrics_are_the_papers_quantities() {
+    let mut rng = Rng::new(common::SEED);
+    let region = Region::unit_square();
+    let basis = GaussianBasis::paper();
+    let mut params = ControllerParams::paper_consensus(9);
+    params.gains.adaptation_gain = ParamVector::from_slice(&[1.0, 2.0, 0.5, 1.0, 3.0, 1.0, 1.0, 0.25, 1.0]);
+    let mut ctl = Controller::new(region.clone(), basis, params, IntegrationMethod::Exact).unwrap();
+    let truth = common::paper_truth();
+    let positions = robots_in(&mut rng, &region, 8);
+    let graph = NeighbourGraph::delaunay(&positions).unwrap();
+    let states: Vec<RobotState> = positions
+        .iter()
+        .map(|&p| RobotState { position: p, estimate: random_estimate(&mut rng, 9, 0.1) })
+        .collect();
+    let mut robots = Vec::new();
+    for (i, own) in states.iter().enumerate() {
+        let nbs: Vec<NeighbourState> = graph
+            .neighbours(i)
+            .iter()
+            .map(|&j| NeighbourState { id: j, state: states[j as usize] })
+            .collect();
+        let eval = ctl.evaluate(i as u32, own, &nbs).unwrap();
+        let r = ctl.metrics(own, &eval, &nbs, &truth);
+        let error = own.estimate.sub(&truth);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * b.abs().max(1e-300);
+        assert!(close(r.parameter_error, error.norm()));
+        let lyap: f64 = (0..9)
+            .map(|j| 0.5 * 3.0 * error.as_slice()[j].powi(2) / params.gains.adaptation_gain.as_slice()[j])
+            .sum();
+        assert!(close(r.lyapunov_parameter_term, lyap));
+        let disagreement: f64 = nbs.iter().map(|n| error.dot(&own.estimate.sub(&n.state.estimate))).sum();
+        assert!(close(r.disagreement, disagreement), "robot {i}: {} vs {disagreement}", r.disagreement);
+        assert!(close(r.cost, 0.5 * eval.moments.weighted_second(&truth)));
+        let m = eval.moments.weighted_mass(&truth);
+        assert!(close(r.true_position_error, (eval.moments.weighted_first(&truth) * (1.0 / m)).norm()));
+        assert!(close(r.estimated_position_error, eval.estimated_offset.norm()));
+        robots.push(r);
+    }
+    let s = SwarmMetrics::from_robots(&robots);
+    let n = robots.len() as f64;
+    let sum = |f: fn(&covey_core::RobotMetrics) -> f64| robots.iter().map(f).sum::<f64>();
+    assert!((s.cost - sum(|r| r.cost)).abs() <= 1e-14 * s.cost);
+    assert!((s.lyapunov - s.cost - sum(|r| r.lyapunov_parameter_term)).abs() <= 1e-12 * s.lyapunov);
+    assert!((s.parameter_error - sum(|r| r.parameter_error) / n).abs() <= 1e-14 * s.parameter_error);
+    assert!((s.true_position_error - sum(|r| r.true_position_error) / n).abs() <= 1e-14);
+    assert!((s.estimated_position_error - sum(|r| r.estimated_position_error) / n).abs() <= 1e-14);
+    assert!((s.disagreement - sum(|r| r.disagreement)).abs() <= 1e-12 * s.disagreement.abs());
+    assert_eq!(SwarmMetrics::from_robots(&[]), SwarmMetrics::default());
 }

@@ -15,16 +15,10 @@ use proptest::prelude::*;
 fn paper_controller() -> Controller {
     let basis = GaussianBasis::paper();
     let params = ControllerParams::paper_consensus(basis.len());
-    Controller::new(
-        Region::unit_square(),
-        basis,
-        params,
-        IntegrationMethod::Exact,
-    )
-    .unwrap()
+    Controller::new(Region::unit_square(), basis, params, IntegrationMethod::Exact).unwrap()
 }
 
-/// Evaluates and advances every robot once (estimates at a_min plus `bump`), checking that
+/// Evaluates and advances every robot once (estimates at a_min, one entry raised by 10), checking that
 /// nothing fails, every control is finite and every next position is in Q.
 fn step_all(ctl: &mut Controller, positions: &[Point]) -> Vec<(covey_core::CellEvaluation, Point)> {
     let graph = NeighbourGraph::delaunay(positions).unwrap();
@@ -43,29 +37,16 @@ fn step_all(ctl: &mut Controller, positions: &[Point]) -> Vec<(covey_core::CellE
         let nbs: Vec<NeighbourState> = graph
             .neighbours(i)
             .iter()
-            .map(|&j| NeighbourState {
-                id: j,
-                state: states[j as usize],
-            })
+            .map(|&j| NeighbourState { id: j, state: states[j as usize] })
             .collect();
         let eval = ctl.evaluate(i as u32, own, &nbs).expect("robot in Q");
         assert!(eval.estimated_mass.is_finite() && eval.estimated_mass >= 0.0);
         let phi = ctl.basis().phi(own.position, &truth);
         let mut adaptation = Adaptation::new(9);
-        let step = ctl
-            .advance(i as u32, 0.0, own, &eval, &mut adaptation, &nbs, phi)
-            .expect("finite step");
-        assert!(
-            step.control.is_finite(),
-            "robot {i}: control {:?}",
-            step.control
-        );
+        let step = ctl.advance(i as u32, 0.0, own, &eval, &mut adaptation, &nbs, phi).expect("finite step");
+        assert!(step.control.is_finite(), "robot {i}: control {:?}", step.control);
         assert!(step.next.estimate.is_finite());
-        assert!(
-            ctl.region().contains(step.next.position),
-            "robot {i} left Q: {:?}",
-            step.next.position
-        );
+        assert!(ctl.region().contains(step.next.position), "robot {i} left Q: {:?}", step.next.position);
         out.push((eval, step.control));
     }
     out
@@ -132,21 +113,9 @@ fn collinear_robots_form_a_path_with_strip_cells() {
                 expected.push(order[rank + 1] as u32);
             }
             expected.sort_unstable();
-            assert_eq!(
-                graph.neighbours(i),
-                expected.as_slice(),
-                "robot {i} (rank {rank} of {n})"
-            );
-            let left = if rank == 0 {
-                0.0
-            } else {
-                0.5 * (p[i].x + p[order[rank - 1]].x)
-            };
-            let right = if rank + 1 == n {
-                1.0
-            } else {
-                0.5 * (p[i].x + p[order[rank + 1]].x)
-            };
+            assert_eq!(graph.neighbours(i), expected.as_slice(), "robot {i} (rank {rank} of {n})");
+            let left = if rank == 0 { 0.0 } else { 0.5 * (p[i].x + p[order[rank - 1]].x) };
+            let right = if rank + 1 == n { 1.0 } else { 0.5 * (p[i].x + p[order[rank + 1]].x) };
             let area = polygon::area(&cells[i]);
             assert!(
                 (area - (right - left)).abs() < 1e-14,
@@ -167,11 +136,8 @@ fn collinear_robots_form_a_path_with_strip_cells() {
         if ks.len() < 2 {
             continue;
         }
-        let p: Vec<Point> = ks
-            .iter()
-            .rev()
-            .map(|&k| base + Point::new(3.0, 1.0) * (k as f64 / 64.0))
-            .collect();
+        let p: Vec<Point> =
+            ks.iter().rev().map(|&k| base + Point::new(3.0, 1.0) * (k as f64 / 64.0)).collect();
         let graph = NeighbourGraph::delaunay(&p).unwrap();
         for i in 0..p.len() {
             let mut expected: Vec<u32> = Vec::new();
@@ -213,22 +179,11 @@ fn collinear_robots_form_a_path_with_strip_cells() {
         let total: f64 = cells.iter().map(|c| polygon::area(c)).sum();
         assert!((total - case.region.area()).abs() <= 1e-12 * case.region.area());
         for (i, cell) in cells.iter().enumerate() {
-            assert!(polygon::contains(
-                cell,
-                p[i],
-                1e-12 * case.region.diameter()
-            ));
+            assert!(polygon::contains(cell, p[i], 1e-12 * case.region.diameter()));
         }
     }
     let mut ctl = paper_controller();
-    step_all(
-        &mut ctl,
-        &[
-            Point::new(0.1, 0.5),
-            Point::new(0.4, 0.5),
-            Point::new(0.9, 0.5),
-        ],
-    );
+    step_all(&mut ctl, &[Point::new(0.1, 0.5), Point::new(0.4, 0.5), Point::new(0.9, 0.5)]);
 }
 
 proptest! {
@@ -269,12 +224,7 @@ proptest! {
 fn robots_on_the_boundary_and_on_vertices() {
     let region = Region::unit_square();
     let mut rng = Rng::new(SEED);
-    let mut p = vec![
-        Point::new(0.0, 0.0),
-        Point::new(0.5, 0.0),
-        Point::new(1.0, 0.3),
-        Point::new(1.0, 1.0),
-    ];
+    let mut p = vec![Point::new(0.0, 0.0), Point::new(0.5, 0.0), Point::new(1.0, 0.3), Point::new(1.0, 1.0)];
     p.extend(robots_in(&mut rng, &region, 6));
     let (graph, cells) = voronoi_cells(&region, &p);
     assert_eq!(graph.sanity_check(), Ok(()));
@@ -282,11 +232,7 @@ fn robots_on_the_boundary_and_on_vertices() {
     assert!((total - 1.0).abs() <= 1e-12);
     for (i, cell) in cells.iter().enumerate() {
         assert!(polygon::area(cell) > 0.0, "robot {i}");
-        assert!(
-            polygon::contains(cell, p[i], 1e-12),
-            "robot {i} at {:?} not in {cell:?}",
-            p[i]
-        );
+        assert!(polygon::contains(cell, p[i], 1e-12), "robot {i} at {:?} not in {cell:?}", p[i]);
     }
     let mut ctl = paper_controller();
     let results = step_all(&mut ctl, &p);
@@ -315,20 +261,10 @@ fn robots_on_the_boundary_and_on_vertices() {
 #[test]
 fn a_robot_outside_the_region_is_an_error() {
     let mut ctl = paper_controller();
-    for (x, y) in [
-        (1.5, 0.5),
-        (-1e-6, 0.5),
-        (0.5, 1.0 + 1e-7),
-        (f64::NAN, 0.5),
-        (0.5, f64::INFINITY),
-    ] {
+    for (x, y) in [(1.5, 0.5), (-1e-6, 0.5), (0.5, 1.0 + 1e-7), (f64::NAN, 0.5), (0.5, f64::INFINITY)] {
         let state = ctl.initial_state(Point::new(x, y));
         match ctl.evaluate(7, &state, &[]) {
-            Err(StepError::OutsideRegion {
-                robot: 7,
-                x: ex,
-                y: ey,
-            }) => {
+            Err(StepError::OutsideRegion { robot: 7, x: ex, y: ey }) => {
                 assert!(ex.to_bits() == x.to_bits() && ey.to_bits() == y.to_bits());
             }
             other => panic!("({x}, {y}): expected OutsideRegion, got {other:?}"),

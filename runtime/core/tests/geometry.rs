@@ -161,13 +161,7 @@ fn from_adjacency_sorts_and_deduplicates() {
     let asymmetric = NeighbourGraph::from_adjacency(&[vec![1], vec![]]);
     assert_eq!(asymmetric.sanity_check(), Err("the graph is not symmetric"));
     let self_loop = NeighbourGraph::from_adjacency(&[vec![0]]);
-    assert_eq!(
-        self_loop.sanity_check(),
-        Err("a robot is its own neighbour")
-    );
+    assert_eq!(self_loop.sanity_check(), Err("a robot is its own neighbour"));
     let out_of_range = NeighbourGraph::from_adjacency(&[vec![5]]);
-    assert_eq!(
-        out_of_range.sanity_check(),
-        Err("a neighbour index is out of range")
-    );
+    assert_eq!(out_of_range.sanity_check(), Err("a neighbour index is out of range"));
 }

@@ -6,18 +6,16 @@
 mod common;
 
 use common::{random_basis, random_region, robots_in, voronoi_cells, Rng};
-use covey_core::{
-    CellMoments, GaussianBasis, IntegrationMethod, Integrator, ParamVector, Point, Region,
-};
+use covey_core::{CellMoments, GaussianBasis, IntegrationMethod, Integrator, ParamVector, Point, Region};
 use proptest::prelude::*;
 
-/// Every robot's cost term H_i and moments at `positions`.
+/// Every robot's cost term H_i, moments, and cell diameter at `positions`.
 fn cost_terms(
     region: &Region,
     basis: &GaussianBasis,
     truth: &ParamVector,
     positions: &[Point],
-) -> Vec<(f64, CellMoments)> {
+) -> Vec<(f64, CellMoments, f64)> {
     let integrator = Integrator::new(IntegrationMethod::Exact, basis);
     let (_, cells) = voronoi_cells(region, positions);
     cells
@@ -26,53 +24,51 @@ fn cost_terms(
         .map(|(cell, &p)| {
             let mut m = CellMoments::zeros(basis.len());
             integrator.integrate(basis, cell, p, &mut m);
-            (0.5 * m.weighted_second(truth), m)
+            (0.5 * m.weighted_second(truth), m, common::diameter(cell))
         })
         .collect()
 }
 
 /// H(P') - H(P) summed cell by cell (cells that do not change cancel exactly).
-fn cost_change(after: &[(f64, CellMoments)], before: &[(f64, CellMoments)]) -> f64 {
+fn cost_change(after: &[(f64, CellMoments, f64)], before: &[(f64, CellMoments, f64)]) -> f64 {
     after.iter().zip(before).map(|(a, b)| a.0 - b.0).sum()
 }
 
 /// Central differences of H with respect to robot `i`, Richardson-extrapolated from steps h and
-/// 2h (so the truncation error is O(h^4)), and a bound on their error from rounding: the cell
-/// integrals carry ~1e-13 of a cell's cost in rounding that is not smooth in p (Green's theorem
-/// sums terms larger than the result when a cell is narrower than sigma), amplified by 1 / h.
+/// 2h (so the truncation error is O(h^4)), and a bound on their error from rounding, which is
+/// not smooth in p and is amplified by 1 / h. The exact integrals' rounding is ~1e-13 of a cell's
+/// cost, more for a cell of width w much narrower than the widest sigma: Green's theorem then sums
+/// antiderivative terms of size ~(sigma / w)^3 times the second moment (measured: ~2e-15
+/// (sigma / w)^3 of H_i; allowed here: 1e-14 (sigma / w)^3).
 fn numeric_gradient(
     region: &Region,
     basis: &GaussianBasis,
     truth: &ParamVector,
     positions: &[Point],
-    base: &[(f64, CellMoments)],
+    base: &[(f64, CellMoments, f64)],
     i: usize,
     h: f64,
 ) -> (Point, f64) {
     let mut numeric = [0.0; 2];
     let mut noise = 0.0f64;
-    for (axis, unit) in [Point::new(1.0, 0.0), Point::new(0.0, 1.0)]
-        .into_iter()
-        .enumerate()
-    {
+    let sigma = basis.gaussians().iter().map(|g| g.sigma).fold(0.0, f64::max);
+    for (axis, unit) in [Point::new(1.0, 0.0), Point::new(0.0, 1.0)].into_iter().enumerate() {
         let mut central = [0.0; 2];
         for (k, step) in [h, 2.0 * h].into_iter().enumerate() {
             let mut plus = positions.to_vec();
             plus[i] = positions[i] + unit * step;
             let mut minus = positions.to_vec();
             minus[i] = positions[i] - unit * step;
-            let (up, down) = (
-                cost_terms(region, basis, truth, &plus),
-                cost_terms(region, basis, truth, &minus),
-            );
+            let (up, down) =
+                (cost_terms(region, basis, truth, &plus), cost_terms(region, basis, truth, &minus));
             central[k] = (cost_change(&up, base) - cost_change(&down, base)) / (2.0 * step);
             let touched: f64 = up
                 .iter()
                 .zip(&down)
                 .filter(|(a, b)| a.0 != b.0)
-                .map(|(a, _)| a.0.abs())
+                .map(|(a, _)| (1e-13 + 1e-14 * (sigma / a.2).max(1.0).powi(3)) * a.0.abs())
                 .sum();
-            noise = noise.max(1e-12 * touched / h);
+            noise = noise.max(2.0 * touched / h);
         }
         numeric[axis] = (4.0 * central[0] - central[1]) / 3.0;
     }
@@ -139,10 +135,7 @@ fn finite_differences_match_eq_5_in_the_paper_setting() {
         let h = step_for(&positions, i, &region);
         let (numeric, noise) = numeric_gradient(&region, &basis, &truth, &positions, &base, i, h);
         let error = (numeric - analytic).norm();
-        assert!(
-            error <= 1e-6 * analytic.norm() + noise,
-            "robot {i}: {numeric:?} vs {analytic:?}"
-        );
+        assert!(error <= 1e-6 * analytic.norm() + noise, "robot {i}: {numeric:?} vs {analytic:?}");
     }
 }
 
@@ -162,9 +155,6 @@ fn moving_towards_the_centroid_lowers_the_cost() {
         let mut moved = positions.clone();
         moved[i] = positions[i] + offset * 0.01;
         let change = cost_change(&cost_terms(&region, &basis, &truth, &moved), &base);
-        assert!(
-            change < 0.0,
-            "robot {i}: moving 1% towards its centroid changed H by {change}"
-        );
+        assert!(change < 0.0, "robot {i}: moving 1% towards its centroid changed H by {change}");
     }
 }

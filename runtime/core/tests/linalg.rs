@@ -19,8 +19,9 @@ fn with_eigenvalues(rng: &mut Rng, eigenvalues: &[f64]) -> SquareMatrix {
     for i in 0..m {
         for j in 0..i {
             let d: f64 = (0..m).map(|k| q[i][k] * q[j][k]).sum();
-            for k in 0..m {
-                q[i][k] -= d * q[j][k];
+            let qj = q[j].clone();
+            for (x, y) in q[i].iter_mut().zip(&qj) {
+                *x -= d * y;
             }
         }
         let norm = q[i].iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -75,16 +76,16 @@ proptest! {
         let mut eigenvalues: Vec<f64> = (0..m).map(|_| rng.log_range(0.1, 10.0)).collect();
         let k = rng.int(0, m - 1);
         eigenvalues[k] = if zero { 0.0 } else { -rng.log_range(0.01, 10.0) };
-        let mut a = with_eigenvalues(&mut rng, &eigenvalues);
-        if zero {
-            // Rounding could leave a tiny positive pivot; make the matrix exactly singular.
-            a = SquareMatrix::zeros(m);
-            for r in 0..m {
-                if r != k {
-                    a.set(r, r, eigenvalues[r]);
-                }
+        let mut a = if zero {
+            // Exactly singular (rotating it could leave a tiny positive pivot from rounding).
+            let mut a = SquareMatrix::zeros(m);
+            for (r, &e) in eigenvalues.iter().enumerate() {
+                a.set(r, r, e);
             }
-        }
+            a
+        } else {
+            with_eigenvalues(&mut rng, &eigenvalues)
+        };
         let mut b = ParamVector::filled(m, 1.0);
         prop_assert!(!a.cholesky_solve_in_place(&mut b));
     }
@@ -115,7 +116,7 @@ fn cholesky_refuses_non_finite_input() {
 }
 
 /// The n-point rule on [0, 1] integrates x^d exactly for d <= 2n - 1 (to rounding), and not for
-/// d = 2n; its nodes are symmetric in (0, 1) and its weights positive and summing to 1.
+/// d = 2n, whose error is the textbook one; its nodes are symmetric in (0, 1) and its weights positive and summing to 1.
 #[test]
 fn gauss_legendre_is_exact_to_degree_2n_minus_1() {
     for n in (1..=24).chain([32, 48, 64]) {
@@ -134,12 +135,16 @@ fn gauss_legendre_is_exact_to_degree_2n_minus_1() {
             let error = (quad(d) - exact).abs() / exact;
             assert!(error <= 1e-13, "n = {n}, degree {d}: relative error {error:e}");
         }
-        // The error of x^{2n}: (n!)^4 / ((2n + 1) ((2n)!)^2) / (2n choose n)... nonzero; for small
-        // n it is well above rounding.
-        if n <= 6 {
+        // The first monomial it misses, x^{2n}, with the known error (n!)^4 / ((2n + 1) ((2n)!)^2).
+        if n <= 8 {
             let d = 2 * n;
-            let error = (quad(d) - 1.0 / (d as f64 + 1.0)).abs();
-            assert!(error > 1e-8, "n = {n}: x^{d} should not be exact, error {error:e}");
+            let factorial = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
+            let expected = factorial(n).powi(4) / ((2 * n + 1) as f64 * factorial(2 * n).powi(2));
+            let error = 1.0 / (d as f64 + 1.0) - quad(d);
+            assert!(
+                (error - expected).abs() <= 1e-6 * expected,
+                "n = {n}: x^{d} error {error:e}, expected {expected:e}"
+            );
         }
     }
 }

@@ -7,8 +7,8 @@ mod common;
 use common::{random_region, Rng};
 use covey_core::geometry::polygon;
 use covey_core::{
-    BasisError, Controller, ControllerParams, Gaussian, GaussianBasis, IntegrationMethod, Law,
-    ParamVector, ParamsError, Point, Region, RegionError, Weighting, MAX_BASIS,
+    BasisError, Controller, ControllerParams, Gaussian, GaussianBasis, IntegrationMethod, Law, ParamVector,
+    ParamsError, Point, Region, RegionError, Weighting, MAX_BASIS,
 };
 use proptest::prelude::*;
 
@@ -22,14 +22,8 @@ fn reversed(v: &[Point]) -> Vec<Point> {
 
 #[test]
 fn region_rejects_too_few_vertices() {
-    assert_eq!(
-        Region::new(&[]),
-        Err(RegionError::TooFewVertices { count: 0 })
-    );
-    assert_eq!(
-        Region::new(&pts(&[(0.0, 0.0), (1.0, 0.0)])),
-        Err(RegionError::TooFewVertices { count: 2 })
-    );
+    assert_eq!(Region::new(&[]), Err(RegionError::TooFewVertices { count: 0 }));
+    assert_eq!(Region::new(&pts(&[(0.0, 0.0), (1.0, 0.0)])), Err(RegionError::TooFewVertices { count: 2 }));
 }
 
 #[test]
@@ -43,16 +37,10 @@ fn region_rejects_non_finite_vertices() {
 #[test]
 fn region_rejects_repeated_vertices() {
     let v = pts(&[(0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]);
-    assert_eq!(
-        Region::new(&v),
-        Err(RegionError::RepeatedVertex { index: 2 })
-    );
+    assert_eq!(Region::new(&v), Err(RegionError::RepeatedVertex { index: 2 }));
     // The last vertex repeating the first (a closed ring) repeats across the wrap.
     let v = pts(&[(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)]);
-    assert_eq!(
-        Region::new(&v),
-        Err(RegionError::RepeatedVertex { index: 0 })
-    );
+    assert_eq!(Region::new(&v), Err(RegionError::RepeatedVertex { index: 0 }));
     // All vertices equal.
     let v = pts(&[(2.0, 2.0), (2.0, 2.0), (2.0, 2.0)]);
     assert_eq!(Region::new(&v), Err(RegionError::Degenerate));
@@ -74,13 +62,7 @@ fn region_rejects_a_reflex_vertex_in_either_orientation() {
     let cw = reversed(&ccw);
     assert_eq!(Region::new(&cw), Err(RegionError::NotConvex { index: 1 }));
     // A barely reflex corner is still reflex.
-    let v = pts(&[
-        (0.0, 0.0),
-        (2.0, 0.0),
-        (2.0, 2.0),
-        (1.0, 2.0 - 1e-6),
-        (0.0, 2.0),
-    ]);
+    let v = pts(&[(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (1.0, 2.0 - 1e-6), (0.0, 2.0)]);
     assert_eq!(Region::new(&v), Err(RegionError::NotConvex { index: 3 }));
 }
 
@@ -96,10 +78,7 @@ fn region_rejects_a_pentagram() {
         })
         .collect();
     assert_eq!(Region::new(&star), Err(RegionError::SelfIntersecting));
-    assert_eq!(
-        Region::new(&reversed(&star)),
-        Err(RegionError::SelfIntersecting)
-    );
+    assert_eq!(Region::new(&reversed(&star)), Err(RegionError::SelfIntersecting));
 }
 
 #[test]
@@ -110,30 +89,16 @@ fn region_accepts_clockwise_input_and_drops_collinear_vertices() {
     assert_eq!(cw.area(), 1.0);
     let mut stored = cw.vertices().to_vec();
     stored.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
-    assert_eq!(
-        stored,
-        pts(&[(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)])
-    );
+    assert_eq!(stored, pts(&[(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]));
 
     // Mid-edge points (and several on one edge) are dropped, in both orientations.
-    let with_mid = pts(&[
-        (0.0, 0.0),
-        (0.5, 0.0),
-        (1.0, 0.0),
-        (1.0, 0.25),
-        (1.0, 0.75),
-        (1.0, 1.0),
-        (0.0, 1.0),
-    ]);
+    let with_mid =
+        pts(&[(0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.75), (1.0, 1.0), (0.0, 1.0)]);
     for v in [with_mid.clone(), reversed(&with_mid)] {
         let r = Region::new(&v).unwrap();
         assert_eq!(r.vertices().len(), 4, "{:?}", r.vertices());
         assert_eq!(r.area(), 1.0);
-        assert!(
-            same_cycle(r.vertices(), Region::unit_square().vertices()),
-            "{:?}",
-            r.vertices()
-        );
+        assert!(same_cycle(r.vertices(), Region::unit_square().vertices()), "{:?}", r.vertices());
     }
     assert_eq!(Region::unit_square().diameter(), 2f64.sqrt());
 }
@@ -168,29 +133,17 @@ proptest! {
 
 #[test]
 fn basis_rejects_bad_gaussians() {
-    let g = Gaussian {
-        centre: Point::new(0.5, 0.5),
-        sigma: 0.2,
-    };
+    let g = Gaussian { centre: Point::new(0.5, 0.5), sigma: 0.2 };
     assert_eq!(GaussianBasis::new(&[]), Err(BasisError::Empty));
-    assert_eq!(
-        GaussianBasis::new(&vec![g; MAX_BASIS]).map(|b| b.len()),
-        Ok(MAX_BASIS)
-    );
+    assert_eq!(GaussianBasis::new(&vec![g; MAX_BASIS]).map(|b| b.len()), Ok(MAX_BASIS));
     assert_eq!(
         GaussianBasis::new(&vec![g; MAX_BASIS + 1]),
-        Err(BasisError::TooMany {
-            count: MAX_BASIS + 1,
-            max: MAX_BASIS
-        })
+        Err(BasisError::TooMany { count: MAX_BASIS + 1, max: MAX_BASIS })
     );
     for (index, sigma) in [(0usize, 0.0), (1, -0.1), (2, f64::INFINITY)] {
         let mut gs = vec![g; 3];
         gs[index].sigma = sigma;
-        assert_eq!(
-            GaussianBasis::new(&gs),
-            Err(BasisError::BadSigma { index, sigma })
-        );
+        assert_eq!(GaussianBasis::new(&gs), Err(BasisError::BadSigma { index, sigma }));
     }
     let mut gs = vec![g; 2];
     gs[1].sigma = f64::NAN;
@@ -199,15 +152,9 @@ fn basis_rejects_bad_gaussians() {
     );
     let mut gs = vec![g; 2];
     gs[1].centre = Point::new(f64::NAN, 0.0);
-    assert_eq!(
-        GaussianBasis::new(&gs),
-        Err(BasisError::NonFiniteCentre { index: 1 })
-    );
+    assert_eq!(GaussianBasis::new(&gs), Err(BasisError::NonFiniteCentre { index: 1 }));
     gs[1].centre = Point::new(0.0, f64::NEG_INFINITY);
-    assert_eq!(
-        GaussianBasis::new(&gs),
-        Err(BasisError::NonFiniteCentre { index: 1 })
-    );
+    assert_eq!(GaussianBasis::new(&gs), Err(BasisError::NonFiniteCentre { index: 1 }));
 }
 
 #[test]
@@ -244,49 +191,19 @@ fn params_validation() {
 
     let mut p = ok;
     p.gains.k = -3.0;
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::NotPositive {
-            name: "k",
-            value: -3.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::NotPositive { name: "k", value: -3.0 }));
     let mut p = ok;
     p.dt = 0.0;
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::NotPositive {
-            name: "dt",
-            value: 0.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::NotPositive { name: "dt", value: 0.0 }));
     let mut p = ok;
     p.gains.gamma = f64::INFINITY;
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::NotPositive {
-            name: "gamma",
-            value: f64::INFINITY
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::NotPositive { name: "gamma", value: f64::INFINITY }));
     let mut p = ok;
     p.gains.a_min = 0.0;
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::NotPositive {
-            name: "a_min",
-            value: 0.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::NotPositive { name: "a_min", value: 0.0 }));
     let mut p = ok;
     p.gains.law = Law::Consensus { zeta: 0.0 };
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::NotPositive {
-            name: "zeta",
-            value: 0.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::NotPositive { name: "zeta", value: 0.0 }));
     // zeta is irrelevant to the basic law.
     let mut p = ok;
     p.gains.law = Law::Basic;
@@ -299,51 +216,22 @@ fn params_validation() {
     p.gains.k = 2.0;
     assert_eq!(p.validate(m), Ok(()));
 
-    assert_eq!(
-        ok.validate(8),
-        Err(ParamsError::GainDimension {
-            expected: 8,
-            got: 9
-        })
-    );
+    assert_eq!(ok.validate(8), Err(ParamsError::GainDimension { expected: 8, got: 9 }));
     let mut p = ok;
     p.gains.adaptation_gain.as_mut_slice()[4] = 0.0;
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::GainEntry {
-            index: 4,
-            value: 0.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::GainEntry { index: 4, value: 0.0 }));
 
     let mut p = ok;
     p.weighting = Weighting::Forgetting { rate: -1.0 };
-    assert_eq!(
-        p.validate(m),
-        Err(ParamsError::Negative {
-            name: "the forgetting rate",
-            value: -1.0
-        })
-    );
+    assert_eq!(p.validate(m), Err(ParamsError::Negative { name: "the forgetting rate", value: -1.0 }));
     p.weighting = Weighting::SquareWave { until: 0.0 };
     assert_eq!(p.validate(m), Ok(()));
 
     // Controller::new validates against its basis.
     let basis = GaussianBasis::paper();
     let wrong = ControllerParams::paper_consensus(4);
-    let r = Controller::new(
-        Region::unit_square(),
-        basis.clone(),
-        wrong,
-        IntegrationMethod::Exact,
-    );
-    assert_eq!(
-        r.err(),
-        Some(ParamsError::GainDimension {
-            expected: 9,
-            got: 4
-        })
-    );
+    let r = Controller::new(Region::unit_square(), basis.clone(), wrong, IntegrationMethod::Exact);
+    assert_eq!(r.err(), Some(ParamsError::GainDimension { expected: 9, got: 4 }));
     let mut gain = ParamVector::filled(9, 2.0);
     gain.as_mut_slice()[0] = 0.5;
     let mut p = ok;
@@ -357,12 +245,7 @@ fn errors_read_as_sentences() {
         RegionError::NotConvex { index: 3 }.to_string(),
         BasisError::TooMany { count: 40, max: 32 }.to_string(),
         ParamsError::StepTooLong { k_dt: 1.5 }.to_string(),
-        covey_core::StepError::OutsideRegion {
-            robot: 2,
-            x: 1.5,
-            y: 0.0,
-        }
-        .to_string(),
+        covey_core::StepError::OutsideRegion { robot: 2, x: 1.5, y: 0.0 }.to_string(),
         covey_core::GraphError::OutOfRange { robot: 1 }.to_string(),
     ];
     for t in &texts {

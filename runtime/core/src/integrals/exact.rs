@@ -39,7 +39,8 @@
 //! they reach the regular length. A Gaussian whose peak in the cell lies `gap` e-folds below the
 //! largest Gaussian's may have a relative error larger by e^gap, so its first piece may span
 //! `gap / 2` more e-folds, and from LAYER_NEGLIGIBLE on it gets no layer at all: bases centred
-//! around the cell (the paper's) get a few percent more pieces.
+//! around the cell (the paper's) get about 1% more pieces; with the per-cell set-up (each centre's
+//! nearest point of the cell) a paper cell costs about 13% more time than without either fix.
 
 use super::quadrature::Rule;
 use super::CellMoments;
@@ -215,16 +216,36 @@ fn pass(
     let (nx, ny) = (keys.nx, keys.ny);
     let (a, s, upper, b) = (&keys.a, &keys.s, &keys.upper, &keys.b);
     let mut inv_s_sqrt2 = [0.0; MAX_BASIS];
-    for k in 0..nx {
-        inv_s_sqrt2[k] = 1.0 / (s[k] * core::f64::consts::SQRT_2);
+    for (inv, s) in inv_s_sqrt2[..nx].iter_mut().zip(s) {
+        *inv = 1.0 / (s * core::f64::consts::SQRT_2);
     }
     let mut inv_2s2_y = [0.0; MAX_BASIS];
-    for k in 0..ny {
-        inv_2s2_y[k] = 1.0 / (2.0 * keys.s_y[k] * keys.s_y[k]);
+    for (inv, s) in inv_2s2_y[..ny].iter_mut().zip(&keys.s_y) {
+        *inv = 1.0 / (2.0 * s * s);
     }
     let (mut i0, mut i1, mut i2) = ([0.0; MAX_BASIS], [0.0; MAX_BASIS], [0.0; MAX_BASIS]);
     let mut gy = [0.0; MAX_BASIS];
     let Work { m0, m1x, m1y, m2, scale, gap, gap_y } = work;
+    let (gap, gap_y) = (&*gap, &*gap_y);
+    let mut list = [0usize; MAX_BASIS];
+    let mut count = 0;
+    for (j, _) in members.iter().enumerate().filter(|(_, &member)| member) {
+        list[count] = j;
+        count += 1;
+    }
+    let list = &list[..count];
+    // Per Gaussian, the first graded piece's decay times sigma^2, for the tail and saturated models
+    // of "Boundary layers" (infinite: negligible, no layer).
+    let (mut tail, mut saturated) = ([f64::INFINITY; MAX_BASIS], [f64::INFINITY; MAX_BASIS]);
+    for &j in list {
+        let s2 = s[keys.key_of[j].0] * s[keys.key_of[j].0];
+        if gap[j] <= LAYER_NEGLIGIBLE {
+            tail[j] = (LAYER_DECAY + gap[j] / 2.0) * s2;
+        }
+        if gap[j] <= LAYER_NEGLIGIBLE && gap_y[j] <= LAYER_NEGLIGIBLE {
+            saturated[j] = (LAYER_DECAY + gap_y[j] / 2.0) * s2;
+        }
+    }
 
     let n = cell.len();
     for e in 0..n {
@@ -236,13 +257,14 @@ fn pass(
         }
         let extent = d.x.abs().max(d.y.abs());
         let pieces = math::ceil(extent / segment).max(1.0);
-        let first = layer_starts(keys, members, gap, gap_y, p0, d, pieces);
-        let mut piece = |lo: f64, hi: f64, index: f64, count: f64| {
+        let first = layer_starts(keys, list, &tail, &saturated, p0, d, pieces);
+        for (start, len) in EdgePieces::new(first, pieces) {
+            let dy_len = d.y * len;
             for (t, w) in rule.points() {
-                let tau = lo + (index + t) * (hi - lo) / count;
+                let tau = start + t * len;
                 let x = p0.x + tau * d.x;
                 let y = p0.y + tau * d.y;
-                let weight = w * d.y * (hi - lo) / count;
+                let weight = w * dy_len;
                 for k in 0..nx {
                     let u = x - a[k];
                     let z = u * inv_s_sqrt2[k];
@@ -266,7 +288,7 @@ fn pass(
                     gy[k] = math::exp(-v * v * inv_2s2_y[k]);
                 }
                 let yy = y * y;
-                for (j, _) in members.iter().enumerate().filter(|(_, &member)| member) {
+                for &j in list {
                     let (kx, ky) = keys.key_of[j];
                     let g = weight * scale[j] * gy[ky];
                     let base = g * i0[kx];
@@ -276,68 +298,104 @@ fn pass(
                     m2[j] += g * i2[kx] + base * yy;
                 }
             }
-        };
-        // Graded pieces from each end that has a boundary layer (each layer at most half the edge),
-        // then `pieces`-sized pieces between.
-        let mut layer = [0.0_f64; 2];
-        for side in 0..2 {
-            let mut h = first[side];
-            while h * pieces < 1.0 && layer[side] < 0.5 {
-                let len = h.min(0.5 - layer[side]);
-                let lo = if side == 0 { layer[side] } else { 1.0 - layer[side] - len };
-                piece(lo, lo + len, 0.0, 1.0);
-                layer[side] += len;
-                h *= LAYER_GROWTH;
-            }
-        }
-        let (lo, hi) = (layer[0], 1.0 - layer[1]);
-        if hi > lo {
-            let count = if layer == [0.0, 0.0] { pieces } else { math::ceil((hi - lo) * pieces).max(1.0) };
-            for k in 0..count as usize {
-                piece(lo, hi, k as f64, count);
-            }
         }
     }
 }
 
+/// The pieces of one edge as (start, length) fractions of it: graded pieces from each end with a
+/// boundary layer (first length `first[side]`, each LAYER_GROWTH times longer, until a regular
+/// piece is shorter; each layer at most half the edge), then `pieces` regular pieces between.
+struct EdgePieces {
+    next: [f64; 2],
+    done: [f64; 2],
+    side: usize,
+    middle: (f64, f64, f64),
+    index: f64,
+    pieces: f64,
+}
+
+impl EdgePieces {
+    fn new(first: [f64; 2], pieces: f64) -> Self {
+        // Where the end layer stops, so that the regular pieces know their span.
+        let (mut h, mut end) = (first[1], 0.0);
+        while h * pieces < 1.0 && end < 0.5 {
+            end += h.min(0.5 - end);
+            h *= LAYER_GROWTH;
+        }
+        let (mut h, mut start) = (first[0], 0.0);
+        while h * pieces < 1.0 && start < 0.5 {
+            start += h.min(0.5 - start);
+            h *= LAYER_GROWTH;
+        }
+        let (lo, hi) = (start, 1.0 - end);
+        let count = if start == 0.0 && end == 0.0 {
+            pieces
+        } else if hi > lo {
+            math::ceil((hi - lo) * pieces).max(1.0)
+        } else {
+            0.0
+        };
+        EdgePieces { next: first, done: [0.0; 2], side: 0, middle: (lo, hi, count), index: 0.0, pieces }
+    }
+}
+
+impl Iterator for EdgePieces {
+    type Item = (f64, f64);
+
+    fn next(&mut self) -> Option<(f64, f64)> {
+        while self.side < 2 {
+            let s = self.side;
+            let h = self.next[s];
+            if h * self.pieces < 1.0 && self.done[s] < 0.5 {
+                let len = h.min(0.5 - self.done[s]);
+                let start = if s == 0 { self.done[s] } else { 1.0 - self.done[s] - len };
+                self.done[s] += len;
+                self.next[s] = h * LAYER_GROWTH;
+                return Some((start, len));
+            }
+            self.side += 1;
+        }
+        let (lo, hi, count) = self.middle;
+        if self.index < count {
+            let len = (hi - lo) / count;
+            let start = lo + self.index * len;
+            self.index += 1.0;
+            return Some((start, len));
+        }
+        None
+    }
+}
+
 /// Boundary layers: the first piece of each end's graded layer, as a fraction of the edge `d` from
-/// `p0` (infinite: no layer at that end), for the Gaussians of `members`.
+/// `p0` (infinite: no layer at that end), for the Gaussians `list` with the first pieces' decays
+/// times sigma^2 `tail` and `saturated`. Divides only where a layer is needed.
 fn layer_starts(
     keys: &Keys,
-    members: &[bool],
-    gap: &[f64],
-    gap_y: &[f64],
+    list: &[usize],
+    tail: &[f64; MAX_BASIS],
+    saturated: &[f64; MAX_BASIS],
     p0: Point,
     d: Point,
     pieces: f64,
 ) -> [f64; 2] {
     let length = d.norm();
     let dir = d * (1.0 / length);
+    let slope = 1.0 / dir.y; // dt / dy along the edge (horizontal edges never get here)
     let mut first = [f64::INFINITY; 2];
-    let mut consider = |foot: f64, width: f64, gap: f64| {
-        // How far beyond the nearer end the foot lies; the decay over the first piece is
-        // LAYER_DECAY for a dominant Gaussian, more for one that matters less (its relative error
-        // may be larger by the same factor).
+    // A foot at `foot` (arc length) of a Gaussian of width^2 `spread` (times the decay): a layer
+    // at the nearer end if its first piece is shorter than a regular one.
+    let mut consider = |foot: f64, spread: f64| {
         let (side, beyond) = if foot < 0.0 { (0, -foot) } else { (1, foot - length) };
-        if beyond > 0.0 {
-            let h = (LAYER_DECAY + gap / 2.0) * width * width / (beyond * length);
-            if h * pieces < 1.0 {
-                first[side] = first[side].min(h);
-            }
+        if beyond * length > spread * pieces {
+            first[side] = first[side].min(spread / (beyond * length));
         }
     };
-    for (j, _) in members.iter().enumerate().filter(|(_, &member)| member) {
-        if gap[j] > LAYER_NEGLIGIBLE {
-            continue;
-        }
+    for &j in list {
         let (kx, ky) = keys.key_of[j];
-        let sigma = keys.s[kx];
-        // Where G is in its tail: the foot of the centre on the edge's line.
-        consider((Point::new(keys.a[kx], keys.b[ky]) - p0).dot(dir), sigma, gap[j]);
+        // Where G is in its tail: the foot of the centre on the edge's line, width sigma.
+        consider((keys.a[kx] - p0.x) * dir.x + (keys.b[ky] - p0.y) * dir.y, tail[j]);
         // Where G is saturated: the y factor alone, a Gaussian of width sigma / |dir.y| in t.
-        if gap_y[j] <= LAYER_NEGLIGIBLE {
-            consider((keys.b[ky] - p0.y) / dir.y, sigma / dir.y.abs(), gap_y[j]);
-        }
+        consider((keys.b[ky] - p0.y) * slope, saturated[j] * slope * slope);
     }
     first
 }
@@ -345,18 +403,27 @@ fn layer_starts(
 /// The distance from `q` to the convex counter-clockwise polygon and the polygon's point nearest
 /// to `q` (`q` itself inside).
 fn nearest_point(cell: &[Point], q: Point) -> (f64, Point) {
-    if crate::geometry::polygon::contains(cell, q, 0.0) {
-        return (0.0, q);
-    }
     let n = cell.len();
-    (0..n)
-        .map(|k| {
-            let (a, b) = (cell[k], cell[(k + 1) % n]);
-            let ab = b - a;
-            let l2 = ab.norm_squared();
-            let t = if l2 > 0.0 { ((q - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-            let p = a + ab * t;
-            ((q - p).norm(), p)
-        })
-        .fold((f64::INFINITY, q), |best, c| if c.0 < best.0 { c } else { best })
+    let mut inside = true;
+    let mut best = (f64::INFINITY, q);
+    for k in 0..n {
+        let (a, b) = (cell[k], cell[(k + 1) % n]);
+        let ab = b - a;
+        if ab.cross(q - a) >= 0.0 {
+            continue; // q is on the inner side of this edge, whose nearest point is no nearer.
+        }
+        inside = false;
+        let l2 = ab.norm_squared();
+        let t = if l2 > 0.0 { ((q - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let p = a + ab * t;
+        let d2 = (q - p).norm_squared();
+        if d2 < best.0 {
+            best = (d2, p);
+        }
+    }
+    if inside {
+        (0.0, q)
+    } else {
+        (math::sqrt(best.0), best.1)
+    }
 }

@@ -80,15 +80,10 @@ pub fn convex_hull(points: &[Point]) -> Vec<Point> {
     let mut hull: Vec<Point> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Point>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
+        let iter: Box<dyn Iterator<Item = &Point>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
         for &p in iter {
-            while hull.len() >= start + 2
-                && turn(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
+            while hull.len() >= start + 2 && turn(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
                 hull.pop();
             }
             hull.push(p);
@@ -128,16 +123,13 @@ pub fn random_region(rng: &mut Rng) -> RegionCase {
             let k = rng.int(3, 24);
             let (rx, ry) = (rng.range(0.3, 1.0) * scale, rng.range(0.3, 1.0) * scale);
             let rot = rng.range(0.0, std::f64::consts::TAU);
-            let mut angles: Vec<f64> = (0..k)
-                .map(|_| rng.range(0.0, std::f64::consts::TAU))
-                .collect();
+            let mut angles: Vec<f64> = (0..k).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
             angles.sort_by(f64::total_cmp);
             angles
                 .iter()
                 .map(|&t| {
                     let (x, y) = (rx * t.cos(), ry * t.sin());
-                    centre
-                        + Point::new(x * rot.cos() - y * rot.sin(), x * rot.sin() + y * rot.cos())
+                    centre + Point::new(x * rot.cos() - y * rot.sin(), x * rot.sin() + y * rot.cos())
                 })
                 .collect()
         };
@@ -146,7 +138,7 @@ pub fn random_region(rng: &mut Rng) -> RegionCase {
         }
         let a = polygon::area(&vs);
         let d = diameter(&vs);
-        if !(a >= 0.05 * d * d) {
+        if a.is_nan() || a < 0.05 * d * d {
             continue;
         }
         let start = rng.int(0, vs.len() - 1);
@@ -155,21 +147,13 @@ pub fn random_region(rng: &mut Rng) -> RegionCase {
         if clockwise {
             vs.reverse();
         }
-        let region =
-            Region::new(&vs).unwrap_or_else(|e| panic!("generated region {vs:?} rejected: {e}"));
-        return RegionCase {
-            region,
-            input: vs,
-            clockwise,
-            scale,
-        };
+        let region = Region::new(&vs).unwrap_or_else(|e| panic!("generated region {vs:?} rejected: {e}"));
+        return RegionCase { region, input: vs, clockwise, scale };
     }
 }
 
 pub fn diameter(vs: &[Point]) -> f64 {
-    vs.iter()
-        .flat_map(|a| vs.iter().map(move |b| (*a - *b).norm()))
-        .fold(0.0, f64::max)
+    vs.iter().flat_map(|a| vs.iter().map(move |b| (*a - *b).norm())).fold(0.0, f64::max)
 }
 
 /// A point uniformly distributed in the convex polygon (rejection from the bounding box).
@@ -214,10 +198,8 @@ pub fn voronoi_cells(region: &Region, positions: &[Point]) -> (NeighbourGraph, V
     let mut builder = CellBuilder::new();
     let cells = (0..positions.len())
         .map(|i| {
-            let nbs = graph.neighbours(i).iter().map(|&j| Neighbour {
-                id: j,
-                position: positions[j as usize],
-            });
+            let nbs =
+                graph.neighbours(i).iter().map(|&j| Neighbour { id: j, position: positions[j as usize] });
             builder.build(region, i as u32, positions[i], nbs).to_vec()
         })
         .collect();
@@ -226,13 +208,9 @@ pub fn voronoi_cells(region: &Region, positions: &[Point]) -> (NeighbourGraph, V
 
 /// Robot `i`'s cell clipped by every other robot (ascending id): the brute-force definition.
 pub fn brute_force_cell(region: &Region, positions: &[Point], i: usize) -> Vec<Point> {
-    let nbs = (0..positions.len()).filter(|&j| j != i).map(|j| Neighbour {
-        id: j as u32,
-        position: positions[j],
-    });
-    CellBuilder::new()
-        .build(region, i as u32, positions[i], nbs)
-        .to_vec()
+    let nbs =
+        (0..positions.len()).filter(|&j| j != i).map(|j| Neighbour { id: j as u32, position: positions[j] });
+    CellBuilder::new().build(region, i as u32, positions[i], nbs).to_vec()
 }
 
 /// The index of the robot nearest to `q` (lowest id on ties) and the gap between the nearest and
@@ -298,36 +276,17 @@ impl Swarm {
         truth: covey_core::ParamVector,
     ) -> Self {
         let m = controller.basis().len();
-        let states = positions
-            .iter()
-            .map(|&p| controller.initial_state(p))
-            .collect();
-        let adaptations = positions
-            .iter()
-            .map(|_| covey_core::Adaptation::new(m))
-            .collect();
-        Swarm {
-            controller,
-            states,
-            adaptations,
-            truth,
-            step: 0,
-        }
+        let states = positions.iter().map(|&p| controller.initial_state(p)).collect();
+        let adaptations = positions.iter().map(|_| covey_core::Adaptation::new(m)).collect();
+        Swarm { controller, states, adaptations, truth, step: 0 }
     }
 
     /// The neighbour states of robot `i` in ascending id order.
-    pub fn neighbour_states(
-        &self,
-        graph: &NeighbourGraph,
-        i: usize,
-    ) -> Vec<covey_core::NeighbourState> {
+    pub fn neighbour_states(&self, graph: &NeighbourGraph, i: usize) -> Vec<covey_core::NeighbourState> {
         graph
             .neighbours(i)
             .iter()
-            .map(|&j| covey_core::NeighbourState {
-                id: j,
-                state: self.states[j as usize],
-            })
+            .map(|&j| covey_core::NeighbourState { id: j, state: self.states[j as usize] })
             .collect()
     }
 
@@ -339,23 +298,12 @@ impl Swarm {
         let mut robot_metrics = Vec::with_capacity(self.states.len());
         for i in 0..self.states.len() {
             let nbs = self.neighbour_states(&graph, i);
-            let eval = self
-                .controller
-                .evaluate(i as u32, &self.states[i], &nbs)
-                .expect("robot inside Q");
-            robot_metrics.push(
-                self.controller
-                    .metrics(&self.states[i], &eval, &nbs, &self.truth),
-            );
+            let eval = self.controller.evaluate(i as u32, &self.states[i], &nbs).expect("robot inside Q");
+            robot_metrics.push(self.controller.metrics(&self.states[i], &eval, &nbs, &self.truth));
             evaluations.push(eval);
         }
         let metrics = covey_core::SwarmMetrics::from_robots(&robot_metrics);
-        StepRecord {
-            metrics,
-            graph,
-            evaluations,
-            controls: Vec::new(),
-        }
+        StepRecord { metrics, graph, evaluations, controls: Vec::new() }
     }
 
     /// One step: observe at step k, then advance every robot with its measurement phi(p_i) and
@@ -364,7 +312,7 @@ impl Swarm {
         let mut record = self.observe();
         let t = self.step as f64 * self.controller.params().dt;
         let mut next = self.states.clone();
-        for i in 0..self.states.len() {
+        for (i, slot) in next.iter_mut().enumerate() {
             let nbs = self.neighbour_states(&record.graph, i);
             let own = self.states[i];
             let measurement = self.controller.basis().phi(own.position, &self.truth);
@@ -381,7 +329,7 @@ impl Swarm {
                 )
                 .expect("a finite step");
             record.controls.push(out.control);
-            next[i] = out.next;
+            *slot = out.next;
         }
         self.states = next;
         self.step += 1;
