@@ -3,7 +3,9 @@
 use covey_core::{Region, RobotState};
 use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
 use covey_runtime::swarm::links::{LinkError, Links, StateSubscriber};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::Arc;
 
 /// A state received from a neighbour and accepted by the checks.
 #[derive(Debug, Clone, Copy)]
@@ -25,6 +27,8 @@ struct Link {
 /// Subscriptions by robot id.
 pub struct NeighbourTable {
     links: BTreeMap<u32, Link>,
+    /// Subscriptions asked of the opener thread and not yet back.
+    pending: BTreeSet<u32>,
     /// How long opening a subscription took.
     pub subscribe_time: NanosHistogram,
     region: Region,
@@ -41,14 +45,11 @@ impl NeighbourTable {
     pub fn new(region: Region, basis_len: usize) -> Self {
         NeighbourTable {
             links: BTreeMap::new(),
+            pending: BTreeSet::new(),
             subscribe_time: NanosHistogram::default(),
             region,
             basis_len,
         }
-    }
-
-    pub fn is_subscribed(&self, id: u32) -> bool {
-        self.links.contains_key(&id)
     }
 
     /// Subscribes to robot `id` if not yet subscribed (costs milliseconds: callers keep it off
@@ -67,13 +68,43 @@ impl NeighbourTable {
         }
         let started = covey_runtime::swarm::clock::monotonic_ns();
         let subscriber = links.state_subscriber(id)?;
-        self.subscribe_time.record(covey_runtime::swarm::clock::monotonic_ns() - started);
-        counters.subscriptions += 1;
-        self.links.insert(
-            id,
-            Link { subscriber, last_needed: 0, sequence: SequenceTracker::default(), recent: [None; 3] },
-        );
+        let took = covey_runtime::swarm::clock::monotonic_ns() - started;
+        self.insert(Opened { id, subscriber: Ok(subscriber), took_ns: took }, counters);
         Ok(())
+    }
+
+    /// Asks the opener thread for a subscription to `id` unless one exists or is on its way.
+    pub fn request(&mut self, opener: &Opener, id: u32) {
+        if !self.links.contains_key(&id) && self.pending.insert(id) && opener.ask.send(id).is_err() {
+            self.pending.remove(&id);
+        }
+    }
+
+    /// Takes the subscriptions the opener thread has finished (never blocks).
+    pub fn collect(&mut self, opener: &Opener, counters: &mut ProcessCounters) {
+        while let Ok(opened) = opener.done.try_recv() {
+            self.insert(opened, counters);
+        }
+    }
+
+    fn insert(&mut self, opened: Opened, counters: &mut ProcessCounters) {
+        self.pending.remove(&opened.id);
+        self.subscribe_time.record(opened.took_ns);
+        match opened.subscriber {
+            Ok(subscriber) => {
+                counters.subscriptions += 1;
+                self.links.insert(
+                    opened.id,
+                    Link {
+                        subscriber,
+                        last_needed: 0,
+                        sequence: SequenceTracker::default(),
+                        recent: [None; 3],
+                    },
+                );
+            }
+            Err(_) => counters.reject("a neighbour subscription could not be opened"),
+        }
     }
 
     /// Notes that `ids` are the neighbours at `step`, and drops the subscriptions to robots that
@@ -135,5 +166,59 @@ impl NeighbourTable {
     /// Robot `id`'s newest state.
     pub fn newest(&self, id: u32) -> Option<&Received> {
         self.links.get(&id)?.recent.iter().flatten().max_by_key(|r| r.step)
+    }
+}
+
+/// A subscription opened by the opener thread.
+pub struct Opened {
+    pub id: u32,
+    pub subscriber: Result<StateSubscriber, LinkError>,
+    pub took_ns: u64,
+}
+
+/// A thread that opens subscriptions, so that their cost (milliseconds, far more when hundreds
+/// of processes open at once) never falls on the control loop.
+pub struct Opener {
+    ask: Sender<u32>,
+    done: Receiver<Opened>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Opener {
+    /// Starts the thread; it opens through `links` and ends when the opener is dropped.
+    pub fn spawn(links: Arc<Links>) -> Self {
+        let (ask, asked) = channel::<u32>();
+        let (finished, done) = channel::<Opened>();
+        let thread = std::thread::Builder::new()
+            .name("subscription-opener".into())
+            .spawn(move || {
+                for id in asked {
+                    let started = covey_runtime::swarm::clock::monotonic_ns();
+                    let subscriber = links.state_subscriber(id);
+                    let took_ns = covey_runtime::swarm::clock::monotonic_ns() - started;
+                    if finished.send(Opened { id, subscriber, took_ns }).is_err() {
+                        break;
+                    }
+                }
+            })
+            .ok();
+        Opener { ask, done, thread }
+    }
+}
+
+impl Drop for Opener {
+    fn drop(&mut self) {
+        // Closing the request channel ends the thread's loop.
+        let (closed, _) = channel();
+        self.ask = closed;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl std::fmt::Debug for Opener {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Opener")
     }
 }

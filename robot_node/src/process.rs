@@ -1,12 +1,12 @@
 //! The robot process: set-up, the lockstep and realtime loops, shutdown.
 
-use crate::neighbours::NeighbourTable;
+use crate::neighbours::{NeighbourTable, Opener};
 use covey_core::{Adaptation, Controller, NeighbourState, Point, RobotState, StepError};
 use covey_runtime::scenario::Scenario;
 use covey_runtime::swarm::clock::{monotonic_ns, Periodic};
 use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters};
 use covey_runtime::swarm::links::{
-    robot_node_name, GraphSubscriber, LinkError, Links, OracleClient, StatePublisher, Wake, WakeNotifier,
+    robot_node_name, GraphSubscriber, Ipc, LinkError, Links, OracleClient, StatePublisher, Wake, WakeNotifier,
 };
 use covey_runtime::swarm::{Mode, RunSpec};
 use covey_wire::{
@@ -15,7 +15,7 @@ use covey_wire::{
 };
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{ipc, EventId};
+use iceoryx2::prelude::EventId;
 use std::fmt;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -82,7 +82,7 @@ const KEEP_UNUSED_STEPS: u64 = 100;
 /// How long to wait for one missing neighbour sample before stepping without it (it died).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
 
-type Pending = PendingResponse<ipc::Service, MeasurementRequest, (), MeasurementResponse, ()>;
+type Pending = PendingResponse<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
 
 /// Everything one robot process holds.
 struct Robot {
@@ -90,7 +90,7 @@ struct Robot {
     scenario: Scenario,
     controller: Controller,
     adaptation: Adaptation,
-    links: Links,
+    links: Arc<Links>,
     publisher: StatePublisher,
     discovery: WakeNotifier,
     wake: Wake,
@@ -130,7 +130,7 @@ pub fn run(spec_path: &Path, id: u32) -> Result<(), RobotError> {
     let controller =
         Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
             .map_err(|e| RobotError::Spec(e.to_string()))?;
-    let links = Links::open(&spec.prefix(), n, &robot_node_name(id))?;
+    let links = Arc::new(Links::open(&spec.prefix(), n, &robot_node_name(id))?);
     let publisher = links.state_publisher(id)?;
     let wake = links.robot_wake(id)?;
     let discovery = links.discovery_waker()?;
@@ -406,6 +406,7 @@ impl Robot {
         let robots = self.scenario.robots() as u64;
         let phase = period_ns * u64::from(self.id) / robots.max(1);
         let clock = Periodic { start_ns: start_ns + phase, period_ns };
+        let opener = Opener::spawn(Arc::clone(&self.links));
         let mut state = self.controller.initial_state(self.scenario.initial_positions[self.id as usize]);
         self.request(0, state.position)?;
         for tick in 0..steps {
@@ -470,15 +471,13 @@ impl Robot {
             self.publish(tick + 1, &state, control, flags)?;
             self.request(tick + 1, state.position)?;
             self.tick_work.record(monotonic_ns().saturating_sub(clock.deadline(tick) + late));
-            // Off the control path: drop stale subscriptions, open missing ones while the next
-            // deadline is far.
+            // Off the control path: drop stale subscriptions; missing ones are opened by the
+            // opener thread and taken when ready.
             self.table.retain_recent(&ids, tick, KEEP_UNUSED_STEPS);
-            // At most one per tick, and only with half a period to spare.
-            if let Some(&j) = ids.iter().find(|&&j| !self.table.is_subscribed(j)) {
-                if monotonic_ns() + period_ns / 2 < clock.deadline(tick + 1) {
-                    self.table.ensure(&self.links, j, &mut self.counters)?;
-                }
+            for &j in &ids {
+                self.table.request(&opener, j);
             }
+            self.table.collect(&opener, &mut self.counters);
         }
         self.write_record(steps, &state)
     }

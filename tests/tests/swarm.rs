@@ -285,3 +285,33 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
     }
     assert_run_cleaned_up(&out);
 }
+
+#[test]
+fn resources_of_a_crashed_earlier_run_are_removed_at_start() {
+    // A file named like a covey run's shared memory whose launcher no longer exists.
+    let dead_pid =
+        (4_000_000..4_194_000u32).find(|p| !std::path::Path::new(&format!("/proc/{p}")).exists()).unwrap();
+    let stale = std::path::PathBuf::from(format!("/dev/shm/cvy{dead_pid}x00000000_stale_test_file"));
+    std::fs::write(&stale, b"left by a crash").unwrap();
+    let dir = Scratch::new("stale");
+    let out = dir.join("run");
+    let o = covey(
+        &[
+            "run",
+            "--preset",
+            "paper-consensus",
+            "--duration",
+            "0.2",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+        ],
+        dir.path(),
+    );
+    let gone = !stale.exists();
+    let _ = std::fs::remove_file(&stale);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(gone, "the stale resource {} survived the start of a run", stale.display());
+    assert!(stderr(&o).contains("left by earlier crashed runs"), "the sweep is reported: {}", stderr(&o));
+    assert_run_cleaned_up(&out);
+}

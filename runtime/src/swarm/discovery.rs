@@ -13,7 +13,7 @@ use super::{Mode, RunSpec};
 use crate::scenario::Scenario;
 use covey_core::{NeighbourGraph, Point};
 use covey_wire::{GraphSample, MAX_ROBOTS, STATE_FINISHED};
-use iceoryx2::node::{Node, NodeState, NodeView};
+use iceoryx2::node::{Node, NodeState};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::CallbackProgression;
 use serde::{Deserialize, Serialize};
@@ -108,6 +108,8 @@ struct Member {
     ever_member: bool,
     /// Its process is gone (never comes back in this run).
     dead: bool,
+    /// The process id its samples carry (0 until the first).
+    pid: u32,
     last_seen_ns: u64,
 }
 
@@ -185,6 +187,7 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
             member: false,
             ever_member: false,
             dead: false,
+            pid: 0,
             last_seen_ns: 0,
         });
     }
@@ -252,6 +255,7 @@ impl Discovery {
                         );
                     mem.recent[slot] = Some(seen);
                     mem.last_seen_ns = monotonic_ns();
+                    mem.pid = s.pid;
                 }
                 Err(why) => self.counters.reject(why),
             }
@@ -282,7 +286,10 @@ impl Discovery {
         }
     }
 
-    /// Marks robots whose process died as gone and removes their stale resources.
+    /// Marks robots whose process died as gone and removes their stale resources. Only quiet
+    /// robots are looked at, by the process id their samples carry (a cheap /proc look-up):
+    /// listing iceoryx2's nodes reads and locks files per node, far too slow to do at every tick
+    /// of hundreds of robots, so it runs only once a death is seen, to clean up after it.
     fn check_liveness(&mut self) {
         let now = monotonic_ns();
         let period =
@@ -290,36 +297,28 @@ impl Discovery {
         if now < self.last_liveness_ns + period {
             return;
         }
-        let someone_quiet = self
-            .members
-            .iter()
-            .any(|m| !m.dead && now.saturating_sub(m.last_seen_ns.max(self.started_ns)) > QUIET_NS);
-        if !someone_quiet {
+        self.last_liveness_ns = now;
+        let quiet_since = |m: &Member| now.saturating_sub(m.last_seen_ns.max(self.started_ns));
+        let dead: Vec<usize> = (0..self.members.len())
+            .filter(|&i| {
+                let m = &self.members[i];
+                !m.dead && m.pid != 0 && quiet_since(m) > QUIET_NS && !process_alive(m.pid)
+            })
+            .collect();
+        if dead.is_empty() {
             return;
         }
-        self.last_liveness_ns = now;
-        let mut dead = Vec::new();
+        for &robot in &dead {
+            self.members[robot].dead = true;
+            self.members[robot].member = false;
+            self.log(robot, "left");
+        }
         let _ = Node::<Ipc>::list(self.links.node.config(), |state| {
             if let NodeState::Dead(view) = state {
-                let name = view.details().as_ref().map(|d| d.name().to_string());
-                let robot = name
-                    .as_deref()
-                    .and_then(|n| n.strip_prefix("robot-"))
-                    .and_then(|i| i.parse::<usize>().ok());
-                if let Some(robot) = robot {
-                    dead.push(robot);
-                }
                 let _ = view.try_remove_stale_resources();
             }
             CallbackProgression::Continue
         });
-        for robot in dead {
-            if robot < self.members.len() && !self.members[robot].dead {
-                self.members[robot].dead = true;
-                self.members[robot].member = false;
-                self.log(robot, "left");
-            }
-        }
     }
 
     /// Builds and publishes the graph of `positions` (robot id, position), waking the robots.
@@ -448,6 +447,14 @@ impl Discovery {
             let _ = self.publisher.update_connections();
         }
         Ok(())
+    }
+}
+
+/// Whether process `pid` exists and is not a zombie (a killed child not yet reaped is dead to us).
+fn process_alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()) != Some("Z"),
+        Err(_) => false,
     }
 }
 

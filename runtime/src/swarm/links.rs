@@ -17,10 +17,12 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::prelude::{ipc_threadsafe, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
 use std::fmt;
 
-pub type Ipc = ipc::Service;
+/// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
+/// subscriptions on a helper thread and hands them to its control loop.
+pub type Ipc = ipc_threadsafe::Service;
 pub type StatePublisher = Publisher<Ipc, RobotStateSample, ()>;
 pub type StateSubscriber = Subscriber<Ipc, RobotStateSample, ()>;
 pub type GraphPublisher = Publisher<Ipc, GraphSample, ()>;

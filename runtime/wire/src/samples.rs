@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// "COVY" in ASCII: the first field of every sample.
 pub const MAGIC: u32 = 0x434F_5659;
 /// The version of the sample layouts.
-pub const LAYOUT_VERSION: u16 = 1;
+pub const LAYOUT_VERSION: u16 = 2;
 /// Parameter vectors carry up to this many entries.
 pub const MAX_BASIS: usize = covey_core::MAX_BASIS;
 /// A graph sample describes up to this many robots (ids 0..MAX_ROBOTS).
@@ -34,6 +34,9 @@ pub struct RobotStateSample {
     pub robot_id: u32,
     /// The number of used entries of `estimate` (m).
     pub basis_len: u32,
+    /// The publishing process (lets discovery tell a dead robot from a slow one cheaply).
+    pub pid: u32,
+    pub _pad: u32,
     /// Increments by one with every sample this robot publishes: a gap is a lost sample.
     pub sequence: u64,
     /// The controller step this state belongs to.
@@ -56,6 +59,8 @@ impl RobotStateSample {
             flags: 0,
             robot_id,
             basis_len: basis_len as u32,
+            pid: std::process::id(),
+            _pad: 0,
             sequence: 0,
             step: 0,
             publish_time_ns: 0,
