@@ -360,11 +360,26 @@ fn parse_cli() -> Result<Cli, ExitCode> {
     })
 }
 
+/// Restores the default action of SIGPIPE, so that `covey simulate ... | head` ends quietly as
+/// Unix tools do: Rust ignores SIGPIPE, which turns a closed pipe into a panic at the next print.
+/// Only for commands that start no processes: the launcher writes to its children's stdin and
+/// must survive a child that died early.
+#[allow(unsafe_code)]
+fn default_sigpipe() {
+    use nix::sys::signal::{signal, SigHandler, Signal};
+    // SAFETY: installing SIG_DFL runs no handler code of ours; this happens at start-up, before
+    // any thread exists.
+    let _ = unsafe { signal(Signal::SIGPIPE, SigHandler::SigDfl) };
+}
+
 fn main() -> ExitCode {
     let cli = match parse_cli() {
         Ok(cli) => cli,
         Err(code) => return code,
     };
+    if matches!(cli.command, Command::Simulate(_) | Command::Paper(_) | Command::Presets { .. }) {
+        default_sigpipe();
+    }
     let result = match cli.command {
         Command::Simulate(a) => simulate(a),
         Command::Paper(a) => paper(a),
