@@ -309,6 +309,34 @@ impl Robot {
             .collect()
     }
 
+    /// Counts what the oracle's answer (or its absence) means and gives the measurement to use.
+    fn account(&mut self, answer: Option<Result<f64, MeasurementStatus>>) -> Option<f64> {
+        match answer {
+            Some(Ok(v)) => Some(v),
+            Some(Err(_)) => {
+                self.counters.oracle_errors += 1;
+                None
+            }
+            None => {
+                self.counters.measurements_missing += 1;
+                None
+            }
+        }
+    }
+
+    /// One controller step at step `k` from `state` with the neighbours `nbs`.
+    fn step(
+        &mut self,
+        k: u64,
+        state: &RobotState,
+        nbs: &[NeighbourState],
+        measurement: Option<f64>,
+    ) -> Result<covey_core::StepOutput, RobotError> {
+        let eval = self.controller.evaluate(self.id, state, nbs)?;
+        let t = self.scenario.time_of(k);
+        Ok(self.controller.advance_with(self.id, t, state, &eval, &mut self.adaptation, nbs, measurement)?)
+    }
+
     fn write_record(&mut self, step: u64, s: &RobotState) -> Result<(), RobotError> {
         use std::fmt::Write as _;
         let mut line = format!("{step},{},{}", s.position.x, s.position.y);
@@ -358,30 +386,10 @@ impl Robot {
                 phi = r.poll_measurement(k);
                 phi.is_some()
             })?;
-            let measurement = match phi {
-                Some(Ok(v)) => Some(v),
-                Some(Err(_)) => {
-                    self.counters.oracle_errors += 1;
-                    None
-                }
-                None => {
-                    debug_assert!(!measured);
-                    self.counters.measurements_missing += 1;
-                    None
-                }
-            };
+            debug_assert!(measured == phi.is_some());
+            let measurement = self.account(phi);
             let nbs = self.neighbour_states(&ids, Some(k));
-            let eval = self.controller.evaluate(self.id, &state, &nbs)?;
-            let t = self.scenario.time_of(k);
-            let out = self.controller.advance_with(
-                self.id,
-                t,
-                &state,
-                &eval,
-                &mut self.adaptation,
-                &nbs,
-                measurement,
-            )?;
+            let out = self.step(k, &state, &nbs, measurement)?;
             self.write_record(k, &state)?;
             self.counters.steps += 1;
             state = out.next;
@@ -434,31 +442,12 @@ impl Robot {
             }
             // The request went out a period ago; a late answer is not waited for (that would
             // make a late tick later still): the step runs without it and it is counted.
-            let measurement = match self.poll_measurement(tick) {
-                Some(Ok(v)) => Some(v),
-                Some(Err(_)) => {
-                    self.counters.oracle_errors += 1;
-                    None
-                }
-                None => {
-                    self.counters.measurements_missing += 1;
-                    None
-                }
-            };
+            let polled = self.poll_measurement(tick);
+            let measurement = self.account(polled);
             self.write_record(tick, &state)?;
             let (next, control) = if self.graph.is_some() {
                 let nbs = self.neighbour_states(&ids, None);
-                let eval = self.controller.evaluate(self.id, &state, &nbs)?;
-                let t = self.scenario.time_of(tick);
-                let out = self.controller.advance_with(
-                    self.id,
-                    t,
-                    &state,
-                    &eval,
-                    &mut self.adaptation,
-                    &nbs,
-                    measurement,
-                )?;
+                let out = self.step(tick, &state, &nbs, measurement)?;
                 (out.next, out.control)
             } else {
                 // No graph yet: hold position rather than treat the whole region as this cell.

@@ -258,6 +258,33 @@ fn gather(graph: &NeighbourGraph, states: &[RobotState], i: usize, out: &mut Vec
     out.extend(graph.neighbours(i).iter().map(|&j| NeighbourState { id: j, state: states[j as usize] }));
 }
 
+/// Calls `visit` for every robot `ids[a]` at `states[a]` with its neighbours (by the Delaunay
+/// graph of `states`, ascending) and its cell evaluation.
+fn for_each_cell(
+    ctl: &mut Controller,
+    ids: &[u32],
+    states: &[RobotState],
+    mut visit: impl FnMut(&Controller, &RobotState, &[NeighbourState], &CellEvaluation),
+) -> Result<(), SimulationError> {
+    let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
+    let graph =
+        NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
+    let mut nbs = Vec::new();
+    for (a, st) in states.iter().enumerate() {
+        nbs.clear();
+        nbs.extend(
+            graph
+                .neighbours(a)
+                .iter()
+                .map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }),
+        );
+        let eval =
+            ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
+        visit(ctl, st, &nbs, &eval);
+    }
+    Ok(())
+}
+
 /// The metrics of robots `ids` at `states` (graph, cells and moments computed afresh, robots in the
 /// order given): what the launcher computes offline from the records of a run of processes. With
 /// every robot present, in id order, it gives the same bits as the simulator.
@@ -270,23 +297,8 @@ pub fn swarm_metrics(
     states: &[RobotState],
     truth: &covey_core::ParamVector,
 ) -> Result<SwarmMetrics, SimulationError> {
-    let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
-    let graph =
-        NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
-    let mut nbs = Vec::new();
     let mut robots = Vec::with_capacity(states.len());
-    for (a, st) in states.iter().enumerate() {
-        nbs.clear();
-        nbs.extend(
-            graph
-                .neighbours(a)
-                .iter()
-                .map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }),
-        );
-        let eval =
-            ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
-        robots.push(ctl.metrics(st, &eval, &nbs, truth));
-    }
+    for_each_cell(ctl, ids, states, |ctl, st, nbs, eval| robots.push(ctl.metrics(st, eval, nbs, truth)))?;
     Ok(SwarmMetrics::from_robots(&robots))
 }
 
@@ -299,21 +311,7 @@ pub fn cells_of(
     ids: &[u32],
     states: &[RobotState],
 ) -> Result<Vec<Vec<Point>>, SimulationError> {
-    let positions: Vec<Point> = states.iter().map(|s| s.position).collect();
-    let graph =
-        NeighbourGraph::delaunay(&positions).map_err(|source| SimulationError::Graph { step: 0, source })?;
-    let mut nbs = Vec::new();
     let mut cells = Vec::with_capacity(states.len());
-    for (a, st) in states.iter().enumerate() {
-        nbs.clear();
-        nbs.extend(
-            graph
-                .neighbours(a)
-                .iter()
-                .map(|&b| NeighbourState { id: ids[b as usize], state: states[b as usize] }),
-        );
-        ctl.evaluate(ids[a], st, &nbs).map_err(|source| SimulationError::Step { step: 0, source })?;
-        cells.push(ctl.last_cell().to_vec());
-    }
+    for_each_cell(ctl, ids, states, |ctl, _, _, _| cells.push(ctl.last_cell().to_vec()))?;
     Ok(cells)
 }

@@ -178,3 +178,17 @@ pub fn reap(child: &mut std::process::Child) {
     }
     let _ = child.wait();
 }
+
+/// Waits until robot `robot`'s record in the run folder `out` holds `bytes` bytes (it is stepping).
+///
+/// # Panics
+/// If that takes more than 30 s or the run ends first.
+pub fn wait_until_stepping(child: &mut std::process::Child, out: &Path, robot: u32, bytes: u64) {
+    let record = out.join("processes").join(format!("robot-{robot}.csv"));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while std::fs::metadata(&record).map_or(0, |m| m.len()) < bytes {
+        assert!(std::time::Instant::now() < deadline, "robot {robot} never got going");
+        assert!(child.try_wait().expect("the run can be polled").is_none(), "the run ended early");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}

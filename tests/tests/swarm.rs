@@ -143,13 +143,7 @@ fn a_robot_killed_mid_run_leaves_the_graph_within_a_second() {
             dir.path(),
         );
         // Wait until robot 7 is stepping, then kill it.
-        let record = out.join("processes").join("robot-7.csv");
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while std::fs::metadata(&record).map_or(0, |m| m.len()) < 20_000 {
-            assert!(Instant::now() < deadline, "{mode}: robot 7 never got going");
-            assert!(child.try_wait().unwrap().is_none(), "{mode}: the run ended early");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        wait_until_stepping(&mut child, &out, 7, 20_000);
         let victim = children_of(child.id())
             .into_iter()
             .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with("--id 7 "))
@@ -258,12 +252,7 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
         ],
         dir.path(),
     );
-    let record = out.join("processes").join("robot-0.csv");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while std::fs::metadata(&record).map_or(0, |m| m.len()) < 10_000 {
-        assert!(Instant::now() < deadline, "robot 0 never got going");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_until_stepping(&mut child, &out, 0, 10_000);
     let pids: Vec<u32> = children_of(child.id()).into_iter().map(|(p, _)| p).collect();
     assert_eq!(pids.len(), 22, "20 robots, the oracle and discovery");
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::SIGTERM).unwrap();
