@@ -253,3 +253,10 @@ fn errors_read_as_sentences() {
     }
     assert!(texts[0].contains('3') && texts[1].contains("40") && texts[2].contains("1.5"));
 }
+
+#[test]
+fn a_spike_vertex_is_not_convex() {
+    // The outline runs out to (2, 0) and back to (1, 0): not a convex polygon's outline.
+    let spike = [Point::new(0.0, 0.0), Point::new(2.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 1.0)];
+    assert!(matches!(Region::new(&spike), Err(RegionError::NotConvex { .. })), "{:?}", Region::new(&spike));
+}

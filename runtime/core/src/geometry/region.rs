@@ -45,15 +45,23 @@ impl Region {
         // Drop vertices collinear with their neighbours (relative tolerance on the turn).
         let tol = 1e-12 * scale * scale;
         let mut kept: Vec<Point> = Vec::with_capacity(vs.len());
+        let mut spike = None;
         for k in 0..vs.len() {
             let prev = vs[(k + vs.len() - 1) % vs.len()];
             let next = vs[(k + 1) % vs.len()];
-            if (vs[k] - prev).cross(next - vs[k]).abs() > tol {
+            let (e0, e1) = (vs[k] - prev, next - vs[k]);
+            if e0.cross(e1).abs() > tol {
                 kept.push(vs[k]);
+            } else if e0.dot(e1) < 0.0 && spike.is_none() {
+                // A spike: the outline runs out along a line and back.
+                spike = Some(vertices.iter().position(|v| *v == vs[k]).unwrap_or(k));
             }
         }
         if kept.len() < 3 {
             return Err(RegionError::Degenerate);
+        }
+        if let Some(index) = spike {
+            return Err(RegionError::NotConvex { index });
         }
         let m = kept.len();
         let mut turning = 0.0;
