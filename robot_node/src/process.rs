@@ -417,15 +417,22 @@ impl Robot {
         let opener = Opener::spawn(Arc::clone(&self.links));
         let mut state = self.controller.initial_state(self.scenario.initial_positions[self.id as usize]);
         self.request(0, state.position)?;
-        for tick in 0..steps {
+        let mut tick = 0u64;
+        while tick < steps {
             if self.stopped() {
                 self.write_record(tick, &state)?;
                 return Err(RobotError::Interrupted);
             }
-            let late = clock.wait(tick);
+            let mut late = clock.wait(tick);
             self.lateness.record(late);
             if late > period_ns {
                 self.counters.deadline_misses += 1;
+                // Whole periods already past (the process was frozen or starved) are skipped, not
+                // replayed in a burst: a robot that could not run did not move.
+                let skip = (late / period_ns).min(steps - 1 - tick);
+                tick += skip;
+                late -= skip * period_ns;
+                self.counters.ticks_skipped += skip;
             }
             self.drain_graph();
             self.table.drain(&mut self.counters);
@@ -467,6 +474,7 @@ impl Robot {
                 self.table.request(&opener, j);
             }
             self.table.collect(&opener, &mut self.counters);
+            tick += 1;
         }
         self.write_record(steps, &state)
     }

@@ -62,6 +62,8 @@ pub struct ProcessCounters {
     pub samples_missed: u64,
     /// Realtime loop wake-ups later than one period.
     pub deadline_misses: u64,
+    /// Realtime ticks skipped because their whole period had passed (frozen or starved).
+    pub ticks_skipped: u64,
     /// Steps that ran without a measurement (oracle unreachable or late).
     pub measurements_missing: u64,
     /// Error responses (oracle: sent; robot: received).

@@ -251,7 +251,7 @@ fn write_processes_csv(
     facts: &RunFacts,
 ) -> Result<(), OutputError> {
     let mut text = String::from(
-        "process,pid,exit_code,signal,steps,samples_sent,samples_received,samples_rejected,samples_missed,deadline_misses,measurements_missing,oracle_errors,subscriptions,max_rss_kb,open_fds,wake_lateness_p50_ns,wake_lateness_p99_ns,wake_lateness_max_ns,data_age_p50_ns,data_age_p99_ns,data_age_max_ns\n",
+        "process,pid,exit_code,signal,steps,samples_sent,samples_received,samples_rejected,samples_missed,deadline_misses,ticks_skipped,measurements_missing,oracle_errors,subscriptions,max_rss_kb,open_fds,wake_lateness_p50_ns,wake_lateness_p99_ns,wake_lateness_max_ns,data_age_p50_ns,data_age_p99_ns,data_age_max_ns\n",
     );
     for (name, pid, code, sig) in &facts.exits {
         let c = counters.iter().find(|c| {
@@ -261,7 +261,7 @@ fn write_processes_csv(
         let opt = |v: Option<i32>| v.map_or(String::new(), |v| v.to_string());
         let row = match c {
             Some(c) => format!(
-                "{name},{pid},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{name},{pid},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 opt(*code),
                 opt(*sig),
                 c.steps,
@@ -270,6 +270,7 @@ fn write_processes_csv(
                 c.rejected_total(),
                 c.samples_missed,
                 c.deadline_misses,
+                c.ticks_skipped,
                 c.measurements_missing,
                 c.oracle_errors,
                 c.subscriptions,
@@ -282,7 +283,7 @@ fn write_processes_csv(
                 c.data_age.p99_ns,
                 c.data_age.max_ns
             ),
-            None => format!("{name},{pid},{},{},,,,,,,,,,,,,,,,,\n", opt(*code), opt(*sig)),
+            None => format!("{name},{pid},{},{},,,,,,,,,,,,,,,,,,\n", opt(*code), opt(*sig)),
         };
         text.push_str(&row);
     }
@@ -328,6 +329,7 @@ fn summary_json(scenario: &Scenario, o: &RunOutcome) -> serde_json::Value {
             "samples_rejected": sum(ProcessCounters::rejected_total),
             "samples_missed": sum(|c| c.samples_missed),
             "deadline_misses": sum(|c| c.deadline_misses),
+            "ticks_skipped": sum(|c| c.ticks_skipped),
             "measurements_missing": sum(|c| c.measurements_missing),
             "oracle_errors": sum(|c| c.oracle_errors),
             "max_rss_kb": max_rss,
