@@ -304,3 +304,51 @@ fn resources_of_a_crashed_earlier_run_are_removed_at_start() {
     assert!(stderr(&o).contains("left by earlier crashed runs"), "the sweep is reported: {}", stderr(&o));
     assert_run_cleaned_up(&out);
 }
+
+#[test]
+fn a_frozen_robot_goes_silent_rejoins_and_skips_the_periods_it_missed() {
+    let dir = Scratch::new("sigstop");
+    let out = dir.join("run");
+    let mut child = spawn_covey(
+        &[
+            "run",
+            "--preset",
+            "paper-consensus",
+            "--mode",
+            "realtime",
+            "--duration",
+            "6",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-figures",
+            "--quiet",
+        ],
+        dir.path(),
+    );
+    wait_until_stepping(&mut child, &out, 4, 10_000);
+    let frozen = children_of(child.id())
+        .into_iter()
+        .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with("--id 4 "))
+        .map(|(pid, _)| nix::unistd::Pid::from_raw(pid as i32))
+        .expect("robot 4 is a child of the launcher");
+    nix::sys::signal::kill(frozen, nix::sys::signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    nix::sys::signal::kill(frozen, nix::sys::signal::SIGCONT).unwrap();
+    assert!(child.wait().unwrap().success(), "the run did not complete");
+    let summary = read_json(&out.join("summary.json"));
+    let events: Vec<(u64, String)> = summary["membership_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["robot"].as_u64().unwrap(), e["kind"].as_str().unwrap().to_string()))
+        .collect();
+    assert!(events.contains(&(4, "silent".into())), "robot 4 never went silent: {events:?}");
+    assert!(events.contains(&(4, "joined".into())), "robot 4 never rejoined: {events:?}");
+    let robot4 = summary["processes"].as_array().unwrap().iter().find(|p| p["robot"] == 4).unwrap();
+    assert!(
+        robot4["ticks_skipped"].as_u64().unwrap() >= 100,
+        "the missed periods were not skipped: {robot4}"
+    );
+    assert!(summary["failed_processes"].as_array().unwrap().is_empty());
+    assert_run_cleaned_up(&out);
+}
