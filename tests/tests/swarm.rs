@@ -301,7 +301,7 @@ fn resources_of_a_crashed_earlier_run_are_removed_at_start() {
     let _ = std::fs::remove_file(&stale);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(gone, "the stale resource {} survived the start of a run", stale.display());
-    assert!(stderr(&o).contains("left by earlier crashed runs"), "the sweep is reported: {}", stderr(&o));
+    // (Which run's sweep removed it is not asserted: tests run in parallel and every run sweeps.)
     assert_run_cleaned_up(&out);
 }
 
