@@ -192,3 +192,16 @@ pub fn wait_until_stepping(child: &mut std::process::Child, out: &Path, robot: u
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// The process of robot `robot` among the children of the launcher `launcher`.
+///
+/// # Panics
+/// If the launcher has no such child.
+pub fn robot_pid(launcher: &std::process::Child, robot: u32) -> nix::unistd::Pid {
+    let suffix = format!("--id {robot} ");
+    children_of(launcher.id())
+        .into_iter()
+        .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with(&suffix))
+        .map(|(pid, _)| nix::unistd::Pid::from_raw(pid as i32))
+        .unwrap_or_else(|| panic!("robot {robot} is not a child of the launcher"))
+}

@@ -144,13 +144,9 @@ fn a_robot_killed_mid_run_leaves_the_graph_within_a_second() {
         );
         // Wait until robot 7 is stepping, then kill it.
         wait_until_stepping(&mut child, &out, 7, 20_000);
-        let victim = children_of(child.id())
-            .into_iter()
-            .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with("--id 7 "))
-            .map(|(pid, _)| pid)
-            .expect("robot 7 is a child of the launcher");
+        let victim = robot_pid(&child, 7);
         let killed_at = monotonic_ns();
-        nix::sys::signal::kill(nix::unistd::Pid::from_raw(victim as i32), nix::sys::signal::SIGKILL).unwrap();
+        nix::sys::signal::kill(victim, nix::sys::signal::SIGKILL).unwrap();
         let status = child.wait().unwrap();
         assert!(status.success(), "{mode}: the run did not complete after the kill");
         let summary = read_json(&out.join("summary.json"));
@@ -326,11 +322,7 @@ fn a_frozen_robot_goes_silent_rejoins_and_skips_the_periods_it_missed() {
         dir.path(),
     );
     wait_until_stepping(&mut child, &out, 4, 10_000);
-    let frozen = children_of(child.id())
-        .into_iter()
-        .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with("--id 4 "))
-        .map(|(pid, _)| nix::unistd::Pid::from_raw(pid as i32))
-        .expect("robot 4 is a child of the launcher");
+    let frozen = robot_pid(&child, 4);
     nix::sys::signal::kill(frozen, nix::sys::signal::SIGSTOP).unwrap();
     std::thread::sleep(Duration::from_millis(1500));
     nix::sys::signal::kill(frozen, nix::sys::signal::SIGCONT).unwrap();
