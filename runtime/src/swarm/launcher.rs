@@ -172,6 +172,10 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
         discovery_rate_hz: rate_hz,
         prefix: prefix.as_str().to_string(),
         dir: dir.clone(),
+        settings: Default::default(),
+        watchdog_overruns: 10,
+        connect_timeout_s: 20.0,
+        resume: false,
     };
     let spec_path = spec.save().map_err(io("write the run spec"))?;
     // The scenario the processes run (realtime: dt is the loop period).

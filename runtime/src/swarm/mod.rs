@@ -5,8 +5,10 @@ pub mod clock;
 pub mod counters;
 pub mod discovery;
 pub mod gather;
+pub mod heartbeat;
 pub mod launcher;
 pub mod links;
+pub mod rt;
 pub mod spec;
 
 pub use spec::{Mode, RunSpec};

@@ -1,6 +1,7 @@
 //! The run specification the launcher writes for its children (`run.json` in the run's process
 //! folder): the scenario with every override applied, the timing mode and the iceoryx2 prefix.
 
+use super::rt::RtSettings;
 use crate::scenario::{Overrides, Scenario, ScenarioError, ScenarioFile};
 use crate::transport::RunPrefix;
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,40 @@ pub struct RunSpec {
     pub prefix: String,
     /// Where the processes write their records and counters.
     pub dir: PathBuf,
+    /// Real-time settings of each role (`covey rehearse` sets them from its manifest).
+    #[serde(default)]
+    pub settings: RoleSettings,
+    /// A realtime robot that overruns its deadline this many periods in a row is flagged by its
+    /// watchdog (0: never).
+    #[serde(default = "default_watchdog")]
+    pub watchdog_overruns: u64,
+    /// How long a process may take to reach the oracle and discovery at start-up before it
+    /// gives up with an error.
+    #[serde(default = "default_connect_timeout")]
+    pub connect_timeout_s: f64,
+    /// Restarted processes (by the supervisor) resume from their own record instead of the
+    /// scenario's initial state.
+    #[serde(default)]
+    pub resume: bool,
+}
+
+/// Real-time settings per role.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RoleSettings {
+    #[serde(default)]
+    pub robot: RtSettings,
+    #[serde(default)]
+    pub oracle: RtSettings,
+    #[serde(default)]
+    pub discovery: RtSettings,
+}
+
+fn default_watchdog() -> u64 {
+    10
+}
+
+fn default_connect_timeout() -> f64 {
+    20.0
 }
 
 impl RunSpec {
