@@ -80,6 +80,21 @@ impl RunPrefix {
     }
 }
 
+/// Removes the resources of the run's dead iceoryx2 nodes (killed processes); returns how many
+/// nodes were cleaned up.
+pub fn remove_dead_nodes(config: &Config) -> usize {
+    use iceoryx2::node::{Node, NodeState};
+    use iceoryx2::prelude::CallbackProgression;
+    let mut removed = 0;
+    let _ = Node::<iceoryx2::service::ipc_threadsafe::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            removed += usize::from(view.try_remove_stale_resources().is_ok());
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
 fn launcher_pid(prefix: &str) -> Option<u32> {
     let rest = prefix.strip_prefix(PREFIX_STEM)?;
     let (pid, _) = rest.split_once('x')?;

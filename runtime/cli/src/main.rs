@@ -65,6 +65,9 @@ enum Command {
     Discovery {
         #[arg(long)]
         spec: PathBuf,
+        /// 0 at the start of a run; n after the supervisor restarted it n times.
+        #[arg(long, default_value_t = 0)]
+        incarnation: u32,
     },
     /// List the shipped presets, or print one as TOML.
     Presets {
@@ -388,7 +391,9 @@ fn main() -> ExitCode {
         Command::Run(a) => run(a),
         Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),
-        Command::Discovery { spec } => role(covey_runtime::swarm::discovery::run(&spec)),
+        Command::Discovery { spec, incarnation } => {
+            role(covey_runtime::swarm::discovery::run(&spec, incarnation))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

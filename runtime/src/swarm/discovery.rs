@@ -8,7 +8,9 @@
 
 use super::clock::{monotonic_ns, Periodic};
 use super::counters::{ProcessCounters, SequenceTracker};
+use super::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
 use super::links::{GraphPublisher, Ipc, LinkError, Links, StateSubscriber, Wake, WakeNotifier};
+use super::rt;
 use super::{Mode, RunSpec};
 use crate::scenario::Scenario;
 use covey_core::{NeighbourGraph, Point};
@@ -18,6 +20,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::CallbackProgression;
 use serde::{Deserialize, Serialize};
 use std::fmt;
+use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -70,11 +73,13 @@ impl From<std::io::Error> for DiscoveryError {
     }
 }
 
-/// A change of the graph's membership, as logged in `discovery-events.json`.
+/// A change of the graph's membership, as logged (one JSON object per line, as it happens) in
+/// `discovery-events.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MembershipEvent {
     pub robot: u32,
     /// `joined`, `left` (its process is dead) or `silent` (no state within the heartbeat deadline).
+    /// A restarted discovery logs every robot it finds as `joined` again.
     pub kind: String,
     /// CLOCK_MONOTONIC when discovery noticed, ns.
     pub at_ns: u64,
@@ -86,7 +91,17 @@ pub struct MembershipEvent {
 
 /// The file discovery logs membership changes to.
 pub fn events_path(spec: &RunSpec) -> std::path::PathBuf {
-    spec.dir.join("discovery-events.json")
+    spec.dir.join("discovery-events.jsonl")
+}
+
+/// Every event logged so far (also while discovery runs, and across its restarts); a torn last
+/// line is skipped.
+pub fn read_events(spec: &RunSpec) -> Vec<MembershipEvent> {
+    std::fs::read_to_string(events_path(spec))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
 }
 
 #[derive(Clone, Copy)]
@@ -106,7 +121,7 @@ struct Member {
     member: bool,
     /// Has been in the graph before (a later join is a rejoin and is logged).
     ever_member: bool,
-    /// Its process is gone (never comes back in this run).
+    /// Its process is gone (until samples with another pid come: it was restarted).
     dead: bool,
     /// The process id its samples carry (0 until the first).
     pid: u32,
@@ -132,7 +147,10 @@ struct Discovery {
     wake: Wake,
     members: Vec<Member>,
     counters: ProcessCounters,
-    events: Vec<MembershipEvent>,
+    /// The membership log, appended to as events happen (so a crash loses none).
+    events: std::fs::File,
+    beat: HeartbeatWriter,
+    last_beat_ns: u64,
     epoch_sequence: u64,
     last_liveness_ns: u64,
     stop: Arc<AtomicBool>,
@@ -156,6 +174,8 @@ const LIVENESS_PERIOD_LOCKSTEP_NS: u64 = 50_000_000;
 const LIVENESS_PERIOD_REALTIME_NS: u64 = 200_000_000;
 /// A robot quiet for this long makes discovery look for dead processes.
 const QUIET_NS: u64 = 60_000_000;
+/// How often discovery rewrites its heartbeat.
+const BEAT_PERIOD_NS: u64 = 1_000_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
 const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
 
@@ -163,7 +183,7 @@ const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
 ///
 /// # Errors
 /// The spec cannot be read, a port cannot be opened, or a live robot stalls the lockstep.
-pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
+pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;
@@ -174,8 +194,12 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
     if n > MAX_ROBOTS {
         return Err(DiscoveryError::TooManyRobots { robots: n });
     }
+    let applied = rt::apply(&spec.settings.discovery);
+    if !applied.complete() {
+        eprintln!("discovery: real-time settings: {}", applied.describe());
+    }
     let links = Links::open(&spec.prefix(), n, "discovery")?;
-    let publisher = links.graph_publisher()?;
+    let publisher = graph_publisher(&links, &spec)?;
     let wake = links.discovery_wake()?;
     let mut members = Vec::with_capacity(n);
     for id in 0..n as u32 {
@@ -185,7 +209,8 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
             sequence: SequenceTracker::default(),
             recent: [None; 3],
             member: false,
-            ever_member: false,
+            // A restarted discovery logs every robot it finds, so the log shows the graph refill.
+            ever_member: incarnation > 0,
             dead: false,
             pid: 0,
             last_seen_ns: 0,
@@ -198,7 +223,9 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
         wake,
         members,
         counters: ProcessCounters::new("discovery", None),
-        events: Vec::new(),
+        events: std::fs::OpenOptions::new().create(true).append(true).open(events_path(&spec))?,
+        beat: HeartbeatWriter::create(&beat_path(&spec.dir, "discovery"))?,
+        last_beat_ns: 0,
         epoch_sequence: 0,
         last_liveness_ns: 0,
         stop,
@@ -216,7 +243,9 @@ pub fn run(spec_path: &Path) -> Result<(), DiscoveryError> {
     };
     d.counters.sample_resources();
     d.counters.save(&spec.counters_path("discovery"))?;
-    std::fs::write(events_path(&spec), serde_json::to_string_pretty(&d.events).expect("events serialise"))?;
+    if incarnation > 0 {
+        eprintln!("discovery: incarnation {incarnation} stopped after {} graphs", d.counters.steps);
+    }
     result
 }
 
@@ -242,6 +271,12 @@ impl Discovery {
             self.counters.samples_received += 1;
             match s.to_state(id as u32, region, m) {
                 Ok(state) => {
+                    if mem.pid != 0 && s.pid != mem.pid {
+                        // A new process publishes as this robot: it was restarted. Its sequence
+                        // numbers start again, and it may join the graph again.
+                        mem.sequence = SequenceTracker::default();
+                        mem.dead = false;
+                    }
                     self.counters.samples_missed += mem.sequence.observe(s.sequence);
                     let seen = Seen {
                         step: s.step,
@@ -264,13 +299,18 @@ impl Discovery {
 
     fn log(&mut self, robot: usize, kind: &str) {
         let last = self.members[robot].newest().map_or(0, |s| s.publish_ns);
-        self.events.push(MembershipEvent {
+        let event = MembershipEvent {
             robot: robot as u32,
             kind: kind.to_string(),
             at_ns: monotonic_ns(),
             last_seen_ns: last,
             epoch: self.epoch_sequence,
-        });
+        };
+        let mut line = serde_json::to_string(&event).expect("an event serialises");
+        line.push('\n');
+        if let Err(e) = self.events.write_all(line.as_bytes()) {
+            eprintln!("discovery: cannot log a membership event: {e}");
+        }
     }
 
     /// Puts robot `id` into the graph; a rejoin (after it was silent) is logged.
@@ -414,6 +454,10 @@ impl Discovery {
             self.drain();
             self.check_liveness();
             let now = monotonic_ns();
+            if now > self.last_beat_ns + BEAT_PERIOD_NS {
+                self.last_beat_ns = now;
+                self.heartbeat(now);
+            }
             let mut positions = Vec::new();
             for id in 0..self.members.len() {
                 let m = &self.members[id];
@@ -447,6 +491,52 @@ impl Discovery {
             let _ = self.publisher.update_connections();
         }
         Ok(())
+    }
+}
+
+impl Discovery {
+    /// Writes the heartbeat: graphs published, robots in the graph and its edges.
+    fn heartbeat(&mut self, now: u64) {
+        let members = self.members.iter().filter(|m| m.member).count() as u64;
+        let g = &self.graph;
+        let edges = (0..self.members.len()).map(|i| g.neighbours_of(i).len() as u64).sum::<u64>() / 2;
+        let beat = Heartbeat {
+            time_ns: now,
+            pid: self.counters.pid,
+            steps: self.counters.steps,
+            tick: self.epoch_sequence,
+            samples_sent: self.counters.samples_sent,
+            samples_received: self.counters.samples_received,
+            samples_missed: self.counters.samples_missed,
+            samples_rejected: self.counters.rejected_total(),
+            neighbours: members,
+            edges,
+            subscriptions: self.members.len() as u64,
+            ..Heartbeat::default()
+        };
+        let _ = self.beat.write(&beat);
+    }
+}
+
+/// The graph publisher. A killed predecessor may still hold the service's single publisher
+/// slot until its resources are cleaned up: then dead nodes are removed and it is tried again,
+/// until the spec's connect timeout.
+fn graph_publisher(links: &Links, spec: &RunSpec) -> Result<GraphPublisher, DiscoveryError> {
+    let until = monotonic_ns() + (spec.connect_timeout_s * 1e9) as u64;
+    loop {
+        match links.graph_publisher() {
+            Ok(p) => return Ok(p),
+            Err(e) if monotonic_ns() > until => return Err(DiscoveryError::Link(e)),
+            Err(_) => {
+                let _ = Node::<Ipc>::list(links.node.config(), |state| {
+                    if let NodeState::Dead(view) = state {
+                        let _ = view.try_remove_stale_resources();
+                    }
+                    CallbackProgression::Continue
+                });
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
     }
 }
 

@@ -3,7 +3,8 @@
 //! counters (processes.csv) and the membership events.
 
 use super::counters::ProcessCounters;
-use super::discovery::{events_path, MembershipEvent};
+use super::discovery::{read_events, MembershipEvent};
+use super::launcher::ExitRecord;
 use super::{Mode, RunSpec};
 use crate::output::{metrics_json, write_json, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries};
@@ -25,8 +26,8 @@ pub struct RunFacts {
     pub connected_s: f64,
     /// Seconds from `go` until the last robot exited.
     pub wall_s: f64,
-    /// (process, pid, exit code, signal)
-    pub exits: Vec<(String, u32, Option<i32>, Option<i32>)>,
+    /// How every incarnation of every process ended.
+    pub exits: Vec<ExitRecord>,
     pub resources_removed: usize,
     pub leftover_resources: Vec<String>,
     pub interrupted: bool,
@@ -211,15 +212,12 @@ pub fn gather(
             }
         }
     }
-    let events: Vec<MembershipEvent> = std::fs::read_to_string(events_path(spec))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
+    let events: Vec<MembershipEvent> = read_events(spec);
     let failed: Vec<String> = facts
         .exits
         .iter()
-        .filter(|(_, _, code, _)| *code != Some(0))
-        .map(|(name, pid, code, sig)| match (code, sig) {
+        .filter(|e| e.code != Some(0))
+        .map(|ExitRecord { name, pid, code, signal: sig, .. }| match (code, sig) {
             (_, Some(sig)) => format!("{name} (pid {pid}) was ended by signal {sig}"),
             (Some(c), _) => format!("{name} (pid {pid}) exited with status {c}"),
             _ => format!("{name} (pid {pid}) did not exit"),
@@ -253,8 +251,12 @@ fn write_processes_csv(
     let mut text = String::from(
         "process,pid,exit_code,signal,steps,samples_sent,samples_received,samples_rejected,samples_missed,deadline_misses,ticks_skipped,measurements_missing,oracle_errors,subscriptions,max_rss_kb,open_fds,wake_lateness_p50_ns,wake_lateness_p99_ns,wake_lateness_max_ns,data_age_p50_ns,data_age_p99_ns,data_age_max_ns\n",
     );
-    for (name, pid, code, sig) in &facts.exits {
-        let c = counters.iter().find(|c| {
+    let latest =
+        |e: &ExitRecord| !facts.exits.iter().any(|o| o.name == e.name && o.incarnation > e.incarnation);
+    for e in &facts.exits {
+        let (name, pid, code, sig) = (&e.name, &e.pid, &e.code, &e.signal);
+        // The counters on disk are those of a process's last incarnation.
+        let c = counters.iter().filter(|_| latest(e)).find(|c| {
             let cname = c.robot.map_or(c.role.clone(), |r| format!("robot-{r}"));
             &cname == name
         });

@@ -4,11 +4,12 @@
 
 use super::clock::monotonic_ns;
 use super::gather::{self, GatherError, RunOutcome};
+use super::spec::RoleSettings;
+use super::supervisor::{Supervisor, SupervisorOptions};
 use super::{Mode, RunSpec};
 use crate::scenario::Scenario;
 use crate::transport::{sweep_stale_runs, RunPrefix};
 use std::fmt;
-use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -66,12 +67,28 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
     move |source| LaunchError::Io { what, source }
 }
 
-/// One child process.
+/// How a process ended.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct ExitRecord {
+    pub name: String,
+    pub pid: u32,
+    pub incarnation: u32,
+    pub code: Option<i32>,
+    pub signal: Option<i32>,
+}
+
+/// One child process (its current incarnation; earlier ones are in `history`).
 #[derive(Debug)]
 pub struct Proc {
     pub name: String,
+    /// The arguments it was started with (a restart adds `--incarnation <n>`).
+    pub args: Vec<String>,
     pub child: Child,
     pub status: Option<ExitStatus>,
+    /// 0 for the first start, n after n restarts.
+    pub incarnation: u32,
+    /// How its earlier incarnations ended.
+    pub history: Vec<ExitRecord>,
 }
 
 impl Proc {
@@ -79,7 +96,8 @@ impl Proc {
         self.child.id()
     }
 
-    fn poll(&mut self) -> bool {
+    /// Whether it has exited (reaping it if so).
+    pub fn poll(&mut self) -> bool {
         if self.status.is_none() {
             if let Ok(Some(s)) = self.child.try_wait() {
                 self.status = Some(s);
@@ -88,21 +106,39 @@ impl Proc {
         self.status.is_some()
     }
 
+    /// `robot-3` -> `Some(3)`.
+    pub fn robot_id(&self) -> Option<u32> {
+        self.name.strip_prefix("robot-").and_then(|i| i.parse().ok())
+    }
+
+    /// Sends `signal` if it still runs. Only processes this launcher started, by their PID.
+    pub fn signal(&mut self, signal: nix::sys::signal::Signal) -> bool {
+        !self.poll() && nix::sys::signal::kill(nix::unistd::Pid::from_raw(self.pid() as i32), signal).is_ok()
+    }
+
     fn terminate(&mut self) {
-        if self.status.is_none() {
-            // Only processes this launcher started, by their PID.
-            let _ = nix::sys::signal::kill(
-                nix::unistd::Pid::from_raw(self.pid() as i32),
-                nix::sys::signal::SIGTERM,
-            );
-        }
+        self.signal(nix::sys::signal::SIGTERM);
     }
 
     fn kill(&mut self) {
         if self.status.is_none() {
+            // A stopped process must be continued to act on anything but SIGKILL; SIGKILL works.
             let _ = self.child.kill();
             self.status = self.child.wait().ok();
         }
+    }
+
+    /// How the current incarnation ended (`None` while it runs).
+    pub fn exit_record(&self) -> Option<ExitRecord> {
+        use std::os::unix::process::ExitStatusExt;
+        let s = self.status?;
+        Some(ExitRecord {
+            name: self.name.clone(),
+            pid: self.pid(),
+            incarnation: self.incarnation,
+            code: s.code(),
+            signal: s.signal(),
+        })
     }
 }
 
@@ -113,24 +149,87 @@ pub struct Processes {
 }
 
 impl Processes {
-    fn spawn(&mut self, spec: &RunSpec, exe: &Path, name: &str, args: &[String]) -> Result<(), LaunchError> {
-        let log = File::create(spec.dir.join(format!("{name}.log")))
-            .map_err(io(format!("create the log of {name}")))?;
-        let child = Command::new(exe)
+    fn start(spec: &RunSpec, exe: &Path, name: &str, args: &[String]) -> Result<Child, LaunchError> {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(spec.dir.join(format!("{name}.log")))
+            .map_err(io(format!("open the log of {name}")))?;
+        Command::new(exe)
             .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()
-            .map_err(io(format!("start {name} ({})", exe.display())))?;
-        self.all.push(Proc { name: name.to_string(), child, status: None });
+            .map_err(io(format!("start {name} ({})", exe.display())))
+    }
+
+    fn spawn(&mut self, spec: &RunSpec, exe: &Path, name: &str, args: &[String]) -> Result<(), LaunchError> {
+        let child = Self::start(spec, exe, name, args)?;
+        self.all.push(Proc {
+            name: name.to_string(),
+            args: args.to_vec(),
+            child,
+            status: None,
+            incarnation: 0,
+            history: Vec::new(),
+        });
         Ok(())
     }
 
-    /// Stops everything still running: SIGTERM, a grace period, then SIGKILL; all reaped.
+    /// Starts the next incarnation of the exited process `index`; its ready file is removed
+    /// first, so readiness means the new one is ready.
+    ///
+    /// # Errors
+    /// The process cannot be started.
+    pub fn respawn(&mut self, index: usize, spec: &RunSpec, exe: &Path) -> Result<(), LaunchError> {
+        let p = &mut self.all[index];
+        debug_assert!(p.status.is_some(), "only an exited process is restarted");
+        if let Some(record) = p.exit_record() {
+            p.history.push(record);
+        }
+        let _ = std::fs::remove_file(spec.ready_path(&p.name));
+        let incarnation = p.incarnation + 1;
+        let mut args = p.args.clone();
+        // The oracle keeps no state worth telling it about.
+        if p.name != "oracle" {
+            args.extend(["--incarnation".to_string(), incarnation.to_string()]);
+        }
+        p.child = Self::start(spec, exe, &p.name, &args)?;
+        p.status = None;
+        p.incarnation = incarnation;
+        Ok(())
+    }
+
+    /// Sends `go <start_ns>` to process `index` (once; its stdin is closed after).
+    pub fn go(&mut self, index: usize, start_ns: u64) {
+        if let Some(mut stdin) = self.all[index].child.stdin.take() {
+            let _ = writeln!(stdin, "go {start_ns}");
+        }
+    }
+
+    /// Every incarnation of every process, in start order.
+    pub fn exits(&self) -> Vec<ExitRecord> {
+        let mut out = Vec::new();
+        for p in &self.all {
+            out.extend(p.history.iter().cloned());
+            out.push(p.exit_record().unwrap_or(ExitRecord {
+                name: p.name.clone(),
+                pid: p.pid(),
+                incarnation: p.incarnation,
+                code: None,
+                signal: None,
+            }));
+        }
+        out
+    }
+
+    /// Stops everything still running: SIGTERM (and SIGCONT for a stopped one), a grace period,
+    /// then SIGKILL; all reaped.
     pub fn shutdown(&mut self, grace: Duration) {
         for p in &mut self.all {
             p.terminate();
+            p.signal(nix::sys::signal::SIGCONT);
         }
         let until = Instant::now() + grace;
         while Instant::now() < until && !self.all.iter_mut().all(Proc::poll) {
@@ -148,11 +247,108 @@ impl Drop for Processes {
     }
 }
 
+/// A swarm that has been brought up: every process ready and told to go.
+#[derive(Debug)]
+pub struct Swarm {
+    pub spec: RunSpec,
+    /// The scenario the processes run (realtime: dt is the loop period).
+    pub scenario: Scenario,
+    pub prefix: RunPrefix,
+    pub procs: Processes,
+    /// The common start (CLOCK_MONOTONIC, ns) every loop counts its deadlines from.
+    pub start_ns: u64,
+    /// Seconds from the first spawn until every process was ready.
+    pub connected_s: f64,
+    /// A SIGTERM or SIGINT arrived.
+    pub stop: Arc<AtomicBool>,
+    pub exe: PathBuf,
+    pub quiet: bool,
+}
+
+impl Swarm {
+    /// The planned end of a realtime run (CLOCK_MONOTONIC, ns).
+    pub fn end_ns(&self) -> u64 {
+        let period_ns = 1e9 / self.spec.rate_hz;
+        self.start_ns + (self.scenario.steps as f64 * period_ns) as u64
+    }
+
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Index of the process called `name`.
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.procs.all.iter().position(|p| p.name == name)
+    }
+
+    /// Stops what still runs, removes the run's iceoryx2 resources and gathers the outputs.
+    ///
+    /// # Errors
+    /// The results cannot be gathered or written.
+    pub fn finish(mut self, wall_s: f64, out: &Path, figures: bool) -> Result<RunOutcome, LaunchError> {
+        self.procs.shutdown(Duration::from_secs(5));
+        let removed = self.prefix.remove_resources();
+        let leftover: Vec<String> = self.prefix.resources().iter().map(|p| p.display().to_string()).collect();
+        let facts = gather::RunFacts {
+            mode: self.spec.mode,
+            rate_hz: self.spec.rate_hz,
+            prefix: self.prefix.as_str().to_string(),
+            connected_s: self.connected_s,
+            wall_s,
+            exits: self.procs.exits(),
+            resources_removed: removed,
+            leftover_resources: leftover,
+            interrupted: self.stopped(),
+        };
+        gather::gather(&self.scenario, &self.spec, out, figures, facts).map_err(LaunchError::Gather)
+    }
+}
+
+/// What a launch may change beyond [`RunOptions`] (`covey soak` and `covey rehearse` set these).
+#[derive(Clone, Debug)]
+pub struct LaunchSettings {
+    pub settings: RoleSettings,
+    pub watchdog_overruns: u64,
+    pub connect_timeout_s: f64,
+    pub resume: bool,
+    /// How long the oracle and discovery may take to get ready.
+    pub services_timeout: Duration,
+    /// How long the robots may take to get ready (default: 20 s + 200 ms per robot).
+    pub robots_timeout: Option<Duration>,
+}
+
+impl Default for LaunchSettings {
+    fn default() -> Self {
+        LaunchSettings {
+            settings: RoleSettings::default(),
+            watchdog_overruns: 10,
+            connect_timeout_s: 20.0,
+            resume: true,
+            services_timeout: Duration::from_secs(20),
+            robots_timeout: None,
+        }
+    }
+}
+
 /// Runs `scenario` as a swarm of processes and writes the outputs into `opts.out`.
 ///
 /// # Errors
 /// A process could not start or get ready, or the results could not be gathered and written.
 pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchError> {
+    let mut swarm = launch(scenario, opts, &LaunchSettings::default())?;
+    let run_started = Instant::now();
+    let mut supervisor = Supervisor::new(SupervisorOptions::default(), &swarm);
+    supervisor.supervise(&mut swarm, &mut ());
+    swarm.finish(run_started.elapsed().as_secs_f64(), &opts.out, opts.figures)
+}
+
+/// Brings a swarm up: the oracle and discovery first, then the robots, each ready within its
+/// time limit, then tells every process the common start.
+///
+/// # Errors
+/// A process could not start or get ready in time, or a stop was requested meanwhile (every
+/// process started so far is stopped and the run's resources are removed).
+pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) -> Result<Swarm, LaunchError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(io("install the signal handlers"))?;
@@ -172,13 +368,12 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
         discovery_rate_hz: rate_hz,
         prefix: prefix.as_str().to_string(),
         dir: dir.clone(),
-        settings: Default::default(),
-        watchdog_overruns: 10,
-        connect_timeout_s: 20.0,
-        resume: false,
+        settings: extra.settings.clone(),
+        watchdog_overruns: extra.watchdog_overruns,
+        connect_timeout_s: extra.connect_timeout_s,
+        resume: extra.resume,
     };
     let spec_path = spec.save().map_err(io("write the run spec"))?;
-    // The scenario the processes run (realtime: dt is the loop period).
     let run_scenario = spec.scenario().map_err(|e| LaunchError::Startup(e.to_string()))?;
     let n = run_scenario.robots();
     let spec_arg = spec_path.display().to_string();
@@ -200,13 +395,8 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
             "discovery",
             &["discovery".into(), "--spec".into(), spec_arg.clone()],
         )?;
-        wait_ready(
-            &spec,
-            &mut procs,
-            &["oracle".to_string(), "discovery".to_string()],
-            Duration::from_secs(20),
-            &stop,
-        )?;
+        let services = ["oracle".to_string(), "discovery".to_string()];
+        wait_ready(&spec, &mut procs, &services, extra.services_timeout, &stop)?;
         let robot_names: Vec<String> = (0..n).map(|i| format!("robot-{i}")).collect();
         for (i, name) in robot_names.iter().enumerate() {
             if opts.external_robots.contains(&(i as u32)) {
@@ -219,7 +409,8 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
                 &["robot".into(), "--spec".into(), spec_arg.clone(), "--id".into(), i.to_string()],
             )?;
         }
-        let limit = Duration::from_secs(20) + Duration::from_millis(200 * n as u64);
+        let limit =
+            extra.robots_timeout.unwrap_or(Duration::from_secs(20) + Duration::from_millis(200 * n as u64));
         wait_ready(&spec, &mut procs, &robot_names, limit, &stop)?;
         let connected_s = started.elapsed().as_secs_f64();
         say(format!(
@@ -228,48 +419,30 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchE
         ));
         // A common start slightly ahead, so every realtime loop begins on the same deadline.
         let start_ns = monotonic_ns() + 50_000_000;
-        for p in &mut procs.all {
-            if let Some(mut stdin) = p.child.stdin.take() {
-                let _ = writeln!(stdin, "go {start_ns}");
-            }
+        for i in 0..procs.all.len() {
+            procs.go(i, start_ns);
         }
-        Ok(connected_s)
+        std::fs::write(dir.join("start_ns"), format!("{start_ns}\n")).map_err(io("write the start time"))?;
+        Ok((connected_s, start_ns))
     })();
-    let connected_s = match result {
-        Ok(s) => s,
+    match result {
+        Ok((connected_s, start_ns)) => Ok(Swarm {
+            spec,
+            scenario: run_scenario,
+            prefix,
+            procs,
+            start_ns,
+            connected_s,
+            stop,
+            exe: opts.exe.clone(),
+            quiet: opts.quiet,
+        }),
         Err(e) => {
             procs.shutdown(Duration::from_secs(2));
             prefix.remove_resources();
-            return Err(e);
+            Err(e)
         }
-    };
-    let run_started = Instant::now();
-    supervise(&mut procs, &run_scenario, &spec, &stop, opts.quiet);
-    let wall_s = run_started.elapsed().as_secs_f64();
-    procs.shutdown(Duration::from_secs(5));
-    let removed = prefix.remove_resources();
-    let leftover: Vec<String> = prefix.resources().iter().map(|p| p.display().to_string()).collect();
-    let exits: Vec<(String, u32, Option<i32>, Option<i32>)> = procs
-        .all
-        .iter()
-        .map(|p| {
-            use std::os::unix::process::ExitStatusExt;
-            let s = p.status;
-            (p.name.clone(), p.pid(), s.and_then(|s| s.code()), s.and_then(|s| s.signal()))
-        })
-        .collect();
-    let facts = gather::RunFacts {
-        mode: opts.mode,
-        rate_hz,
-        prefix: prefix.as_str().to_string(),
-        connected_s,
-        wall_s,
-        exits,
-        resources_removed: removed,
-        leftover_resources: leftover,
-        interrupted: stop.load(Ordering::Relaxed),
-    };
-    gather::gather(&run_scenario, &spec, &opts.out, opts.figures, facts).map_err(LaunchError::Gather)
+    }
 }
 
 /// Waits until every process in `names` has written its ready file.
@@ -310,47 +483,4 @@ fn wait_ready(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-}
-
-/// Reaps children as they exit (a killed robot must be reaped for iceoryx2 to see it dead) until
-/// every robot is done; on a stop request passes SIGTERM on to every child.
-fn supervise(procs: &mut Processes, scenario: &Scenario, spec: &RunSpec, stop: &AtomicBool, quiet: bool) {
-    let expected = match spec.mode {
-        Mode::Lockstep => Duration::from_secs(3600 * 24),
-        Mode::Realtime => Duration::from_secs_f64(scenario.steps as f64 / spec.rate_hz + 30.0),
-    };
-    let started = Instant::now();
-    let mut progress = crate::progress::Progress::new("covey run", scenario.steps, quiet);
-    let mut forwarded = false;
-    let mut last_progress = Instant::now();
-    loop {
-        let mut robots_running = 0;
-        for p in &mut procs.all {
-            let done = p.poll();
-            if !done && p.name.starts_with("robot-") {
-                robots_running += 1;
-            }
-        }
-        if robots_running == 0 {
-            break;
-        }
-        if stop.load(Ordering::Relaxed) && !forwarded {
-            forwarded = true;
-            for p in &mut procs.all {
-                p.terminate();
-            }
-        }
-        if started.elapsed() > expected {
-            // A realtime run far past its duration: stop it rather than hang.
-            for p in &mut procs.all {
-                p.terminate();
-            }
-        }
-        if last_progress.elapsed() > Duration::from_millis(200) {
-            last_progress = Instant::now();
-            progress.set(gather::progress_of(spec, 0));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    progress.finish();
 }
