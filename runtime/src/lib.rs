@@ -8,5 +8,6 @@ pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod simulate;
+pub mod soak;
 pub mod swarm;
 pub mod transport;

@@ -4,6 +4,7 @@
 //! (command line, scenario file).
 
 mod demo;
+mod soak;
 
 use clap::{Args, Parser, Subcommand};
 use covey_runtime::report::{self, SimulateOptions, SimulationReport};
@@ -46,6 +47,10 @@ enum Command {
     /// robot over iceoryx2 shared memory; writes the same outputs as `simulate` plus per-process
     /// counters.
     Run(RunArgs),
+    /// A soak and fault campaign: a realtime swarm run for a long time while robots, the oracle
+    /// and discovery are killed, frozen and restarted; checks that nothing is lost or leaked and
+    /// writes soak.json, soak.md and a timeline figure. Exit 1 if an invariant fails.
+    Soak(soak::SoakArgs),
     /// (internal) One robot process of a run.
     #[command(hide = true)]
     Robot {
@@ -389,6 +394,7 @@ fn main() -> ExitCode {
         Command::Presets { name } => presets(name),
         Command::Demo { out, duration, quiet } => demo_command(out, duration, quiet),
         Command::Run(a) => run(a),
+        Command::Soak(a) => soak::run(a),
         Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),
         Command::Discovery { spec, incarnation } => {

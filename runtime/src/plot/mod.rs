@@ -14,12 +14,14 @@ use plotters::style::{register_font, FontStyle, RGBColor};
 
 mod metrics;
 mod scale;
+mod timeline;
 mod trajectory;
 
 #[cfg(test)]
 mod tests;
 
 pub use metrics::metric_figures;
+pub use timeline::{timeline_figure, Marker, Panel, Series};
 pub use trajectory::trajectory_figure;
 
 /// One run's metric history, drawn as one curve per figure.

@@ -194,7 +194,18 @@ impl FaultPlan {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| PlanError::Read { path: shown.clone(), message: e.to_string() })?;
-        toml::from_str(&text).map_err(|e| PlanError::Syntax { path: shown, message: e.message().to_string() })
+        toml::from_str(&text).map_err(|e| {
+            // Where: the line and its text, so the key at fault is named.
+            let message = match e.span() {
+                Some(span) => {
+                    let line = text[..span.start.min(text.len())].matches('\n').count();
+                    let source = text.lines().nth(line).unwrap_or("").trim();
+                    format!("line {}, `{source}`: {}", line + 1, e.message())
+                }
+                None => e.message().to_string(),
+            };
+            PlanError::Syntax { path: shown, message }
+        })
     }
 
     /// The restart policy (never, unless the plan says otherwise).

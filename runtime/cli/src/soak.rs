@@ -1,0 +1,232 @@
+//! `covey soak`: the command line of a soak and fault campaign.
+
+use crate::{load, Failure, ScenarioArgs};
+use clap::Args;
+use covey_runtime::soak::{self, SoakLimits, SoakOptions};
+use covey_runtime::swarm::faults::{FaultAction, FaultEntry, FaultPlan, KillRobots, RestartPolicy};
+use covey_runtime::swarm::launcher::LaunchSettings;
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Args, Debug)]
+pub struct SoakArgs {
+    /// A scenario TOML file.
+    #[arg(conflicts_with = "preset", required_unless_present = "preset")]
+    scenario: Option<PathBuf>,
+    /// A shipped preset instead of a file (see `covey presets`).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Number of robots, placed uniformly (overrides robots.count).
+    #[arg(long)]
+    robots: Option<usize>,
+    /// How long to run: seconds, or with a unit (90s, 10m, 1h).
+    #[arg(long, default_value = "60s")]
+    duration: String,
+    /// Seed of the placement (overrides robots.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Loop rate of the robots, Hz.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    rate_hz: f64,
+    /// A fault plan (TOML; see docs/SOAK.md). The flags below add to it.
+    #[arg(long)]
+    faults: Option<PathBuf>,
+    /// Restart policy of the supervisor [default: the plan's, else on-failure].
+    #[arg(long, value_enum)]
+    restart: Option<PolicyArg>,
+    /// Seconds before a process is restarted (doubles with each further restart of it).
+    #[arg(long, allow_negative_numbers = true)]
+    restart_delay: Option<f64>,
+    /// SIGKILL this fraction of the robots, spread over the middle 80% of the run.
+    #[arg(long, allow_negative_numbers = true)]
+    kill_robots: Option<f64>,
+    /// SIGKILL the oracle at this second.
+    #[arg(long, allow_negative_numbers = true)]
+    kill_oracle_at: Option<f64>,
+    /// SIGKILL discovery at this second.
+    #[arg(long, allow_negative_numbers = true)]
+    kill_discovery_at: Option<f64>,
+    /// SIGSTOP a random robot at this second ...
+    #[arg(long, allow_negative_numbers = true)]
+    freeze_robot_at: Option<f64>,
+    /// ... for this many seconds, then SIGCONT.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    freeze_for: f64,
+    /// Seconds at the start whose growth of memory and descriptors does not count
+    /// [default: 10% of the run, at least 10 s, at most 120 s].
+    #[arg(long, allow_negative_numbers = true)]
+    warmup: Option<f64>,
+    /// Seconds between two looks at the swarm's accounts [default: 1, 5 for runs over 10 min].
+    #[arg(long, allow_negative_numbers = true)]
+    sample_every: Option<f64>,
+    /// Output folder [default: covey-out/soak].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum PolicyArg {
+    Never,
+    OnFailure,
+    Always,
+}
+
+/// "90", "90s", "10m", "1h" -> seconds.
+pub fn parse_duration(text: &str) -> Result<f64, String> {
+    let t = text.trim();
+    let (number, unit) = match t.char_indices().find(|(_, c)| c.is_ascii_alphabetic()) {
+        Some((i, _)) => (&t[..i], &t[i..]),
+        None => (t, "s"),
+    };
+    let scale = match unit {
+        "s" => 1.0,
+        "m" | "min" => 60.0,
+        "h" => 3600.0,
+        other => return Err(format!("--duration: unknown unit `{other}` in `{text}` (use s, m or h)")),
+    };
+    match number.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * scale),
+        _ => Err(format!("--duration must be a positive number of seconds (or 10m, 1h), got `{text}`")),
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<f64, Failure> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(Failure::BadInput(format!("{name} must be positive and finite, got {v}")))
+    }
+}
+
+/// The plan file with the flags added.
+fn plan(args: &SoakArgs) -> Result<FaultPlan, Failure> {
+    let mut plan = match &args.faults {
+        Some(path) => FaultPlan::load(path).map_err(|e| Failure::BadInput(e.to_string()))?,
+        None => FaultPlan::default(),
+    };
+    let mut restart = plan.restart.clone().unwrap_or_else(|| covey_runtime::swarm::faults::Restart {
+        policy: RestartPolicy::OnFailure,
+        ..Default::default()
+    });
+    if let Some(p) = args.restart {
+        restart.policy = match p {
+            PolicyArg::Never => RestartPolicy::Never,
+            PolicyArg::OnFailure => RestartPolicy::OnFailure,
+            PolicyArg::Always => RestartPolicy::Always,
+        };
+    }
+    if let Some(d) = args.restart_delay {
+        if !(d.is_finite() && d >= 0.0) {
+            return Err(Failure::BadInput(format!("--restart-delay must be a non-negative number, got {d}")));
+        }
+        restart.delay_s = d;
+        restart.max_delay_s = restart.max_delay_s.max(d);
+    }
+    plan.restart = Some(restart);
+    if let Some(f) = args.kill_robots {
+        plan.kill_robots = Some(KillRobots { fraction: Some(f), count: None, from_s: None, to_s: None });
+    }
+    let mut add = |at: Option<f64>, action, process: &str, for_s| {
+        if let Some(at_s) = at {
+            plan.faults.push(FaultEntry { at_s, action, process: process.to_string(), for_s });
+        }
+    };
+    add(args.kill_oracle_at, FaultAction::Kill, "oracle", None);
+    add(args.kill_discovery_at, FaultAction::Kill, "discovery", None);
+    add(args.freeze_robot_at, FaultAction::Stop, "random-robot", Some(args.freeze_for));
+    Ok(plan)
+}
+
+pub fn run(args: SoakArgs) -> Result<(), Failure> {
+    let duration_s = parse_duration(&args.duration).map_err(Failure::BadInput)?;
+    let rate_hz = positive("--rate-hz", args.rate_hz)?;
+    let scenario_args = ScenarioArgs {
+        scenario: args.scenario.clone(),
+        preset: args.preset.clone(),
+        duration: Some(duration_s),
+        robots: args.robots,
+        seed: args.seed,
+    };
+    let sc = load(&scenario_args)?;
+    let plan = plan(&args)?;
+    let faults = plan.schedule(sc.robots(), duration_s).map_err(|e| Failure::BadInput(e.to_string()))?;
+    let warmup_s = match args.warmup {
+        Some(w) if w.is_finite() && w >= 0.0 && w < duration_s => w,
+        Some(w) => {
+            return Err(Failure::BadInput(format!(
+                "--warmup must be at least 0 and shorter than the run ({duration_s} s), got {w}"
+            )))
+        }
+        None => (0.1 * duration_s).clamp(10.0, 120.0).min(0.5 * duration_s),
+    };
+    let sample_every = match args.sample_every {
+        Some(s) => positive("--sample-every", s)?,
+        None if duration_s > 600.0 => 5.0,
+        None => 1.0,
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("covey-out/soak"));
+    let exe = std::env::current_exe()
+        .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
+    let opts = SoakOptions {
+        rate_hz,
+        out,
+        quiet: args.quiet,
+        exe,
+        restart: plan.restart(),
+        faults,
+        limits: SoakLimits { warmup_s, ..Default::default() },
+        sample_every: Duration::from_secs_f64(sample_every),
+        launch: LaunchSettings::default(),
+        figures: false,
+    };
+    let o = soak::soak(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
+    println!(
+        "covey soak: {} robots at {rate_hz} Hz for {duration_s:.0} s, {} faults, verdict: {}",
+        o.robots,
+        opts.faults.len(),
+        if o.ok { "ok" } else { "FAILED" }
+    );
+    for i in &o.invariants {
+        let show = |v: &serde_json::Value| match v.as_f64() {
+            Some(f) if v.is_f64() => format!("{f:.3}"),
+            _ if v.is_null() => "never".to_string(),
+            _ => v.to_string(),
+        };
+        println!(
+            "  {:<32} {:>10}  limit {:<8} {}",
+            i.name,
+            show(&i.measured),
+            show(&i.limit),
+            if i.ok { "ok" } else { "FAIL" }
+        );
+    }
+    println!("report: {}", opts.out.join("soak.md").display());
+    if o.run.facts.interrupted {
+        return Err(Failure::Run("the soak was interrupted; soak.json holds what was recorded".into()));
+    }
+    if o.ok {
+        Ok(())
+    } else {
+        let failed: Vec<&str> = o.invariants.iter().filter(|i| !i.ok).map(|i| i.name.as_str()).collect();
+        Err(Failure::Run(format!("the soak failed: {}", failed.join(", "))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration;
+
+    #[test]
+    fn durations_read_with_and_without_units() {
+        assert_eq!(parse_duration("90"), Ok(90.0));
+        assert_eq!(parse_duration("90s"), Ok(90.0));
+        assert_eq!(parse_duration("10m"), Ok(600.0));
+        assert_eq!(parse_duration("1.5h"), Ok(5400.0));
+        for bad in ["", "0", "-5", "1d", "abc", "nan"] {
+            assert!(parse_duration(bad).is_err(), "{bad}");
+        }
+    }
+}

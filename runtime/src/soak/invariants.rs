@@ -1,0 +1,384 @@
+//! What a soak must show, computed from its accounts: each invariant with its measured value, its
+//! limit and a verdict.
+
+use super::sampler::{ProcSeries, Sampler};
+use crate::swarm::discovery::MembershipEvent;
+use crate::swarm::launcher::ExitRecord;
+use crate::swarm::supervisor::SupervisorEvent;
+use serde::Serialize;
+use std::collections::BTreeSet;
+
+/// The limits of a soak's invariants.
+#[derive(Clone, Debug, Serialize)]
+pub struct SoakLimits {
+    /// Seconds after the start whose growth does not count (connecting, first subscriptions).
+    pub warmup_s: f64,
+    /// A killed robot must be out of the graph within this many seconds.
+    pub leave_s: f64,
+    /// A restarted robot must be back in the graph within this many seconds of its restart.
+    pub rejoin_s: f64,
+    /// The oracle / discovery must be serving again within this many seconds of being killed.
+    pub recovery_s: f64,
+    /// Growth allowed after warm-up, per process (median of the last quarter of its samples over
+    /// the median of the first quarter): resident memory, descriptors, mapped shm files.
+    pub rss_growth_kb: u64,
+    pub fd_growth: u64,
+    pub shm_growth: u64,
+    /// Deadline misses per robot step.
+    pub deadline_miss_ratio: f64,
+}
+
+impl Default for SoakLimits {
+    fn default() -> Self {
+        SoakLimits {
+            warmup_s: 10.0,
+            leave_s: 1.0,
+            rejoin_s: 15.0,
+            recovery_s: 30.0,
+            rss_growth_kb: 1024,
+            fd_growth: 8,
+            shm_growth: 4,
+            deadline_miss_ratio: 0.01,
+        }
+    }
+}
+
+/// One invariant's verdict.
+#[derive(Clone, Debug, Serialize)]
+pub struct Invariant {
+    pub name: String,
+    pub measured: serde_json::Value,
+    pub limit: serde_json::Value,
+    pub ok: bool,
+    /// How it was measured, and what was left out and why.
+    pub detail: String,
+}
+
+/// How one fault went, for the report.
+#[derive(Clone, Debug, Serialize)]
+pub struct Recovery {
+    pub process: String,
+    pub fault: String,
+    /// Seconds since the run's start.
+    pub at_s: f64,
+    /// Seconds from the fault until the robot was out of the graph (robots killed).
+    pub left_after_s: Option<f64>,
+    /// Seconds from the fault until its restart was ready.
+    pub ready_after_s: Option<f64>,
+    /// Seconds from the fault until it was back: a robot in the graph again; the oracle answering
+    /// (robots' measurements flowing); discovery publishing the whole graph again.
+    pub recovered_after_s: Option<f64>,
+}
+
+/// Everything the invariants are computed from.
+pub struct Evidence<'a> {
+    pub start_ns: u64,
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub sampler: &'a Sampler,
+    pub supervisor: &'a [SupervisorEvent],
+    pub membership: &'a [MembershipEvent],
+    pub exits: &'a [ExitRecord],
+    /// iceoryx2 resources of the run left after teardown.
+    pub leftover: usize,
+}
+
+fn secs(e: &Evidence, at_ns: u64) -> f64 {
+    at_ns.saturating_sub(e.start_ns) as f64 / 1e9
+}
+
+fn inv(name: &str, measured: impl Serialize, limit: impl Serialize, ok: bool, detail: String) -> Invariant {
+    Invariant {
+        name: name.to_string(),
+        measured: serde_json::to_value(measured).expect("a number serialises"),
+        limit: serde_json::to_value(limit).expect("a number serialises"),
+        ok,
+        detail,
+    }
+}
+
+/// Faults and what followed each.
+pub fn recoveries(e: &Evidence) -> Vec<Recovery> {
+    let mut out = Vec::new();
+    for f in e.supervisor.iter().filter(|f| f.kind == "kill" || f.kind == "stop") {
+        let after = |kind: &str| {
+            e.supervisor
+                .iter()
+                .find(|s| s.process == f.process && s.kind == kind && s.at_ns >= f.at_ns)
+                .map(|s| s.at_ns)
+        };
+        let ready = after("ready");
+        let robot: Option<u32> = f.process.strip_prefix("robot-").and_then(|i| i.parse().ok());
+        let (left, recovered) = match robot {
+            Some(id) => {
+                let left = e
+                    .membership
+                    .iter()
+                    .find(|m| m.robot == id && m.at_ns >= f.at_ns && (m.kind == "left" || m.kind == "silent"))
+                    .map(|m| m.at_ns);
+                let back_from = ready.or(left).unwrap_or(f.at_ns);
+                let joined =
+                    e.membership.iter().find(|m| m.robot == id && m.kind == "joined" && m.at_ns >= back_from);
+                (left, joined.map(|m| m.at_ns))
+            }
+            None => (None, ready.and_then(|r| service_back(e, &f.process, r))),
+        };
+        let rel = |t: Option<u64>| t.map(|t| t.saturating_sub(f.at_ns) as f64 / 1e9);
+        out.push(Recovery {
+            process: f.process.clone(),
+            fault: f.kind.clone(),
+            at_s: secs(e, f.at_ns),
+            left_after_s: rel(left),
+            ready_after_s: rel(ready),
+            recovered_after_s: rel(recovered),
+        });
+    }
+    out
+}
+
+/// When a restarted service was serving again, at the sampler's resolution: the oracle when the
+/// robots' missing measurements stop growing, discovery when its graph holds every running robot.
+fn service_back(e: &Evidence, process: &str, ready_ns: u64) -> Option<u64> {
+    let ready_s = secs(e, ready_ns);
+    let points = &e.sampler.swarm;
+    let later = points.windows(2).filter(|w| w[0].t_s >= ready_s);
+    for w in later {
+        let (a, b) = (&w[0], &w[1]);
+        let back = match process {
+            "oracle" => {
+                let dt = (b.t_s - a.t_s).max(1e-9);
+                let rate = (b.measurements_missing.saturating_sub(a.measurements_missing)) as f64 / dt;
+                // Fewer than 5% of the robots' steps go without a measurement.
+                rate < 0.05 * e.robots as f64 * e.rate_hz
+            }
+            _ => b.graph_robots + 1 >= b.robots_running && b.graph_robots > 0,
+        };
+        if back {
+            return Some(e.start_ns + (b.t_s * 1e9) as u64);
+        }
+    }
+    None
+}
+
+/// (growth of rss, fds, shm) of one process after warm-up, if it has enough samples.
+fn growth(s: &ProcSeries, warmup_s: f64) -> Option<(i64, i64, i64)> {
+    let pts: Vec<_> = s.points.iter().filter(|p| p.t_s >= warmup_s).collect();
+    if pts.len() < 8 {
+        return None;
+    }
+    let q = pts.len() / 4;
+    let median = |v: &mut Vec<u64>| {
+        v.sort_unstable();
+        v[v.len() / 2] as i64
+    };
+    let f = |sel: fn(&super::sampler::ProcPoint) -> u64| {
+        let mut first: Vec<u64> = pts[..q].iter().map(|p| sel(p)).collect();
+        let mut last: Vec<u64> = pts[pts.len() - q..].iter().map(|p| sel(p)).collect();
+        median(&mut last) - median(&mut first)
+    };
+    Some((f(|p| p.rss_kb), f(|p| p.fds), f(|p| p.shm_files)))
+}
+
+/// Every invariant of a soak.
+pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery>) {
+    let rec = recoveries(e);
+    let mut out = Vec::new();
+    // Incarnations a fault hit (their receive side was frozen or cut short).
+    let faulted: BTreeSet<u32> =
+        e.supervisor.iter().filter(|f| f.kind == "kill" || f.kind == "stop").map(|f| f.pid).collect();
+    let beats = &e.sampler.robot_beats;
+    let lost: u64 =
+        beats.iter().filter(|(pid, _)| !faulted.contains(pid)).map(|(_, (_, b))| b.samples_missed).sum();
+    let lost_faulted: u64 =
+        beats.iter().filter(|(pid, _)| faulted.contains(pid)).map(|(_, (_, b))| b.samples_missed).sum();
+    let received: u64 = beats.values().map(|(_, b)| b.samples_received).sum();
+    out.push(inv(
+        "samples-lost-on-live-links",
+        lost,
+        0,
+        lost == 0,
+        format!(
+            "gaps in neighbours' sequence numbers seen by robots no fault hit, of {received} samples received; \
+             robots that were frozen or killed saw {lost_faulted} more (their buffers overflowed while they could not run)"
+        ),
+    ));
+
+    let robot_kills: Vec<&Recovery> =
+        rec.iter().filter(|r| r.fault == "kill" && r.process.starts_with("robot-")).collect();
+    let discovery_down = |at_s: f64| {
+        rec.iter().any(|r| {
+            r.process == "discovery"
+                && at_s >= r.at_s - 1.0
+                && at_s <= r.at_s + r.recovered_after_s.unwrap_or(1e9)
+        })
+    };
+    let measurable: Vec<&&Recovery> = robot_kills.iter().filter(|r| !discovery_down(r.at_s)).collect();
+    let worst_leave = measurable.iter().map(|r| r.left_after_s.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
+    out.push(inv(
+        "dead-robot-out-of-graph-s",
+        if worst_leave.is_finite() { Some(worst_leave) } else { None },
+        limits.leave_s,
+        worst_leave <= limits.leave_s,
+        format!(
+            "slowest of {} robot kills, from SIGKILL to discovery's `left`; {} kills while discovery was down are not measurable",
+            measurable.len(),
+            robot_kills.len() - measurable.len()
+        ),
+    ));
+    let restarted: Vec<&&Recovery> = robot_kills.iter().filter(|r| r.ready_after_s.is_some()).collect();
+    let not_back = restarted.iter().filter(|r| r.recovered_after_s.is_none()).count();
+    let worst_rejoin =
+        restarted.iter().filter_map(|r| Some(r.recovered_after_s? - r.ready_after_s?)).fold(0.0, f64::max);
+    out.push(inv(
+        "restarted-robots-not-rejoined",
+        not_back,
+        0,
+        not_back == 0,
+        format!("{} robots were restarted; each must appear in the graph again", restarted.len()),
+    ));
+    out.push(inv(
+        "robot-rejoin-s",
+        worst_rejoin,
+        limits.rejoin_s,
+        worst_rejoin <= limits.rejoin_s,
+        "slowest, from the restarted robot being ready to its `joined`".to_string(),
+    ));
+    for service in ["oracle", "discovery"] {
+        let kills: Vec<&Recovery> =
+            rec.iter().filter(|r| r.process == service && r.fault == "kill").collect();
+        if kills.is_empty() {
+            continue;
+        }
+        let worst = kills.iter().map(|r| r.recovered_after_s.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
+        out.push(inv(
+            &format!("{service}-recovery-s"),
+            if worst.is_finite() { Some(worst) } else { None },
+            limits.recovery_s,
+            worst <= limits.recovery_s,
+            format!(
+                "slowest of {} kills, from SIGKILL until {} (sampler resolution)",
+                kills.len(),
+                if service == "oracle" {
+                    "the robots' measurements flow again"
+                } else {
+                    "the graph holds every running robot again"
+                }
+            ),
+        ));
+    }
+
+    let mut worst = (0i64, 0i64, 0i64);
+    let mut who = (String::new(), String::new(), String::new());
+    let mut measured = 0;
+    for s in e.sampler.processes.values() {
+        if let Some((r, f, m)) = growth(s, limits.warmup_s) {
+            measured += 1;
+            let name = format!("{} (pid {})", s.name, s.pid);
+            if r > worst.0 {
+                worst.0 = r;
+                who.0 = name.clone();
+            }
+            if f > worst.1 {
+                worst.1 = f;
+                who.1 = name.clone();
+            }
+            if m > worst.2 {
+                worst.2 = m;
+                who.2 = name;
+            }
+        }
+    }
+    let grow_detail = |w: &str| {
+        format!(
+            "largest growth over {measured} processes after {} s of warm-up (median of the last quarter of samples minus the first){}",
+            limits.warmup_s,
+            if w.is_empty() { String::new() } else { format!("; worst: {w}") }
+        )
+    };
+    out.push(inv(
+        "rss-growth-kb",
+        worst.0,
+        limits.rss_growth_kb,
+        worst.0 <= limits.rss_growth_kb as i64,
+        grow_detail(&who.0),
+    ));
+    out.push(inv(
+        "fd-growth",
+        worst.1,
+        limits.fd_growth,
+        worst.1 <= limits.fd_growth as i64,
+        grow_detail(&who.1),
+    ));
+    out.push(inv(
+        "shm-mapped-growth",
+        worst.2,
+        limits.shm_growth,
+        worst.2 <= limits.shm_growth as i64,
+        grow_detail(&who.2),
+    ));
+    out.push(inv(
+        "shared-memory-left-after-exit",
+        e.leftover,
+        0,
+        e.leftover == 0,
+        "files and folders of the run's iceoryx2 prefix in /dev/shm after teardown".to_string(),
+    ));
+
+    let steps: u64 = beats.values().map(|(_, b)| b.steps).sum();
+    let misses: u64 = beats.values().map(|(_, b)| b.deadline_misses).sum();
+    let ratio = if steps > 0 { misses as f64 / steps as f64 } else { 0.0 };
+    out.push(inv(
+        "deadline-miss-ratio",
+        ratio,
+        limits.deadline_miss_ratio,
+        ratio <= limits.deadline_miss_ratio && steps > 0,
+        format!("{misses} wake-ups later than one period in {steps} robot steps"),
+    ));
+    let rejected: u64 = beats.values().map(|(_, b)| b.samples_rejected).sum();
+    out.push(inv(
+        "samples-rejected",
+        rejected,
+        0,
+        rejected == 0,
+        "samples that failed a receiver's checks".into(),
+    ));
+
+    let killed_pids: BTreeSet<u32> =
+        e.supervisor.iter().filter(|f| f.kind == "kill").map(|f| f.pid).collect();
+    let unexpected: Vec<String> = e
+        .exits
+        .iter()
+        .filter(|x| x.code != Some(0) && !killed_pids.contains(&x.pid))
+        .map(|x| match (x.code, x.signal) {
+            (_, Some(s)) => format!("{} (pid {}) signal {s}", x.name, x.pid),
+            (Some(c), _) => format!("{} (pid {}) status {c}", x.name, x.pid),
+            _ => format!("{} (pid {}) still running", x.name, x.pid),
+        })
+        .collect();
+    out.push(inv(
+        "unexpected-exits",
+        unexpected.len(),
+        0,
+        unexpected.is_empty(),
+        if unexpected.is_empty() {
+            "every process the plan did not kill exited with status 0, and all were reaped".to_string()
+        } else {
+            unexpected.join(", ")
+        },
+    ));
+    let finished = e
+        .exits
+        .iter()
+        .filter(|x| x.name.starts_with("robot-"))
+        .filter(|x| !e.exits.iter().any(|o| o.name == x.name && o.incarnation > x.incarnation))
+        .filter(|x| x.code == Some(0))
+        .count();
+    out.push(inv(
+        "robots-finished",
+        finished,
+        e.robots,
+        finished == e.robots,
+        "robots whose last incarnation ran to the end of the run".into(),
+    ));
+    (out, rec)
+}

@@ -1,0 +1,123 @@
+//! `covey soak`: a realtime swarm left running while a fault plan kills, freezes and restarts its
+//! processes, with its accounts sampled over time and checked against invariants at the end:
+//! nothing lost on live links, dead robots out of the graph quickly, restarted ones back,
+//! services recovered, no growth of memory, descriptors or shared memory, nothing left behind.
+//!
+//! Writes into the output folder: `soak.json` (top-level `ok`, every invariant with its measured
+//! value, limit and verdict), `soak.md`, `soak_timeline.png`, `soak-timeline.csv`,
+//! `soak-processes.csv`, and the usual outputs of a run.
+
+mod invariants;
+mod report;
+mod sampler;
+
+pub use invariants::{Invariant, Recovery, SoakLimits};
+pub use sampler::{Sampler, SwarmPoint};
+
+use crate::scenario::Scenario;
+use crate::swarm::discovery::read_events;
+use crate::swarm::faults::{Restart, ScheduledFault};
+use crate::swarm::launcher::{self, LaunchError, LaunchSettings, RunOptions};
+use crate::swarm::supervisor::{Supervisor, SupervisorOptions};
+use crate::swarm::Mode;
+use std::fmt;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// How to soak.
+#[derive(Clone, Debug)]
+pub struct SoakOptions {
+    pub rate_hz: f64,
+    pub out: PathBuf,
+    pub quiet: bool,
+    pub exe: PathBuf,
+    pub restart: Restart,
+    pub faults: Vec<ScheduledFault>,
+    pub limits: SoakLimits,
+    /// How often the accounts are sampled.
+    pub sample_every: Duration,
+    /// What the processes run with (`covey rehearse` passes its manifest's settings).
+    pub launch: LaunchSettings,
+    /// The run's output figures (trajectories, metrics) besides the soak's own.
+    pub figures: bool,
+}
+
+/// Why a soak could not be carried out (a failed invariant is not an error: see `ok`).
+#[derive(Debug)]
+pub enum SoakError {
+    Launch(LaunchError),
+    Write { path: PathBuf, source: std::io::Error },
+    Plot(crate::plot::PlotError),
+}
+
+impl fmt::Display for SoakError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SoakError::Launch(e) => e.fmt(f),
+            SoakError::Write { path, source } => write!(f, "cannot write {}: {source}", path.display()),
+            SoakError::Plot(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for SoakError {}
+
+/// The result of a soak.
+#[derive(Debug)]
+pub struct SoakOutcome {
+    pub ok: bool,
+    pub robots: usize,
+    pub invariants: Vec<Invariant>,
+    pub recoveries: Vec<Recovery>,
+    pub sampler: Sampler,
+    pub run: crate::swarm::gather::RunOutcome,
+    pub files: Vec<PathBuf>,
+}
+
+/// Runs `scenario` as a realtime swarm under `opts`' fault plan and checks the invariants.
+///
+/// # Errors
+/// The swarm could not start, or the results could not be written.
+pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, SoakError> {
+    let run_opts = RunOptions {
+        mode: Mode::Realtime,
+        rate_hz: Some(opts.rate_hz),
+        out: opts.out.clone(),
+        figures: opts.figures,
+        quiet: opts.quiet,
+        exe: opts.exe.clone(),
+        external_robots: Vec::new(),
+    };
+    let mut swarm = launcher::launch(scenario, &run_opts, &opts.launch).map_err(SoakError::Launch)?;
+    let started = Instant::now();
+    let sup_opts = SupervisorOptions {
+        restart: opts.restart.clone(),
+        faults: opts.faults.clone(),
+        observe_every: opts.sample_every,
+        label: "covey soak".to_string(),
+    };
+    let mut supervisor = Supervisor::new(sup_opts, &swarm);
+    let mut sampler = Sampler::default();
+    supervisor.supervise(&mut swarm, &mut sampler);
+    let wall_s = started.elapsed().as_secs_f64();
+    let start_ns = swarm.start_ns;
+    let spec = swarm.spec.clone();
+    let robots = swarm.scenario.robots();
+    let run = swarm.finish(wall_s, &opts.out, opts.figures).map_err(SoakError::Launch)?;
+    let membership = read_events(&spec);
+    let evidence = invariants::Evidence {
+        start_ns,
+        robots,
+        rate_hz: opts.rate_hz,
+        sampler: &sampler,
+        supervisor: supervisor.events(),
+        membership: &membership,
+        exits: &run.facts.exits,
+        leftover: run.facts.leftover_resources.len(),
+    };
+    let (invariants, recoveries) = invariants::check(&evidence, &opts.limits);
+    let ok = invariants.iter().all(|i| i.ok);
+    let mut outcome = SoakOutcome { ok, robots, invariants, recoveries, sampler, run, files: Vec::new() };
+    outcome.files = report::write(&outcome, opts, supervisor.events(), start_ns)?;
+    Ok(outcome)
+}

@@ -1,0 +1,175 @@
+//! The accounts of a long run, sampled over time: each process's memory, descriptors and mapped
+//! shared-memory files from /proc, each process's heartbeat, and the run's files in /dev/shm.
+
+use crate::swarm::clock::monotonic_ns;
+use crate::swarm::heartbeat::{beat_path, Heartbeat};
+use crate::swarm::launcher::Swarm;
+use crate::swarm::supervisor::{Observer, SupervisorEvent};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// One look at one process.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct ProcPoint {
+    /// Seconds since the run's start.
+    pub t_s: f64,
+    pub rss_kb: u64,
+    pub fds: u64,
+    /// Distinct files of the run in /dev/shm this process has mapped.
+    pub shm_files: u64,
+}
+
+/// The resource history of one incarnation of one process.
+#[derive(Clone, Debug, Serialize)]
+pub struct ProcSeries {
+    pub name: String,
+    pub pid: u32,
+    pub incarnation: u32,
+    pub points: Vec<ProcPoint>,
+}
+
+/// One look at the whole swarm.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct SwarmPoint {
+    pub t_s: f64,
+    /// Robot processes running.
+    pub robots_running: u64,
+    pub rss_median_kb: u64,
+    pub rss_max_kb: u64,
+    pub fds_max: u64,
+    /// Files and folders of the run in /dev/shm (top level and in its root folder).
+    pub shm_files: u64,
+    /// Totals over every robot incarnation seen so far (from their last heartbeats).
+    pub steps: u64,
+    pub deadline_misses: u64,
+    pub samples_sent: u64,
+    pub samples_received: u64,
+    pub samples_missed: u64,
+    pub samples_rejected: u64,
+    pub measurements_missing: u64,
+    pub watchdog_flagged: u64,
+    /// The discovery's last heartbeat: robots in the graph and its edges.
+    pub graph_robots: u64,
+    pub graph_edges: u64,
+    /// How long this look took, ms (it runs on the supervisor's thread).
+    pub look_ms: f64,
+}
+
+/// The sampler: an [`Observer`] of the supervisor.
+#[derive(Debug, Default)]
+pub struct Sampler {
+    pub swarm: Vec<SwarmPoint>,
+    pub processes: BTreeMap<(String, u32), ProcSeries>,
+    /// The last beat of each robot incarnation, by pid.
+    pub robot_beats: BTreeMap<u32, (String, Heartbeat)>,
+    /// The last beat of the discovery (any incarnation).
+    pub discovery_beat: Option<Heartbeat>,
+}
+
+impl Observer for Sampler {
+    fn observe(&mut self, swarm: &Swarm, _events: &[SupervisorEvent], now_ns: u64) {
+        let began = monotonic_ns();
+        let t_s = now_ns.saturating_sub(swarm.start_ns) as f64 / 1e9;
+        let shm_prefix = format!("/dev/shm/{}", swarm.prefix.as_str());
+        let mut rss = Vec::new();
+        let mut point = SwarmPoint { t_s, ..Default::default() };
+        for p in &swarm.procs.all {
+            let pid = p.pid();
+            if p.robot_id().is_some() {
+                // Also after it exited: its last beat holds its final accounts.
+                if let Some(beat) = Heartbeat::read(&beat_path(&swarm.spec.dir, &p.name)) {
+                    if beat.pid == pid {
+                        self.robot_beats.insert(pid, (p.name.clone(), beat));
+                    }
+                }
+            }
+            if p.status.is_some() {
+                continue;
+            }
+            let Some(rss_kb) = proc_status_kb(pid, "VmRSS") else { continue };
+            let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count() as u64);
+            let shm_files = mapped_files(pid, &shm_prefix);
+            let series = self.processes.entry((p.name.clone(), p.incarnation)).or_insert_with(|| {
+                ProcSeries { name: p.name.clone(), pid, incarnation: p.incarnation, points: Vec::new() }
+            });
+            series.points.push(ProcPoint { t_s, rss_kb, fds, shm_files });
+            if p.robot_id().is_some() {
+                point.robots_running += 1;
+                rss.push(rss_kb);
+                point.fds_max = point.fds_max.max(fds);
+            }
+        }
+        if let Some(beat) = Heartbeat::read(&beat_path(&swarm.spec.dir, "discovery")) {
+            self.discovery_beat = Some(beat);
+        }
+        rss.sort_unstable();
+        point.rss_median_kb = rss.get(rss.len() / 2).copied().unwrap_or(0);
+        point.rss_max_kb = rss.last().copied().unwrap_or(0);
+        point.shm_files = run_files(swarm);
+        for (_, b) in self.robot_beats.values() {
+            point.steps += b.steps;
+            point.deadline_misses += b.deadline_misses;
+            point.samples_sent += b.samples_sent;
+            point.samples_received += b.samples_received;
+            point.samples_missed += b.samples_missed;
+            point.samples_rejected += b.samples_rejected;
+            point.measurements_missing += b.measurements_missing;
+            point.watchdog_flagged += b.flagged;
+        }
+        if let Some(d) = self.discovery_beat {
+            point.graph_robots = d.neighbours;
+            point.graph_edges = d.edges;
+        }
+        point.look_ms = monotonic_ns().saturating_sub(began) as f64 / 1e6;
+        // The last look, after every process exited, only collects the final beats.
+        if point.robots_running > 0 || self.swarm.is_empty() {
+            self.swarm.push(point);
+        } else if let Some(last) = self.swarm.last_mut() {
+            let keep = *last;
+            *last = SwarmPoint { t_s: keep.t_s, look_ms: keep.look_ms, ..point };
+            last.robots_running = keep.robots_running;
+            last.rss_median_kb = keep.rss_median_kb;
+            last.rss_max_kb = keep.rss_max_kb;
+            last.fds_max = keep.fds_max;
+            last.shm_files = keep.shm_files;
+        }
+    }
+}
+
+/// A `kB` field of /proc/<pid>/status.
+fn proc_status_kb(pid: u32, field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Distinct files under `prefix` mapped by process `pid`.
+fn mapped_files(pid: u32, prefix: &str) -> u64 {
+    let Ok(maps) = std::fs::read_to_string(format!("/proc/{pid}/maps")) else { return 0 };
+    let mut files: Vec<&str> =
+        maps.lines().filter_map(|l| l.split_whitespace().nth(5)).filter(|f| f.starts_with(prefix)).collect();
+    files.sort_unstable();
+    files.dedup();
+    files.len() as u64
+}
+
+/// Files and folders of the run in /dev/shm, counting the content of its root folder.
+pub fn run_files(swarm: &Swarm) -> u64 {
+    swarm.prefix.resources().iter().map(|p| if p.is_dir() { 1 + count_tree(p) } else { 1 }).sum()
+}
+
+fn count_tree(dir: &std::path::Path) -> u64 {
+    std::fs::read_dir(dir).map_or(0, |entries| {
+        entries
+            .filter_map(Result::ok)
+            .map(|e| {
+                let p = e.path();
+                if p.is_dir() {
+                    1 + count_tree(&p)
+                } else {
+                    1
+                }
+            })
+            .sum()
+    })
+}
