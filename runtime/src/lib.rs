@@ -5,6 +5,7 @@ pub mod output;
 pub mod plot;
 pub mod progress;
 pub mod record;
+pub mod rehearse;
 pub mod report;
 pub mod scenario;
 pub mod simulate;

@@ -67,6 +67,8 @@ impl std::error::Error for SoakError {}
 pub struct SoakOutcome {
     pub ok: bool,
     pub robots: usize,
+    /// Seconds from the first spawn until each start-up step was ready.
+    pub ready_after: Vec<(crate::swarm::launcher::Part, f64)>,
     pub invariants: Vec<Invariant>,
     pub recoveries: Vec<Recovery>,
     pub sampler: Sampler,
@@ -103,6 +105,7 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
     let start_ns = swarm.start_ns;
     let spec = swarm.spec.clone();
     let robots = swarm.scenario.robots();
+    let ready_after = swarm.ready_after.clone();
     let run = swarm.finish(wall_s, &opts.out, opts.figures).map_err(SoakError::Launch)?;
     let membership = read_events(&spec);
     let evidence = invariants::Evidence {
@@ -117,7 +120,8 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
     };
     let (invariants, recoveries) = invariants::check(&evidence, &opts.limits);
     let ok = invariants.iter().all(|i| i.ok);
-    let mut outcome = SoakOutcome { ok, robots, invariants, recoveries, sampler, run, files: Vec::new() };
+    let mut outcome =
+        SoakOutcome { ok, robots, ready_after, invariants, recoveries, sampler, run, files: Vec::new() };
     outcome.files = report::write(&outcome, opts, supervisor.events(), start_ns)?;
     Ok(outcome)
 }

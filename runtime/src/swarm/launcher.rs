@@ -259,6 +259,8 @@ pub struct Swarm {
     pub start_ns: u64,
     /// Seconds from the first spawn until every process was ready.
     pub connected_s: f64,
+    /// Seconds from the first spawn until each start-up step was ready.
+    pub ready_after: Vec<(Part, f64)>,
     /// A SIGTERM or SIGINT arrived.
     pub stop: Arc<AtomicBool>,
     pub exe: PathBuf,
@@ -311,10 +313,41 @@ pub struct LaunchSettings {
     pub watchdog_overruns: u64,
     pub connect_timeout_s: f64,
     pub resume: bool,
-    /// How long the oracle and discovery may take to get ready.
-    pub services_timeout: Duration,
-    /// How long the robots may take to get ready (default: 20 s + 200 ms per robot).
-    pub robots_timeout: Option<Duration>,
+    /// The start-up: each part in this order, each ready within its limit before the next
+    /// starts.
+    pub startup: Vec<StartStep>,
+}
+
+/// A part of the swarm that is started as one step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Part {
+    Oracle,
+    Discovery,
+    Robots,
+}
+
+impl Part {
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Oracle => "oracle",
+            Part::Discovery => "discovery",
+            Part::Robots => "robots",
+        }
+    }
+}
+
+/// One step of the start-up.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartStep {
+    pub part: Part,
+    /// How long the part may take to get ready (robots default: 20 s + 200 ms per robot).
+    pub timeout: Option<Duration>,
+}
+
+/// The default start-up: the oracle, discovery, then the robots.
+pub fn default_startup() -> Vec<StartStep> {
+    [Part::Oracle, Part::Discovery, Part::Robots].map(|part| StartStep { part, timeout: None }).to_vec()
 }
 
 impl Default for LaunchSettings {
@@ -324,8 +357,7 @@ impl Default for LaunchSettings {
             watchdog_overruns: 10,
             connect_timeout_s: 20.0,
             resume: true,
-            services_timeout: Duration::from_secs(20),
-            robots_timeout: None,
+            startup: default_startup(),
         }
     }
 }
@@ -388,30 +420,43 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         if swept > 0 {
             say(format!("removed {swept} iceoryx2 resources left by earlier crashed runs"));
         }
-        procs.spawn(&spec, &opts.exe, "oracle", &["oracle".into(), "--spec".into(), spec_arg.clone()])?;
-        procs.spawn(
-            &spec,
-            &opts.exe,
-            "discovery",
-            &["discovery".into(), "--spec".into(), spec_arg.clone()],
-        )?;
-        let services = ["oracle".to_string(), "discovery".to_string()];
-        wait_ready(&spec, &mut procs, &services, extra.services_timeout, &stop)?;
         let robot_names: Vec<String> = (0..n).map(|i| format!("robot-{i}")).collect();
-        for (i, name) in robot_names.iter().enumerate() {
-            if opts.external_robots.contains(&(i as u32)) {
-                continue;
-            }
-            procs.spawn(
-                &spec,
-                &opts.exe,
-                name,
-                &["robot".into(), "--spec".into(), spec_arg.clone(), "--id".into(), i.to_string()],
-            )?;
+        let mut ready_after = Vec::new();
+        for step in &extra.startup {
+            let names = match step.part {
+                Part::Oracle | Part::Discovery => {
+                    let name = step.part.name();
+                    procs.spawn(&spec, &opts.exe, name, &[name.into(), "--spec".into(), spec_arg.clone()])?;
+                    vec![name.to_string()]
+                }
+                Part::Robots => {
+                    for (i, name) in robot_names.iter().enumerate() {
+                        if opts.external_robots.contains(&(i as u32)) {
+                            continue;
+                        }
+                        procs.spawn(
+                            &spec,
+                            &opts.exe,
+                            name,
+                            &[
+                                "robot".into(),
+                                "--spec".into(),
+                                spec_arg.clone(),
+                                "--id".into(),
+                                i.to_string(),
+                            ],
+                        )?;
+                    }
+                    robot_names.clone()
+                }
+            };
+            let limit = step.timeout.unwrap_or(match step.part {
+                Part::Robots => Duration::from_secs(20) + Duration::from_millis(200 * n as u64),
+                _ => Duration::from_secs(20),
+            });
+            wait_ready(&spec, &mut procs, &names, limit, &stop)?;
+            ready_after.push((step.part, started.elapsed().as_secs_f64()));
         }
-        let limit =
-            extra.robots_timeout.unwrap_or(Duration::from_secs(20) + Duration::from_millis(200 * n as u64));
-        wait_ready(&spec, &mut procs, &robot_names, limit, &stop)?;
         let connected_s = started.elapsed().as_secs_f64();
         say(format!(
             "{n} robots, the oracle and discovery connected in {connected_s:.2} s ({:?} mode)",
@@ -423,10 +468,11 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
             procs.go(i, start_ns);
         }
         std::fs::write(dir.join("start_ns"), format!("{start_ns}\n")).map_err(io("write the start time"))?;
-        Ok((connected_s, start_ns))
+        Ok((connected_s, start_ns, ready_after))
     })();
     match result {
-        Ok((connected_s, start_ns)) => Ok(Swarm {
+        Ok((connected_s, start_ns, ready_after)) => Ok(Swarm {
+            ready_after,
             spec,
             scenario: run_scenario,
             prefix,

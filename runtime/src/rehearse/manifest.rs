@@ -1,0 +1,342 @@
+//! The deployment manifest (TOML): the robots, each process's CPU affinity, priority and memory
+//! locking, the loop rate, the start-up order and timeouts, the restart policy, an optional fault
+//! schedule, and the budgets the rehearsal is judged by. See `manifests/` for examples.
+
+use crate::scenario::{self, Overrides, Placement, Scenario};
+use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
+use crate::swarm::launcher::{LaunchSettings, Part, StartStep};
+use crate::swarm::rt::{current_cpus, Priority, RtSettings};
+use crate::swarm::spec::RoleSettings;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// A manifest as written.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub name: String,
+    /// Seconds the rehearsal runs (after start-up).
+    pub duration_s: f64,
+    /// The robots' control loop rate, Hz.
+    pub rate_hz: f64,
+    pub swarm: SwarmEntry,
+    #[serde(default)]
+    pub startup: StartupEntry,
+    #[serde(default)]
+    pub process: ProcessEntries,
+    pub budgets: Budgets,
+    #[serde(default)]
+    pub restart: Option<Restart>,
+    /// An optional fault schedule (the `[kill_robots]` and `[[fault]]` of a fault plan).
+    #[serde(default)]
+    pub faults: Option<FaultPlan>,
+}
+
+/// `[swarm]`: the scenario and the robots.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SwarmEntry {
+    /// A shipped preset ...
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// ... or a scenario file, relative to the manifest.
+    #[serde(default)]
+    pub scenario: Option<PathBuf>,
+    /// Robot ids are 0..robots.
+    #[serde(default)]
+    pub robots: Option<usize>,
+    /// Seed of a uniform placement ...
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// ... or the initial positions, one per robot.
+    #[serde(default)]
+    pub positions: Option<Vec<[f64; 2]>>,
+}
+
+/// `[startup]`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartupEntry {
+    /// The order the parts start in, each ready before the next.
+    pub order: Vec<Part>,
+    /// A process that cannot reach the oracle or discovery in this time exits with an error.
+    pub connect_timeout_s: f64,
+}
+
+impl Default for StartupEntry {
+    fn default() -> Self {
+        StartupEntry { order: vec![Part::Oracle, Part::Discovery, Part::Robots], connect_timeout_s: 20.0 }
+    }
+}
+
+/// `[process.oracle]`, `[process.discovery]`, `[process.robots]`.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessEntries {
+    #[serde(default)]
+    pub oracle: ProcessEntry,
+    #[serde(default)]
+    pub discovery: ProcessEntry,
+    #[serde(default)]
+    pub robots: ProcessEntry,
+}
+
+/// How one kind of process runs.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessEntry {
+    /// CPUs it may run on (empty: any).
+    #[serde(default)]
+    pub cpus: Vec<usize>,
+    /// `"inherit"`, `{ nice = 5 }` or `{ fifo = 20 }`.
+    #[serde(default)]
+    pub priority: Priority,
+    /// mlockall at start-up.
+    #[serde(default)]
+    pub lock_memory: bool,
+    /// Seconds it may take to get ready.
+    #[serde(default)]
+    pub ready_timeout_s: Option<f64>,
+    /// Robots: overruns in a row that flag a robot (0: never).
+    #[serde(default)]
+    pub watchdog_overruns: Option<u64>,
+}
+
+/// `[budgets]`: what a go needs. Every budget is optional; the ones given are checked.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Budgets {
+    /// Peak resident memory of each robot process, MB.
+    pub robot_rss_mb: Option<f64>,
+    /// Peak resident memory of the oracle and of discovery, MB.
+    pub service_rss_mb: Option<f64>,
+    /// Wake-up lateness of the robot loops against their deadlines, p99 of the worst robot, us.
+    pub jitter_p99_us: Option<f64>,
+    /// The same, the largest of all, us.
+    pub jitter_max_us: Option<f64>,
+    /// Age of the neighbour data a step uses (publish to use), p99 of the worst robot, ms.
+    pub data_age_p99_ms: Option<f64>,
+    /// Deadline misses per robot step.
+    pub deadline_miss_ratio: Option<f64>,
+    /// Seconds from the first spawn until every process is ready.
+    pub startup_s: Option<f64>,
+    /// Heap allocations in the robots' control loops (all robots).
+    pub loop_allocations: Option<u64>,
+    /// Samples lost on live links.
+    pub samples_lost: Option<u64>,
+    /// Robots flagged by their watchdog.
+    pub watchdog_flags: Option<u64>,
+    /// A killed robot is out of the graph within this many seconds (with a fault schedule).
+    pub leave_s: Option<f64>,
+}
+
+/// Why a manifest was refused; Display names the field.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ManifestError {
+    Read { path: String, message: String },
+    Syntax { path: String, message: String },
+    Field { field: String, message: String },
+}
+
+impl fmt::Display for ManifestError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ManifestError::Read { path, message } => write!(f, "cannot read the manifest {path}: {message}"),
+            ManifestError::Syntax { path, message } => {
+                write!(f, "the manifest {path} is not valid: {message}")
+            }
+            ManifestError::Field { field, message } => write!(f, "manifest: `{field}` {message}"),
+        }
+    }
+}
+
+impl std::error::Error for ManifestError {}
+
+fn field(name: impl Into<String>, message: impl Into<String>) -> ManifestError {
+    ManifestError::Field { field: name.into(), message: message.into() }
+}
+
+/// A checked manifest, ready to run.
+#[derive(Clone, Debug)]
+pub struct Deployment {
+    pub manifest: Manifest,
+    pub path: PathBuf,
+    pub scenario: Scenario,
+    pub launch: LaunchSettings,
+    pub restart: Restart,
+    pub faults: Vec<ScheduledFault>,
+}
+
+impl Manifest {
+    /// Reads and checks a manifest.
+    ///
+    /// # Errors
+    /// The file is missing or not a manifest, or a value is out of range.
+    pub fn load(path: &Path) -> Result<Deployment, ManifestError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ManifestError::Read { path: shown.clone(), message: e.to_string() })?;
+        let manifest: Manifest = toml::from_str(&text).map_err(|e| {
+            let message = match e.span() {
+                Some(span) => {
+                    let line = text[..span.start.min(text.len())].matches('\n').count();
+                    let source = text.lines().nth(line).unwrap_or("").trim();
+                    format!("line {}, `{source}`: {}", line + 1, e.message().trim())
+                }
+                None => e.message().trim().to_string(),
+            };
+            ManifestError::Syntax { path: shown.clone(), message: message.replace('\n', " ") }
+        })?;
+        manifest.check(path)
+    }
+
+    /// Checks every value and builds the deployment.
+    ///
+    /// # Errors
+    /// A value out of range, an unknown CPU, a bad start-up order, an invalid scenario.
+    pub fn check(self, path: &Path) -> Result<Deployment, ManifestError> {
+        let m = &self;
+        if m.name.trim().is_empty() {
+            return Err(field("name", "must not be empty"));
+        }
+        positive("duration_s", m.duration_s)?;
+        positive("rate_hz", m.rate_hz)?;
+        if m.rate_hz > 10_000.0 {
+            return Err(field("rate_hz", format!("must be at most 10000 Hz, got {}", m.rate_hz)));
+        }
+        let mut order = m.startup.order.clone();
+        order.sort_by_key(|p| p.name());
+        order.dedup();
+        if order.len() != 3 || m.startup.order.len() != 3 {
+            return Err(field("startup.order", "must name oracle, discovery and robots, each once"));
+        }
+        positive("startup.connect_timeout_s", m.startup.connect_timeout_s)?;
+        let cpus = current_cpus();
+        for (name, p) in [
+            ("oracle", &m.process.oracle),
+            ("discovery", &m.process.discovery),
+            ("robots", &m.process.robots),
+        ] {
+            if let Some(bad) = p.cpus.iter().find(|c| !cpus.contains(c)) {
+                return Err(field(
+                    format!("process.{name}.cpus"),
+                    format!("names CPU {bad}, but this machine lets covey use {cpus:?}"),
+                ));
+            }
+            match p.priority {
+                Priority::Fifo(l) if !(1..=99).contains(&l) => {
+                    return Err(field(
+                        format!("process.{name}.priority"),
+                        format!("fifo must be 1..=99, got {l}"),
+                    ))
+                }
+                Priority::Nice(n) if !(-20..=19).contains(&n) => {
+                    return Err(field(
+                        format!("process.{name}.priority"),
+                        format!("nice must be -20..=19, got {n}"),
+                    ))
+                }
+                _ => {}
+            }
+            if let Some(t) = p.ready_timeout_s {
+                positive(&format!("process.{name}.ready_timeout_s"), t)?;
+            }
+        }
+        let b = &m.budgets;
+        for (name, v) in [
+            ("budgets.robot_rss_mb", b.robot_rss_mb),
+            ("budgets.service_rss_mb", b.service_rss_mb),
+            ("budgets.jitter_p99_us", b.jitter_p99_us),
+            ("budgets.jitter_max_us", b.jitter_max_us),
+            ("budgets.data_age_p99_ms", b.data_age_p99_ms),
+            ("budgets.startup_s", b.startup_s),
+            ("budgets.leave_s", b.leave_s),
+        ] {
+            if let Some(v) = v {
+                positive(name, v)?;
+            }
+        }
+        if let Some(r) = b.deadline_miss_ratio {
+            if !(0.0..=1.0).contains(&r) {
+                return Err(field("budgets.deadline_miss_ratio", format!("must be in 0..=1, got {r}")));
+            }
+        }
+        let scenario = self.scenario(path)?;
+        let restart = m.restart.clone().unwrap_or_default();
+        let mut plan = m.faults.clone().unwrap_or_default();
+        if plan.restart.is_some() {
+            return Err(field("faults.restart", "belongs in the manifest's own [restart] table"));
+        }
+        plan.restart = Some(restart.clone());
+        let faults = plan.schedule(scenario.robots(), m.duration_s).map_err(|e| match e {
+            crate::swarm::faults::PlanError::Field { field: f, message } => {
+                field(format!("faults.{f}"), message)
+            }
+            other => field("faults", other.to_string()),
+        })?;
+        let rt = |p: &ProcessEntry| RtSettings {
+            cpus: p.cpus.clone(),
+            priority: p.priority,
+            lock_memory: p.lock_memory,
+        };
+        let timeout = |part: Part| {
+            let p = match part {
+                Part::Oracle => &m.process.oracle,
+                Part::Discovery => &m.process.discovery,
+                Part::Robots => &m.process.robots,
+            };
+            p.ready_timeout_s.map(Duration::from_secs_f64)
+        };
+        let launch = LaunchSettings {
+            settings: RoleSettings {
+                robot: rt(&m.process.robots),
+                oracle: rt(&m.process.oracle),
+                discovery: rt(&m.process.discovery),
+            },
+            watchdog_overruns: m.process.robots.watchdog_overruns.unwrap_or(10),
+            connect_timeout_s: m.startup.connect_timeout_s,
+            resume: true,
+            startup: m.startup.order.iter().map(|&part| StartStep { part, timeout: timeout(part) }).collect(),
+        };
+        Ok(Deployment { manifest: self, path: path.to_path_buf(), scenario, launch, restart, faults })
+    }
+
+    fn scenario(&self, path: &Path) -> Result<Scenario, ManifestError> {
+        let s = &self.swarm;
+        let mut file = match (&s.preset, &s.scenario) {
+            (Some(name), None) => {
+                scenario::load_preset(name).map_err(|e| field("swarm.preset", e.to_string()))?
+            }
+            (None, Some(rel)) => {
+                let p = path.parent().unwrap_or(Path::new(".")).join(rel);
+                scenario::load_file(&p).map_err(|e| field("swarm.scenario", e.to_string()))?
+            }
+            _ => return Err(field("swarm", "needs exactly one of `preset` or `scenario`")),
+        };
+        if let Some(positions) = &s.positions {
+            if s.robots.is_some_and(|n| n != positions.len()) {
+                return Err(field("swarm.positions", "must give one position per robot (`robots`)"));
+            }
+            file.robots.placement = Placement::Explicit;
+            file.robots.positions = Some(positions.clone());
+            file.robots.count = None;
+        }
+        if let Some(seed) = s.seed {
+            file.robots.seed = seed;
+        }
+        file.name = Some(self.name.clone());
+        let robots = if s.positions.is_some() { None } else { s.robots };
+        Scenario::new(file, Overrides { duration: Some(self.duration_s), robots, seed: None })
+            .map_err(|e| field("swarm", e.to_string()))
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<(), ManifestError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(field(name, format!("must be a positive number, got {v}")))
+    }
+}
