@@ -1,16 +1,31 @@
 //! # covey-robot
 //!
-//! One robot as its own OS process (`covey robot --spec RUN.json --id I`): it publishes its state
-//! on its own iceoryx2 service, follows the neighbour graph from discovery, subscribes to its
-//! neighbours, asks the sensor oracle for phi at its position, and steps the controller of
-//! `covey-core` — the same code the in-process simulator runs.
+//! One robot as its own OS process (`covey robot --spec RUN.json --id I [--incarnation N]`): it
+//! publishes its state on its own iceoryx2 service, follows the neighbour graph from discovery,
+//! subscribes to its neighbours, asks the sensor oracle for phi at its position, and steps the
+//! controller of `covey-core` — the same code the in-process simulator runs.
 //!
-//! Start-up handshake with the launcher: the robot writes its ready file once its ports are
-//! open, then waits for a line `go <start_ns>` on stdin (the common start time on
-//! CLOCK_MONOTONIC for realtime loops). SIGTERM or SIGINT ends it cleanly: records flushed,
-//! counters written, ports closed.
+//! Start-up: the robot applies the run's real-time settings for robots (affinity, priority,
+//! mlockall), creates its publisher (a restarted robot waits for its dead predecessor's slot),
+//! waits at most `connect_timeout_s` for the oracle and discovery, writes its ready file once
+//! its ports are open, then waits for a line `go <start_ns>` on stdin (the common start time on
+//! CLOCK_MONOTONIC for realtime loops; a start in the past skips to the current tick). SIGTERM or
+//! SIGINT ends it cleanly: records flushed, counters written, ports closed.
+//!
+//! While it runs: no heap allocation in the loop (counted by [`CountingAllocator`] and
+//! reported as `loop_allocations`), a watchdog on deadline overruns in a row, and a heartbeat
+//! file (`robot-<id>.beat`) about once a second.
 
+mod alloc_count;
+mod bounded;
+mod error;
+mod loops;
 mod neighbours;
 mod process;
+mod record;
+mod startup;
+mod watch;
 
-pub use process::{run, RobotError};
+pub use alloc_count::{thread_allocations, CountingAllocator};
+pub use error::RobotError;
+pub use process::{run, RobotArgs};

@@ -5,14 +5,17 @@
 //! function of robot and step the simulator uses). A request with a bad header, non-finite numbers,
 //! an unknown robot or a position outside Q gets an error response, and the oracle keeps serving.
 //!
-//! Start-up as the robots: a ready file, then `go <start_ns>` on stdin. It serves until
-//! SIGTERM or SIGINT.
+//! Start-up as the robots: the run's real-time settings for the oracle (recorded in its counters
+//! as `rt`), a ready file, then `go <start_ns>` on stdin. It serves until SIGTERM or SIGINT, and
+//! rewrites its heartbeat file `oracle.beat` about once a second (`steps`: requests answered).
 
 use covey_core::Point;
 use covey_runtime::measure::SensorModel;
+use covey_runtime::swarm::clock::monotonic_ns;
 use covey_runtime::swarm::counters::ProcessCounters;
+use covey_runtime::swarm::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
 use covey_runtime::swarm::links::{LinkError, Links, WakeNotifier};
-use covey_runtime::swarm::RunSpec;
+use covey_runtime::swarm::{rt, RunSpec};
 use covey_wire::{MeasurementResponse, MeasurementStatus};
 use std::collections::HashMap;
 use std::fmt;
@@ -64,6 +67,10 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;
     }
     let spec = RunSpec::load(spec_path).map_err(OracleError::Spec)?;
+    let applied = rt::apply(&spec.settings.oracle);
+    if !applied.complete() {
+        eprintln!("oracle: real-time settings partly refused: {}", applied.describe());
+    }
     let scenario = spec.scenario().map_err(|e| OracleError::Spec(e.to_string()))?;
     let robots = scenario.robots();
     let links = Links::open(&spec.prefix(), robots, "oracle")?;
@@ -77,6 +84,11 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
     };
     let mut wakers: HashMap<u32, WakeNotifier> = HashMap::new();
     let mut counters = ProcessCounters::new("oracle", None);
+    counters.rt = Some(applied);
+    let mut beats = HeartbeatWriter::create(&beat_path(&spec.dir, "oracle"))
+        .map_err(|e| eprintln!("oracle: no heartbeat file: {e}"))
+        .ok();
+    let mut last_beat = 0u64;
 
     spec.handshake("oracle").map_err(OracleError::Handshake)?;
 
@@ -85,6 +97,13 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
     let lockstep = spec.mode == covey_runtime::swarm::Mode::Lockstep;
     let poll = if lockstep { Duration::from_millis(50) } else { Duration::from_millis(1) };
     while !stop.load(Ordering::Relaxed) {
+        let now = monotonic_ns();
+        if now >= last_beat + BEAT_NS {
+            last_beat = now;
+            if let Some(w) = &mut beats {
+                let _ = w.write(&beat(&counters, now));
+            }
+        }
         let _ = wake.timed_wait(|_| {}, poll);
         loop {
             let request = match server.receive() {
@@ -98,7 +117,7 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
                 sensor.measure(Point::new(req.position[0], req.position[1]), req.robot_id, req.step)
             } else {
                 counters.oracle_errors += 1;
-                counters.reject(format!("{status:?}"));
+                counters.reject(format_args!("{status:?}"));
                 f64::NAN
             };
             if request.send_copy(MeasurementResponse::new(&req, status, value)).is_ok() {
@@ -118,7 +137,26 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
             }
         }
     }
+    if let Some(w) = &mut beats {
+        let _ = w.write(&beat(&counters, monotonic_ns()));
+    }
     counters.sample_resources();
     counters.save(&spec.counters_path("oracle"))?;
     Ok(())
+}
+
+/// The oracle beats about once a second.
+const BEAT_NS: u64 = 1_000_000_000;
+
+fn beat(c: &ProcessCounters, now: u64) -> Heartbeat {
+    Heartbeat {
+        time_ns: now,
+        pid: c.pid,
+        steps: c.steps,
+        tick: c.steps,
+        samples_sent: c.samples_sent,
+        samples_received: c.samples_received,
+        samples_rejected: c.rejected_total(),
+        ..Default::default()
+    }
 }

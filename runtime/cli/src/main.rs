@@ -5,6 +5,11 @@
 
 mod demo;
 
+/// Counts heap allocations per thread (robots report their control loop's count, which must be
+/// zero); otherwise the system allocator.
+#[global_allocator]
+static ALLOCATOR: covey_robot::CountingAllocator = covey_robot::CountingAllocator::new();
+
 use clap::{Args, Parser, Subcommand};
 use covey_runtime::report::{self, SimulateOptions, SimulationReport};
 use covey_runtime::scenario::{self, Overrides, Scenario, ScenarioError, ScenarioFile, PRESETS};
@@ -53,6 +58,11 @@ enum Command {
         spec: PathBuf,
         #[arg(long)]
         id: u32,
+        /// Which start of this robot this is: a supervisor restarting a dead robot counts up
+        /// (appends to its record, waits for the dead one's publisher slot, resumes if the run
+        /// spec says so).
+        #[arg(long, default_value_t = 0)]
+        incarnation: u64,
     },
     /// (internal) The sensor oracle of a run.
     #[command(hide = true)]
@@ -386,7 +396,9 @@ fn main() -> ExitCode {
         Command::Presets { name } => presets(name),
         Command::Demo { out, duration, quiet } => demo_command(out, duration, quiet),
         Command::Run(a) => run(a),
-        Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
+        Command::Robot { spec, id, incarnation } => {
+            role(covey_robot::run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
+        }
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),
         Command::Discovery { spec } => role(covey_runtime::swarm::discovery::run(&spec)),
     };

@@ -280,6 +280,19 @@ impl Controller {
         &self.params
     }
 
+    /// Sizes the cell buffers for up to `degree` neighbours, so that [`Controller::evaluate`]
+    /// allocates nothing with that many. Clipping a convex polygon by one half-plane adds at
+    /// most one vertex, so Q's vertices plus `degree` suffice; twice that leaves room for
+    /// rounding near degenerate vertices. (Without it the buffers grow to the largest cell seen.)
+    pub fn reserve_neighbours(&mut self, degree: usize) {
+        self.cells.reserve(2 * (self.region.vertices().len() + degree));
+    }
+
+    /// Vertices a cell may have before building it would grow a buffer.
+    pub fn cell_capacity(&self) -> usize {
+        self.cells.capacity()
+    }
+
     /// The state Algorithm 1 starts a robot in: at `position` with every a^(j) = a_min.
     pub fn initial_state(&self, position: Point) -> RobotState {
         RobotState { position, estimate: ParamVector::filled(self.basis.len(), self.params.gains.a_min) }

@@ -1,9 +1,11 @@
 //! What every process counts, written as `<process>.json` into the run folder when it exits and
 //! gathered by the launcher.
 
+use super::rt::RtApplied;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 
 /// Percentiles of a latency-like quantity, in nanoseconds.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -47,6 +49,7 @@ impl NanosHistogram {
 
 /// One process's counters.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ProcessCounters {
     /// `robot`, `oracle` or `discovery`.
     pub role: String,
@@ -56,8 +59,12 @@ pub struct ProcessCounters {
     pub steps: u64,
     pub samples_sent: u64,
     pub samples_received: u64,
-    /// Samples dropped by the receiver's checks, by reason.
+    /// Samples dropped by the receiver's checks, by reason (the run's counts live in a fixed
+    /// table, `rejections`, and are merged in here when the counters are saved).
     pub samples_rejected: BTreeMap<String, u64>,
+    /// Rejections counted during the run, without allocating.
+    #[serde(skip)]
+    pub rejections: RejectTally,
     /// Samples lost in transit: gaps in a publisher's sequence numbers.
     pub samples_missed: u64,
     /// Realtime loop wake-ups later than one period.
@@ -84,6 +91,29 @@ pub struct ProcessCounters {
     pub max_rss_kb: u64,
     /// Open file descriptors at exit.
     pub open_fds: u64,
+    /// Heap allocations made by the control thread inside its loop (`None`: not measured, the
+    /// executable has no counting allocator).
+    pub loop_allocations: Option<u64>,
+    /// Heap allocations inside iceoryx2 on the control thread in its loop (one per loaned
+    /// sample or request, and connection set-up when a port appears), not in `loop_allocations`.
+    pub loop_allocations_iceoryx2: Option<u64>,
+    /// Where in the loop they were made, by part (only parts that allocated).
+    pub loop_allocations_by_part: BTreeMap<String, u64>,
+    /// Heap allocations of the control thread before its loop (set-up: shows the counter works).
+    pub startup_allocations: Option<u64>,
+    /// The real-time settings that took effect (affinity, scheduler, locked memory).
+    pub rt: Option<RtApplied>,
+    /// Times the watchdog flagged the process (a streak of deadline overruns reached
+    /// `watchdog_overruns`).
+    pub watchdog_flags: u64,
+    /// Longest streak of deadline overruns in a row.
+    pub longest_overrun_streak: u64,
+    /// Neighbour subscriptions not opened because the robot's fixed table was full.
+    pub subscriptions_refused: u64,
+    /// Which start of this process this is (0: the first; restarts by a supervisor count up).
+    pub incarnation: u64,
+    /// The step of its own record a restarted robot resumed from (`resume` in the run spec).
+    pub resumed_from_step: Option<u64>,
 }
 
 impl ProcessCounters {
@@ -91,12 +121,20 @@ impl ProcessCounters {
         ProcessCounters { role: role.to_string(), robot, pid: std::process::id(), ..Default::default() }
     }
 
-    pub fn reject(&mut self, reason: impl ToString) {
-        *self.samples_rejected.entry(reason.to_string()).or_default() += 1;
+    /// Counts a dropped sample under `reason` (no allocation: see [`RejectTally`]).
+    pub fn reject(&mut self, reason: impl std::fmt::Display) {
+        self.rejections.count(reason);
     }
 
     pub fn rejected_total(&self) -> u64 {
-        self.samples_rejected.values().sum()
+        self.samples_rejected.values().sum::<u64>() + self.rejections.total()
+    }
+
+    /// Moves the run's rejection counts into `samples_rejected` (done by [`ProcessCounters::save`]).
+    pub fn settle_rejections(&mut self) {
+        for (reason, n) in self.rejections.drain() {
+            *self.samples_rejected.entry(reason).or_default() += n;
+        }
     }
 
     /// Fills the memory and descriptor figures of this process.
@@ -110,7 +148,97 @@ impl ProcessCounters {
     /// # Errors
     /// The file cannot be written.
     pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
-        std::fs::write(path, serde_json::to_string_pretty(self).expect("counters serialise"))
+        let mut settled = self.clone();
+        settled.settle_rejections();
+        std::fs::write(path, serde_json::to_string_pretty(&settled).expect("counters serialise"))
+    }
+}
+
+/// Reasons a tally keeps apart; further reasons are counted under [`RejectTally::OTHER`].
+const TALLY_REASONS: usize = 16;
+/// Bytes of a reason kept; longer reasons are cut (at a character boundary).
+const TALLY_REASON_BYTES: usize = 96;
+
+/// Counts by reason in fixed storage: a reason is formatted into a stack buffer and matched
+/// against the reasons seen so far, so counting allocates nothing (a control loop counts
+/// rejections while its allocations are being counted).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RejectTally {
+    reasons: [([u8; TALLY_REASON_BYTES], u8); TALLY_REASONS],
+    counts: [u64; TALLY_REASONS],
+    used: usize,
+    other: u64,
+}
+
+impl Default for RejectTally {
+    fn default() -> Self {
+        RejectTally {
+            reasons: [([0; TALLY_REASON_BYTES], 0); TALLY_REASONS],
+            counts: [0; TALLY_REASONS],
+            used: 0,
+            other: 0,
+        }
+    }
+}
+
+/// A `fmt::Write` into a fixed buffer that keeps what fits.
+struct StackText {
+    buf: [u8; TALLY_REASON_BYTES],
+    len: usize,
+}
+
+impl std::fmt::Write for StackText {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        for c in s.chars() {
+            let mut utf8 = [0u8; 4];
+            let bytes = c.encode_utf8(&mut utf8).as_bytes();
+            if self.len + bytes.len() > TALLY_REASON_BYTES {
+                break;
+            }
+            self.buf[self.len..self.len + bytes.len()].copy_from_slice(bytes);
+            self.len += bytes.len();
+        }
+        Ok(())
+    }
+}
+
+impl RejectTally {
+    /// The reason under which rejections beyond the table's capacity are counted.
+    pub const OTHER: &'static str = "other reasons (the tally was full)";
+
+    /// Counts one under `reason`.
+    pub fn count(&mut self, reason: impl std::fmt::Display) {
+        let mut text = StackText { buf: [0; TALLY_REASON_BYTES], len: 0 };
+        let _ = write!(text, "{reason}");
+        let key = &text.buf[..text.len];
+        if let Some(i) = (0..self.used).find(|&i| &self.reasons[i].0[..usize::from(self.reasons[i].1)] == key) {
+            self.counts[i] += 1;
+        } else if self.used < TALLY_REASONS {
+            self.reasons[self.used] = (text.buf, text.len as u8);
+            self.counts[self.used] = 1;
+            self.used += 1;
+        } else {
+            self.other += 1;
+        }
+    }
+
+    pub fn total(&self) -> u64 {
+        self.counts[..self.used].iter().sum::<u64>() + self.other
+    }
+
+    /// Takes the counts out as (reason, count), leaving the tally empty.
+    pub fn drain(&mut self) -> Vec<(String, u64)> {
+        let mut out: Vec<(String, u64)> = (0..self.used)
+            .map(|i| {
+                let (buf, len) = &self.reasons[i];
+                (String::from_utf8_lossy(&buf[..usize::from(*len)]).into_owned(), self.counts[i])
+            })
+            .collect();
+        if self.other > 0 {
+            out.push((Self::OTHER.to_string(), self.other));
+        }
+        *self = RejectTally::default();
+        out
     }
 }
 
@@ -151,6 +279,34 @@ mod tests {
         assert_eq!(t.observe(4), 2);
         assert_eq!(t.observe(3), 0, "a late duplicate is not a gap");
         assert_eq!(t.observe(5), 0);
+    }
+
+    #[test]
+    fn rejections_are_tallied_by_reason_and_saved_as_a_map() {
+        let mut c = ProcessCounters::new("robot", Some(1));
+        c.reject("bad graph header");
+        c.reject(format!("{}", "bad graph header"));
+        c.reject(3u8);
+        assert_eq!(c.rejected_total(), 3);
+        for i in 0..TALLY_REASONS {
+            c.reject(i + 100);
+        }
+        assert_eq!(c.rejected_total(), 3 + TALLY_REASONS as u64);
+        c.settle_rejections();
+        assert_eq!(c.samples_rejected["bad graph header"], 2);
+        assert_eq!(c.samples_rejected["3"], 1);
+        assert_eq!(c.samples_rejected[RejectTally::OTHER], 2, "two reasons did not fit");
+        assert_eq!(c.rejected_total(), 3 + TALLY_REASONS as u64, "settling keeps the total");
+        let long = "é".repeat(200);
+        c.reject(&long);
+        c.settle_rejections();
+        assert!(c.samples_rejected.keys().any(|k| k.starts_with("éé") && k.len() <= TALLY_REASON_BYTES));
+    }
+
+    #[test]
+    fn counters_without_the_newer_fields_still_load() {
+        let c: ProcessCounters = serde_json::from_str(r#"{"role":"oracle","steps":4}"#).unwrap();
+        assert_eq!((c.role.as_str(), c.steps, c.loop_allocations), ("oracle", 4, None));
     }
 
     #[test]

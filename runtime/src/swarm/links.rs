@@ -18,6 +18,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc_threadsafe, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::service::port_factory::PortFactory as _;
 use std::fmt;
 
 /// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
@@ -54,6 +55,23 @@ fn fail(what: impl Into<String>) -> impl FnOnce(&dyn fmt::Debug) -> LinkError {
 
 fn name(n: Result<ServiceName, impl fmt::Debug>, what: &str) -> Result<ServiceName, LinkError> {
     n.map_err(|e| fail(what)(&e))
+}
+
+/// Whether a port builder may create its service or needs it to exist already.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Opening {
+    OrCreate,
+    Existing,
+}
+
+/// Why a publisher could not be created.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PublisherRefusal {
+    /// The service's one publisher slot is taken (by a live process, or by a dead one whose
+    /// resources are not cleaned up yet).
+    SlotTaken,
+    /// Anything else.
+    Other,
 }
 
 /// One process's node in a run, and the builders of its ports.
@@ -121,6 +139,30 @@ impl Links {
             .map_err(|e| fail(format!("the publisher of robot {id}"))(&e))
     }
 
+    /// As [`Links::state_publisher`], telling a taken publisher slot (which a restarted robot
+    /// waits out while its dead predecessor is cleaned up) from other failures.
+    ///
+    /// # Errors
+    /// The service cannot be opened, or its publisher cannot be created.
+    pub fn try_state_publisher(&self, id: u32) -> Result<StatePublisher, (PublisherRefusal, LinkError)> {
+        use iceoryx2::port::publisher::PublisherCreateError;
+        let factory = self.state_service(id).map_err(|e| (PublisherRefusal::Other, e))?;
+        factory.publisher_builder().create().map_err(|e| {
+            let why = if e == PublisherCreateError::ExceedsMaxSupportedPublishers {
+                PublisherRefusal::SlotTaken
+            } else {
+                PublisherRefusal::Other
+            };
+            (why, fail(format!("the publisher of robot {id}"))(&e))
+        })
+    }
+
+    /// Removes the resources of the run's dead nodes (killed processes), releasing the ports
+    /// they held; returns how many nodes were cleaned up.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
     /// A subscription to robot `id`'s state.
     ///
     /// # Errors
@@ -134,33 +176,43 @@ impl Links {
 
     fn graph_service(
         &self,
+        how: Opening,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, GraphSample, ()>,
         LinkError,
     > {
         let what = "the graph service";
-        self.node
+        let builder = self
+            .node
             .service_builder(&name(ServiceNames::graph(), what)?)
             .publish_subscribe::<GraphSample>()
             .max_publishers(1)
             .max_subscribers(self.ports())
             .max_nodes(self.ports() + 4)
             .history_size(1)
-            .subscriber_max_buffer_size(2)
-            .open_or_create()
-            .map_err(|e| fail(what)(&e))
+            .subscriber_max_buffer_size(2);
+        match how {
+            Opening::OrCreate => builder.open_or_create().map_err(|e| fail(what)(&e)),
+            Opening::Existing => builder.open().map_err(|e| fail(what)(&e)),
+        }
+    }
+
+    /// Whether the graph service exists and has its publisher (discovery is up). Opens the
+    /// service to look (milliseconds): for start-up, not for a loop.
+    pub fn graph_publisher_present(&self) -> bool {
+        self.graph_service(Opening::Existing).is_ok_and(|f| f.dynamic_config().number_of_publishers() > 0)
     }
 
     /// # Errors
     /// The service cannot be opened or already has its publisher.
     pub fn graph_publisher(&self) -> Result<GraphPublisher, LinkError> {
-        self.graph_service()?.publisher_builder().create().map_err(|e| fail("the graph publisher")(&e))
+        self.graph_service(Opening::OrCreate)?.publisher_builder().create().map_err(|e| fail("the graph publisher")(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn graph_subscriber(&self) -> Result<GraphSubscriber, LinkError> {
-        self.graph_service()?.subscriber_builder().create().map_err(|e| fail("a graph subscription")(&e))
+        self.graph_service(Opening::OrCreate)?.subscriber_builder().create().map_err(|e| fail("a graph subscription")(&e))
     }
 
     fn event_service(
@@ -246,6 +298,7 @@ impl Links {
 
     fn oracle_service(
         &self,
+        how: Opening,
     ) -> Result<
         iceoryx2::service::port_factory::request_response::PortFactory<
             Ipc,
@@ -257,15 +310,24 @@ impl Links {
         LinkError,
     > {
         let what = "the oracle service";
-        self.node
+        let builder = self
+            .node
             .service_builder(&name(ServiceNames::oracle(), what)?)
             .request_response::<MeasurementRequest, MeasurementResponse>()
             .max_servers(1)
             .max_clients(self.ports())
             .max_nodes(self.ports() + 4)
-            .max_active_requests_per_client(4)
-            .open_or_create()
-            .map_err(|e| fail(what)(&e))
+            .max_active_requests_per_client(4);
+        match how {
+            Opening::OrCreate => builder.open_or_create().map_err(|e| fail(what)(&e)),
+            Opening::Existing => builder.open().map_err(|e| fail(what)(&e)),
+        }
+    }
+
+    /// Whether the oracle's service exists and has its server (the oracle is up). Opens the
+    /// service to look (milliseconds): for start-up, not for a loop.
+    pub fn oracle_server_present(&self) -> bool {
+        self.oracle_service(Opening::Existing).is_ok_and(|f| f.dynamic_config().number_of_servers() > 0)
     }
 
     /// The oracle's server (one per run).
@@ -273,13 +335,13 @@ impl Links {
     /// # Errors
     /// The service cannot be opened or already has its server.
     pub fn oracle_server(&self) -> Result<OracleServer, LinkError> {
-        self.oracle_service()?.server_builder().create().map_err(|e| fail("the oracle server")(&e))
+        self.oracle_service(Opening::OrCreate)?.server_builder().create().map_err(|e| fail("the oracle server")(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn oracle_client(&self) -> Result<OracleClient, LinkError> {
-        self.oracle_service()?.client_builder().create().map_err(|e| fail("an oracle client")(&e))
+        self.oracle_service(Opening::OrCreate)?.client_builder().create().map_err(|e| fail("an oracle client")(&e))
     }
 }
 

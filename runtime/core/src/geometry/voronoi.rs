@@ -34,6 +34,18 @@ impl CellBuilder {
         CellBuilder { cell: Vec::with_capacity(vertices), scratch: Vec::with_capacity(vertices) }
     }
 
+    /// Makes room for cells of up to `vertices` vertices in both buffers, so that building them
+    /// allocates nothing.
+    pub fn reserve(&mut self, vertices: usize) {
+        self.cell.reserve(vertices.saturating_sub(self.cell.len()));
+        self.scratch.reserve(vertices.saturating_sub(self.scratch.len()));
+    }
+
+    /// Vertices the buffers hold without growing.
+    pub fn capacity(&self) -> usize {
+        self.cell.capacity().min(self.scratch.capacity())
+    }
+
     /// Computes the cell of robot `id` at `position`, counter-clockwise; empty when the robot is
     /// shadowed by a coincident robot.
     pub fn build<I>(&mut self, region: &Region, id: u32, position: Point, neighbours: I) -> &[Point]
