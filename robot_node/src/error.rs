@@ -10,10 +10,17 @@ pub enum RobotError {
     Spec(String),
     Link(LinkError),
     /// The oracle or discovery was not up within the run's connect timeout.
-    Unreachable { what: &'static str, timeout_s: f64 },
+    Unreachable {
+        what: &'static str,
+        timeout_s: f64,
+    },
     /// The robot's one publisher slot stayed taken (by a live process, or a dead one that could
     /// not be cleaned up) for the whole connect timeout.
-    PublisherTaken { id: u32, timeout_s: f64, detail: String },
+    PublisherTaken {
+        id: u32,
+        timeout_s: f64,
+        detail: String,
+    },
     /// A restart was asked of a lockstep run, whose peers cannot wait for a robot that lost its
     /// place.
     RestartInLockstep,

@@ -82,7 +82,12 @@ impl NeighbourTable {
     ///
     /// # Errors
     /// The subscription cannot be created.
-    pub fn ensure(&mut self, links: &Links, id: u32, counters: &mut ProcessCounters) -> Result<(), LinkError> {
+    pub fn ensure(
+        &mut self,
+        links: &Links,
+        id: u32,
+        counters: &mut ProcessCounters,
+    ) -> Result<(), LinkError> {
         if self.contains(id) {
             return Ok(());
         }

@@ -122,8 +122,16 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
     controller.reserve_neighbours(covey_wire::MAX_DEGREE);
     let deadline = Deadline::after(spec.connect_timeout_s);
     let links = Arc::new(Links::open(&spec.prefix(), n, &robot_node_name(id))?);
-    let publisher = startup::own_publisher(&links, id, deadline, &stop)?;
-    startup::wait_for_peers(&links, deadline, &stop)?;
+    let publisher = match startup::own_publisher(&links, id, deadline, &stop)
+        .and_then(|p| startup::wait_for_peers(&links, deadline, &stop).map(|()| p))
+    {
+        Ok(p) => p,
+        Err(e) => {
+            drop(links);
+            startup::leave_no_trace(&spec.prefix(), n);
+            return Err(e);
+        }
+    };
     let m = scenario.basis.len();
     let record_path = spec.robot_record(id);
     let (record, resumed) = if args.incarnation == 0 {
@@ -263,7 +271,13 @@ impl Robot {
         }
     }
 
-    pub fn publish(&mut self, step: u64, state: &RobotState, control: Point, flags: u16) -> Result<(), RobotError> {
+    pub fn publish(
+        &mut self,
+        step: u64,
+        state: &RobotState,
+        control: Point,
+        flags: u16,
+    ) -> Result<(), RobotError> {
         let mut s = RobotStateSample::new(self.id, state.estimate.len());
         s.set_state(state);
         s.control = [control.x, control.y];

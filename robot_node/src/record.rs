@@ -145,8 +145,7 @@ mod tests {
         r.flush().unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(
-            text,
-            "step,x,y,a0,a1\n0,0.25,0.5,0.1,0.1\n1,0.3,0.5,0.2,0.2\n40,0.4,0.5,0.3,0.3\n",
+            text, "step,x,y,a0,a1\n0,0.25,0.5,0.1,0.1\n1,0.3,0.5,0.2,0.2\n40,0.4,0.5,0.3,0.3\n",
             "one header, whole lines only"
         );
         assert_eq!(last_state(&path, 2).map(|(k, _)| k), Some(40));

@@ -3,7 +3,10 @@
 
 use crate::error::RobotError;
 use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::links::{Links, PublisherRefusal, StatePublisher};
+use covey_runtime::swarm::links::{Ipc, Links, PublisherRefusal, StatePublisher};
+use covey_runtime::transport::RunPrefix;
+use iceoryx2::node::{Node, NodeState};
+use iceoryx2::prelude::CallbackProgression;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -68,7 +71,8 @@ pub fn own_publisher(
 /// # Errors
 /// One of them is not up by the deadline (named in the error), or a stop was requested.
 pub fn wait_for_peers(links: &Links, deadline: Deadline, stop: &AtomicBool) -> Result<(), RobotError> {
-    let peers: [(&'static str, fn(&Links) -> bool); 2] = [
+    type Probe = fn(&Links) -> bool;
+    let peers: [(&'static str, Probe); 2] = [
         ("the sensor oracle (no server on its service)", Links::oracle_server_present),
         ("the discovery service (no publisher of the graph)", Links::graph_publisher_present),
     ];
@@ -84,4 +88,21 @@ pub fn wait_for_peers(links: &Links, deadline: Deadline, stop: &AtomicBool) -> R
         }
     }
     Ok(())
+}
+
+/// After a failed start-up, with this robot's node closed: if no live node of the run is left
+/// (the robot was started alone, or everyone else is gone), removes the run's iceoryx2 leftovers
+/// (the files iceoryx2 keeps after its last node, the run's root folder), as a launcher would.
+/// With other nodes alive nothing is touched: they own the run.
+pub fn leave_no_trace(prefix: &RunPrefix, robots: usize) {
+    let mut others = 0usize;
+    let listed = Node::<Ipc>::list(&prefix.config(robots), |state| {
+        if !matches!(state, NodeState::Dead(_)) {
+            others += 1;
+        }
+        CallbackProgression::Continue
+    });
+    if listed.is_ok() && others == 0 {
+        prefix.remove_resources();
+    }
 }

@@ -23,7 +23,9 @@ pub struct Watchdog {
 pub enum Watch {
     Fine,
     /// This overrun made the streak reach the limit.
-    Flagged { first: bool },
+    Flagged {
+        first: bool,
+    },
 }
 
 impl Watchdog {

@@ -427,3 +427,33 @@ fn metrics_are_the_papers_quantities() {
     assert!((s.disagreement - sum(|r| r.disagreement)).abs() <= 1e-12 * s.disagreement.abs());
     assert_eq!(SwarmMetrics::from_robots(&[]), SwarmMetrics::default());
 }
+
+/// A controller sized for d neighbours builds cells with d neighbours without growing its
+/// buffers (what lets a robot's control loop run allocation-free).
+#[test]
+fn reserved_cell_buffers_do_not_grow_with_that_many_neighbours() {
+    let basis = GaussianBasis::paper();
+    let mut ctl = Controller::new(
+        Region::unit_square(),
+        basis.clone(),
+        ControllerParams::paper_consensus(basis.len()),
+        IntegrationMethod::Exact,
+    )
+    .unwrap();
+    let degree = 64;
+    ctl.reserve_neighbours(degree);
+    let capacity = ctl.cell_capacity();
+    assert!(capacity >= 4 + degree, "capacity {capacity}");
+    // A robot in the middle of a ring of neighbours: a cell with one edge per neighbour.
+    let me = ctl.initial_state(Point::new(0.5, 0.5));
+    let ring: Vec<NeighbourState> = (0..degree as u32)
+        .map(|j| {
+            let angle = f64::from(j) * core::f64::consts::TAU / degree as f64;
+            let p = Point::new(0.5 + 0.1 * angle.cos(), 0.5 + 0.1 * angle.sin());
+            NeighbourState { id: j + 1, state: ctl.initial_state(p) }
+        })
+        .collect();
+    ctl.evaluate(0, &me, &ring).unwrap();
+    assert_eq!(ctl.last_cell().len(), degree, "one edge per neighbour");
+    assert_eq!(ctl.cell_capacity(), capacity, "the buffers grew");
+}

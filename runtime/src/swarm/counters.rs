@@ -211,7 +211,8 @@ impl RejectTally {
         let mut text = StackText { buf: [0; TALLY_REASON_BYTES], len: 0 };
         let _ = write!(text, "{reason}");
         let key = &text.buf[..text.len];
-        if let Some(i) = (0..self.used).find(|&i| &self.reasons[i].0[..usize::from(self.reasons[i].1)] == key) {
+        if let Some(i) = (0..self.used).find(|&i| &self.reasons[i].0[..usize::from(self.reasons[i].1)] == key)
+        {
             self.counts[i] += 1;
         } else if self.used < TALLY_REASONS {
             self.reasons[self.used] = (text.buf, text.len as u8);
@@ -285,7 +286,7 @@ mod tests {
     fn rejections_are_tallied_by_reason_and_saved_as_a_map() {
         let mut c = ProcessCounters::new("robot", Some(1));
         c.reject("bad graph header");
-        c.reject(format!("{}", "bad graph header"));
+        c.reject(String::from("bad graph header"));
         c.reject(3u8);
         assert_eq!(c.rejected_total(), 3);
         for i in 0..TALLY_REASONS {

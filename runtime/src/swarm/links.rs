@@ -206,13 +206,19 @@ impl Links {
     /// # Errors
     /// The service cannot be opened or already has its publisher.
     pub fn graph_publisher(&self) -> Result<GraphPublisher, LinkError> {
-        self.graph_service(Opening::OrCreate)?.publisher_builder().create().map_err(|e| fail("the graph publisher")(&e))
+        self.graph_service(Opening::OrCreate)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| fail("the graph publisher")(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn graph_subscriber(&self) -> Result<GraphSubscriber, LinkError> {
-        self.graph_service(Opening::OrCreate)?.subscriber_builder().create().map_err(|e| fail("a graph subscription")(&e))
+        self.graph_service(Opening::OrCreate)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| fail("a graph subscription")(&e))
     }
 
     fn event_service(
@@ -335,13 +341,19 @@ impl Links {
     /// # Errors
     /// The service cannot be opened or already has its server.
     pub fn oracle_server(&self) -> Result<OracleServer, LinkError> {
-        self.oracle_service(Opening::OrCreate)?.server_builder().create().map_err(|e| fail("the oracle server")(&e))
+        self.oracle_service(Opening::OrCreate)?
+            .server_builder()
+            .create()
+            .map_err(|e| fail("the oracle server")(&e))
     }
 
     /// # Errors
     /// The service cannot be opened.
     pub fn oracle_client(&self) -> Result<OracleClient, LinkError> {
-        self.oracle_service(Opening::OrCreate)?.client_builder().create().map_err(|e| fail("an oracle client")(&e))
+        self.oracle_service(Opening::OrCreate)?
+            .client_builder()
+            .create()
+            .map_err(|e| fail("an oracle client")(&e))
     }
 }
 
