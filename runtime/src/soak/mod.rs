@@ -99,8 +99,9 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
         label: "covey soak".to_string(),
     };
     let mut supervisor = Supervisor::new(sup_opts, &swarm);
-    let mut sampler = Sampler::default();
-    supervisor.supervise(&mut swarm, &mut sampler);
+    let mut sampler_thread = sampler::SamplerThread::default();
+    supervisor.supervise(&mut swarm, &mut sampler_thread);
+    let sampler = sampler_thread.finish();
     let wall_s = started.elapsed().as_secs_f64();
     let start_ns = swarm.start_ns;
     let spec = swarm.spec.clone();

@@ -4,6 +4,7 @@
 use crate::swarm::clock::monotonic_ns;
 use crate::swarm::heartbeat::{beat_path, Heartbeat};
 use crate::swarm::launcher::Swarm;
+use std::path::PathBuf;
 use crate::swarm::supervisor::{Observer, SupervisorEvent};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -55,7 +56,7 @@ pub struct SwarmPoint {
     pub look_ms: f64,
 }
 
-/// The sampler: an [`Observer`] of the supervisor.
+/// The accounts gathered over a run.
 #[derive(Debug, Default)]
 pub struct Sampler {
     pub swarm: Vec<SwarmPoint>,
@@ -66,46 +67,114 @@ pub struct Sampler {
     pub discovery_beat: Option<Heartbeat>,
 }
 
-impl Observer for Sampler {
+/// What the supervisor's thread hands over: which processes exist (cheap to take).
+#[derive(Debug, Clone)]
+struct Snapshot {
+    t_s: f64,
+    /// (name, pid, incarnation, running, robot)
+    procs: Vec<(String, u32, u32, bool, bool)>,
+    dir: PathBuf,
+    shm_prefix: String,
+    run_files: Vec<PathBuf>,
+}
+
+/// The sampler's thread: reading /proc and the beat files of hundreds of processes takes long on
+/// a loaded machine, so it is done off the supervisor's loop (which must restart and inject
+/// faults on time). Looks that pile up while one is being taken are skipped, not queued.
+#[derive(Debug)]
+pub struct SamplerThread {
+    tx: Option<std::sync::mpsc::Sender<Snapshot>>,
+    worker: Option<std::thread::JoinHandle<Sampler>>,
+}
+
+impl Default for SamplerThread {
+    fn default() -> Self {
+        let (tx, rx) = std::sync::mpsc::channel::<Snapshot>();
+        let worker = std::thread::spawn(move || {
+            let mut sampler = Sampler::default();
+            while let Ok(mut snap) = rx.recv() {
+                // The newest look only, except that the final one is never skipped.
+                while let Ok(newer) = rx.try_recv() {
+                    snap = newer;
+                }
+                sampler.look(&snap);
+            }
+            sampler
+        });
+        SamplerThread { tx: Some(tx), worker: Some(worker) }
+    }
+}
+
+impl SamplerThread {
+    /// Waits for the last look and returns the accounts.
+    pub fn finish(mut self) -> Sampler {
+        drop(self.tx.take());
+        self.worker.take().and_then(|w| w.join().ok()).unwrap_or_default()
+    }
+}
+
+impl Observer for SamplerThread {
     fn observe(&mut self, swarm: &Swarm, _events: &[SupervisorEvent], now_ns: u64) {
+        let snap = Snapshot {
+            t_s: now_ns.saturating_sub(swarm.start_ns) as f64 / 1e9,
+            procs: swarm
+                .procs
+                .all
+                .iter()
+                .map(|p| (p.name.clone(), p.pid(), p.incarnation, p.status.is_none(), p.robot_id().is_some()))
+                .collect(),
+            dir: swarm.spec.dir.clone(),
+            shm_prefix: format!("/dev/shm/{}", swarm.prefix.as_str()),
+            run_files: swarm.prefix.resources(),
+        };
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(snap);
+        }
+    }
+}
+
+impl Sampler {
+    fn look(&mut self, snap: &Snapshot) {
         let began = monotonic_ns();
-        let t_s = now_ns.saturating_sub(swarm.start_ns) as f64 / 1e9;
-        let shm_prefix = format!("/dev/shm/{}", swarm.prefix.as_str());
+        let t_s = snap.t_s;
         let mut rss = Vec::new();
         let mut point = SwarmPoint { t_s, ..Default::default() };
-        for p in &swarm.procs.all {
-            let pid = p.pid();
-            if p.robot_id().is_some() {
+        for (name, pid, incarnation, running, robot) in &snap.procs {
+            let pid = *pid;
+            if *robot {
                 // Also after it exited: its last beat holds its final accounts.
-                if let Some(beat) = Heartbeat::read(&beat_path(&swarm.spec.dir, &p.name)) {
+                if let Some(beat) = Heartbeat::read(&beat_path(&snap.dir, name)) {
                     if beat.pid == pid {
-                        self.robot_beats.insert(pid, (p.name.clone(), beat));
+                        self.robot_beats.insert(pid, (name.clone(), beat));
                     }
                 }
             }
-            if p.status.is_some() {
+            if !running {
                 continue;
             }
-            let Some(rss_kb) = proc_status_kb(pid, "VmRSS") else { continue };
+            let Some(rss_kb) = resident_kb(pid) else { continue };
             let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count() as u64);
-            let shm_files = mapped_files(pid, &shm_prefix);
-            let series = self.processes.entry((p.name.clone(), p.incarnation)).or_insert_with(|| {
-                ProcSeries { name: p.name.clone(), pid, incarnation: p.incarnation, points: Vec::new() }
+            let shm_files = mapped_files(pid, &snap.shm_prefix);
+            let series = self.processes.entry((name.clone(), *incarnation)).or_insert_with(|| ProcSeries {
+                name: name.clone(),
+                pid,
+                incarnation: *incarnation,
+                points: Vec::new(),
             });
             series.points.push(ProcPoint { t_s, rss_kb, fds, shm_files });
-            if p.robot_id().is_some() {
+            if *robot {
                 point.robots_running += 1;
                 rss.push(rss_kb);
                 point.fds_max = point.fds_max.max(fds);
             }
         }
-        if let Some(beat) = Heartbeat::read(&beat_path(&swarm.spec.dir, "discovery")) {
+        if let Some(beat) = Heartbeat::read(&beat_path(&snap.dir, "discovery")) {
             self.discovery_beat = Some(beat);
         }
         rss.sort_unstable();
         point.rss_median_kb = rss.get(rss.len() / 2).copied().unwrap_or(0);
         point.rss_max_kb = rss.last().copied().unwrap_or(0);
-        point.shm_files = run_files(swarm);
+        point.shm_files = snap.run_files.iter().map(|p| if p.is_dir() { 1 + count_tree(p) } else { 1 }).sum();
         for (_, b) in self.robot_beats.values() {
             point.steps += b.steps;
             point.deadline_misses += b.deadline_misses;
@@ -126,21 +195,25 @@ impl Observer for Sampler {
             self.swarm.push(point);
         } else if let Some(last) = self.swarm.last_mut() {
             let keep = *last;
-            *last = SwarmPoint { t_s: keep.t_s, look_ms: keep.look_ms, ..point };
-            last.robots_running = keep.robots_running;
-            last.rss_median_kb = keep.rss_median_kb;
-            last.rss_max_kb = keep.rss_max_kb;
-            last.fds_max = keep.fds_max;
-            last.shm_files = keep.shm_files;
+            *last = SwarmPoint {
+                t_s: keep.t_s,
+                look_ms: keep.look_ms,
+                robots_running: keep.robots_running,
+                rss_median_kb: keep.rss_median_kb,
+                rss_max_kb: keep.rss_max_kb,
+                fds_max: keep.fds_max,
+                shm_files: keep.shm_files,
+                ..point
+            };
         }
     }
 }
 
-/// A `kB` field of /proc/<pid>/status.
-fn proc_status_kb(pid: u32, field: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = text.lines().find(|l| l.starts_with(field))?;
-    line.split_whitespace().nth(1)?.parse().ok()
+/// Resident memory of process `pid`, kB (from /proc/<pid>/statm, the cheapest place).
+fn resident_kb(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/statm")).ok()?;
+    let pages: u64 = text.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * crate::swarm::rt::page_size() / 1024)
 }
 
 /// Distinct files under `prefix` mapped by process `pid`.
@@ -151,11 +224,6 @@ fn mapped_files(pid: u32, prefix: &str) -> u64 {
     files.sort_unstable();
     files.dedup();
     files.len() as u64
-}
-
-/// Files and folders of the run in /dev/shm, counting the content of its root folder.
-pub fn run_files(swarm: &Swarm) -> u64 {
-    swarm.prefix.resources().iter().map(|p| if p.is_dir() { 1 + count_tree(p) } else { 1 }).sum()
 }
 
 fn count_tree(dir: &std::path::Path) -> u64 {

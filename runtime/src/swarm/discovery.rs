@@ -241,6 +241,8 @@ pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
         Mode::Lockstep => d.lockstep(),
         Mode::Realtime => d.realtime(spec.discovery_rate_hz),
     };
+    d.counters.rt = Some(applied);
+    d.counters.incarnation = u64::from(incarnation);
     d.counters.sample_resources();
     d.counters.save(&spec.counters_path("discovery"))?;
     if incarnation > 0 {

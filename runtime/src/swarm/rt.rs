@@ -136,6 +136,14 @@ fn set_nice(nice: i32) -> Result<(), String> {
     }
 }
 
+/// The size of a memory page, bytes.
+#[allow(unsafe_code)]
+pub fn page_size() -> u64 {
+    // SAFETY: sysconf reads a constant of the system.
+    let size = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+    u64::try_from(size).unwrap_or(4096)
+}
+
 /// The calling thread's scheduling policy, as text.
 #[allow(unsafe_code)]
 pub fn current_scheduler() -> String {
