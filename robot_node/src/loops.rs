@@ -132,7 +132,15 @@ impl Robot {
         self.maybe_beat(0, true);
         self.connect_all();
         self.meter.start();
-        let mut tick = 0u64;
+        // A restarted robot joins a running run at its next tick: the ticks that passed before
+        // it existed are neither missed deadlines nor late wake-ups.
+        let mut tick = if self.counters.incarnation > 0 {
+            let next = monotonic_ns().saturating_sub(clock.start_ns) / period_ns + 1;
+            self.counters.ticks_skipped += next.min(steps);
+            next.min(steps.saturating_sub(1))
+        } else {
+            0
+        };
         while tick < steps {
             if self.stopped() {
                 self.record.write(tick, &state)?;

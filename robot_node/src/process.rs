@@ -292,7 +292,12 @@ impl Robot {
         let sample = self.publisher.loan_uninit().map_err(|e| link_err("a state sample", e))?;
         self.meter.charge(Part::Iceoryx2Loan, mark);
         s.publish_time_ns = monotonic_ns();
-        sample.write_payload(s).send().map_err(|e| link_err("a state sample", e))?;
+        let sample = sample.write_payload(s);
+        // `send` connects, inside iceoryx2, a subscriber that appeared since the call above.
+        let mark = self.meter.mark();
+        let sent = sample.send();
+        self.meter.charge(Part::Iceoryx2Connections, mark);
+        sent.map_err(|e| link_err("a state sample", e))?;
         self.counters.samples_sent += 1;
         Ok(())
     }
@@ -307,10 +312,11 @@ impl Robot {
         let mark = self.meter.mark();
         let request = self.oracle.loan_uninit().map_err(|e| link_err("a measurement request", e))?;
         self.meter.charge(Part::Iceoryx2Loan, mark);
-        let pending = request
-            .write_payload(MeasurementRequest::new(self.id, step, [p.x, p.y]))
-            .send()
-            .map_err(|e| link_err("a measurement request", e))?;
+        let request = request.write_payload(MeasurementRequest::new(self.id, step, [p.x, p.y]));
+        let mark = self.meter.mark();
+        let sent = request.send();
+        self.meter.charge(Part::Iceoryx2Connections, mark);
+        let pending = sent.map_err(|e| link_err("a measurement request", e))?;
         if self.lockstep {
             let _ = self.oracle_wake.notify();
         }

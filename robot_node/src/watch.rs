@@ -95,8 +95,9 @@ pub enum Part {
     Iceoryx2Loan,
     /// Inside iceoryx2 0.10: setting up a connection to a port that appeared (a neighbour that
     /// subscribed to this robot, a restarted publisher): `update_connections`, called
-    /// explicitly before sending and receiving so that it is charged here. Only when a
-    /// connection changes, never per step.
+    /// explicitly before sending and receiving so that it is charged here, and `send`, which
+    /// connects a port that appeared in between (on a loaded machine that window is long).
+    /// Only when a connection changes, never per step.
     Iceoryx2Connections,
 }
 

@@ -4,6 +4,7 @@
 //! (command line, scenario file).
 
 mod demo;
+mod rehearse;
 mod soak;
 
 /// Counts heap allocations per thread (robots report their control loop's count, which must be
@@ -56,6 +57,10 @@ enum Command {
     /// and discovery are killed, frozen and restarted; checks that nothing is lost or leaked and
     /// writes soak.json, soak.md and a timeline figure. Exit 1 if an invariant fails.
     Soak(soak::SoakArgs),
+    /// A deployment rehearsal: brings the swarm of a manifest up in order with its real-time
+    /// settings, runs it, measures every budget and gives a go/no-go (rehearsal.json,
+    /// rehearsal.md). Exit 0 on go, 1 on no-go.
+    Rehearse(rehearse::RehearseArgs),
     /// (internal) One robot process of a run.
     #[command(hide = true)]
     Robot {
@@ -405,6 +410,7 @@ fn main() -> ExitCode {
         Command::Demo { out, duration, quiet } => demo_command(out, duration, quiet),
         Command::Run(a) => run(a),
         Command::Soak(a) => soak::run(a),
+        Command::Rehearse(a) => rehearse::run(a),
         Command::Robot { spec, id, incarnation } => {
             role(covey_robot::run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
         }

@@ -4,10 +4,10 @@
 use crate::swarm::clock::monotonic_ns;
 use crate::swarm::heartbeat::{beat_path, Heartbeat};
 use crate::swarm::launcher::Swarm;
-use std::path::PathBuf;
 use crate::swarm::supervisor::{Observer, SupervisorEvent};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 /// One look at one process.
 #[derive(Clone, Copy, Debug, Serialize)]
