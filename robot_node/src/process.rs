@@ -350,7 +350,10 @@ impl Robot {
         while let Ok(Some(sample)) = self.graph_sub.receive() {
             let g = sample.payload();
             if g.magic == covey_wire::MAGIC && g.version == covey_wire::LAYOUT_VERSION {
-                if !self.have_graph || g.sequence > self.graph.sequence {
+                // Newer by sequence, or from a restarted discovery (its sequence starts again,
+                // its publish time does not go back).
+                let newer = g.sequence > self.graph.sequence || g.publish_time_ns > self.graph.publish_time_ns;
+                if !self.have_graph || newer {
                     *self.graph = *g;
                     self.have_graph = true;
                     if self.graph.overflow.get(self.id as usize).is_some_and(|&o| o != 0) {

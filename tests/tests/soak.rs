@@ -66,7 +66,7 @@ fn a_hundred_robots_survive_kills_restarts_and_a_freeze() {
         "discovery-recovery-s",
         "rss-growth-kb",
         "fd-growth",
-        "shm-mapped-growth",
+        "shm-files-open-growth",
         "shared-memory-left-after-exit",
         "unexpected-exits",
         "robots-finished",

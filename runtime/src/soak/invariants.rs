@@ -20,7 +20,7 @@ pub struct SoakLimits {
     /// The oracle / discovery must be serving again within this many seconds of being killed.
     pub recovery_s: f64,
     /// Growth allowed after warm-up, per process (median of the last quarter of its samples over
-    /// the median of the first quarter): resident memory, descriptors, mapped shm files.
+    /// the median of the first quarter): resident memory, descriptors, descriptors on shm files.
     pub rss_growth_kb: u64,
     pub fd_growth: u64,
     pub shm_growth: u64,
@@ -162,7 +162,12 @@ fn service_back(e: &Evidence, process: &str, ready_ns: u64) -> Option<u64> {
 
 /// (growth of rss, fds, shm) of one process after warm-up, if it has enough samples.
 fn growth(s: &ProcSeries, warmup_s: f64) -> Option<(i64, i64, i64)> {
-    let pts: Vec<_> = s.points.iter().filter(|p| p.t_s >= warmup_s).collect();
+    // A restarted process has a warm-up of its own.
+    let from = match s.points.first() {
+        Some(first) if s.incarnation > 0 => first.t_s + warmup_s,
+        _ => warmup_s,
+    };
+    let pts: Vec<_> = s.points.iter().filter(|p| p.t_s >= from).collect();
     if pts.len() < 8 {
         return None;
     }
@@ -290,7 +295,7 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
     }
     let grow_detail = |w: &str| {
         format!(
-            "largest growth over {measured} processes after {} s of warm-up (median of the last quarter of samples minus the first){}",
+            "largest growth over {measured} processes after {} s of warm-up (of the run, and of each restarted process; median of the last quarter of samples minus the first){}",
             limits.warmup_s,
             if w.is_empty() { String::new() } else { format!("; worst: {w}") }
         )
@@ -310,7 +315,7 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
         grow_detail(&who.1),
     ));
     out.push(inv(
-        "shm-mapped-growth",
+        "shm-files-open-growth",
         worst.2,
         limits.shm_growth,
         worst.2 <= limits.shm_growth as i64,

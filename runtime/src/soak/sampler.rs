@@ -1,4 +1,4 @@
-//! The accounts of a long run, sampled over time: each process's memory, descriptors and mapped
+//! The accounts of a long run, sampled over time: each process's memory, descriptors and open
 //! shared-memory files from /proc, each process's heartbeat, and the run's files in /dev/shm.
 
 use crate::swarm::clock::monotonic_ns;
@@ -16,7 +16,7 @@ pub struct ProcPoint {
     pub t_s: f64,
     pub rss_kb: u64,
     pub fds: u64,
-    /// Distinct files of the run in /dev/shm this process has mapped.
+    /// Descriptors of this process open on files of the run in /dev/shm.
     pub shm_files: u64,
 }
 
@@ -65,6 +65,7 @@ pub struct Sampler {
     pub robot_beats: BTreeMap<u32, (String, Heartbeat)>,
     /// The last beat of the discovery (any incarnation).
     pub discovery_beat: Option<Heartbeat>,
+    last_run_files: Option<u64>,
 }
 
 /// What the supervisor's thread hands over: which processes exist (cheap to take).
@@ -75,7 +76,6 @@ struct Snapshot {
     procs: Vec<(String, u32, u32, bool, bool)>,
     dir: PathBuf,
     shm_prefix: String,
-    run_files: Vec<PathBuf>,
 }
 
 /// The sampler's thread: reading /proc and the beat files of hundreds of processes takes long on
@@ -125,7 +125,6 @@ impl Observer for SamplerThread {
                 .collect(),
             dir: swarm.spec.dir.clone(),
             shm_prefix: format!("/dev/shm/{}", swarm.prefix.as_str()),
-            run_files: swarm.prefix.resources(),
         };
         if let Some(tx) = &self.tx {
             let _ = tx.send(snap);
@@ -153,8 +152,7 @@ impl Sampler {
                 continue;
             }
             let Some(rss_kb) = resident_kb(pid) else { continue };
-            let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count() as u64);
-            let shm_files = mapped_files(pid, &snap.shm_prefix);
+            let (fds, shm_files) = descriptors(pid, &snap.shm_prefix);
             let series = self.processes.entry((name.clone(), *incarnation)).or_insert_with(|| ProcSeries {
                 name: name.clone(),
                 pid,
@@ -174,7 +172,15 @@ impl Sampler {
         rss.sort_unstable();
         point.rss_median_kb = rss.get(rss.len() / 2).copied().unwrap_or(0);
         point.rss_max_kb = rss.last().copied().unwrap_or(0);
-        point.shm_files = snap.run_files.iter().map(|p| if p.is_dir() { 1 + count_tree(p) } else { 1 }).sum();
+        // Listing /dev/shm (thousands of files at hundreds of robots) holds its directory lock
+        // against every robot that opens or closes a subscription: only every tenth look.
+        point.shm_files = if self.swarm.len() % 10 == 0 || self.last_run_files.is_none() {
+            let n = run_files(&snap.shm_prefix);
+            self.last_run_files = Some(n);
+            n
+        } else {
+            self.last_run_files.unwrap_or(0)
+        };
         for (_, b) in self.robot_beats.values() {
             point.steps += b.steps;
             point.deadline_misses += b.deadline_misses;
@@ -216,28 +222,37 @@ fn resident_kb(pid: u32) -> Option<u64> {
     Some(pages * crate::swarm::rt::page_size() / 1024)
 }
 
-/// Distinct files under `prefix` mapped by process `pid`.
-fn mapped_files(pid: u32, prefix: &str) -> u64 {
-    let Ok(maps) = std::fs::read_to_string(format!("/proc/{pid}/maps")) else { return 0 };
-    let mut files: Vec<&str> =
-        maps.lines().filter_map(|l| l.split_whitespace().nth(5)).filter(|f| f.starts_with(prefix)).collect();
-    files.sort_unstable();
-    files.dedup();
-    files.len() as u64
+/// Open descriptors of process `pid`, and how many of them are files of the run in /dev/shm.
+/// Only its descriptor table is read: /proc/<pid>/maps would take the process's memory-map lock
+/// and stall a robot that is opening or closing a subscription.
+fn descriptors(pid: u32, shm_prefix: &str) -> (u64, u64) {
+    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/fd")) else { return (0, 0) };
+    let (mut fds, mut shm) = (0, 0);
+    for e in dir.filter_map(Result::ok) {
+        fds += 1;
+        if std::fs::read_link(e.path()).is_ok_and(|t| t.to_string_lossy().starts_with(shm_prefix)) {
+            shm += 1;
+        }
+    }
+    (fds, shm)
+}
+
+/// Files and folders of the run in /dev/shm (`shm_prefix` is /dev/shm/<prefix>), counting the
+/// content of its root folder.
+fn run_files(shm_prefix: &str) -> u64 {
+    let Some(name) = shm_prefix.strip_prefix("/dev/shm/") else { return 0 };
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else { return 0 };
+    dir.filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with(name))
+        .map(|e| if e.file_type().is_ok_and(|t| t.is_dir()) { 1 + count_tree(&e.path()) } else { 1 })
+        .sum()
 }
 
 fn count_tree(dir: &std::path::Path) -> u64 {
     std::fs::read_dir(dir).map_or(0, |entries| {
         entries
             .filter_map(Result::ok)
-            .map(|e| {
-                let p = e.path();
-                if p.is_dir() {
-                    1 + count_tree(&p)
-                } else {
-                    1
-                }
-            })
+            .map(|e| if e.file_type().is_ok_and(|t| t.is_dir()) { 1 + count_tree(&e.path()) } else { 1 })
             .sum()
     })
 }
