@@ -153,7 +153,14 @@ impl NeighbourTable {
     /// have not been neighbours for `keep` steps (on the opener thread, if given): a robot's
     /// subscriptions (and the memory and file descriptors they hold, on both sides) stay about
     /// its degree, not everyone it ever met. Returns how many were closed.
-    pub fn retain_recent(&mut self, ids: &[u32], step: u64, keep: u64, opener: Option<&Opener>) -> usize {
+    pub fn retain_recent(
+        &mut self,
+        ids: &[u32],
+        step: u64,
+        keep: u64,
+        opener: Option<&Opener>,
+        limit: usize,
+    ) -> usize {
         for l in self.links.as_mut_slice() {
             if ids.contains(&l.id) {
                 l.last_needed = step;
@@ -161,7 +168,7 @@ impl NeighbourTable {
         }
         let mut closed = 0;
         let mut i = 0;
-        while i < self.links.len() {
+        while i < self.links.len() && closed < limit {
             if self.links[i].last_needed + keep < step {
                 let link = self.links.swap_remove(i);
                 retire(opener, link.subscriber);

@@ -35,9 +35,13 @@ impl Default for SoakLimits {
             leave_s: 1.0,
             rejoin_s: 15.0,
             recovery_s: 30.0,
-            rss_growth_kb: 1024,
-            fd_growth: 8,
-            shm_growth: 4,
+            // A robot that gains neighbours (after a fault, its neighbours re-cover the dead
+            // robot's cell) opens a subscription: about 6 descriptors and 6 shm files, and up to
+            // about 1 MB of resident shared memory. The limits allow four; a leak grows past
+            // them over a long run.
+            rss_growth_kb: 4096,
+            fd_growth: 24,
+            shm_growth: 24,
             deadline_miss_ratio: 0.01,
         }
     }

@@ -154,8 +154,16 @@ impl Supervisor {
                 }
             }
             if now > give_up_ns {
-                for p in &mut swarm.procs.all {
-                    p.signal(Signal::SIGTERM);
+                // Past its end: asked to stop, and after 10 s more, killed (a hung process must
+                // not hold the run forever; it shows as an unexpected exit).
+                let kill = now > give_up_ns + 10_000_000_000;
+                for i in 0..swarm.procs.all.len() {
+                    let p = &mut swarm.procs.all[i];
+                    if kill && p.signal(Signal::SIGKILL) {
+                        self.record(swarm, i, "give-up", "SIGKILL: still running 40 s after the run's end".into());
+                    } else {
+                        swarm.procs.all[i].signal(Signal::SIGTERM);
+                    }
                 }
             }
             if now >= last_observed + observe_ns {
@@ -207,12 +215,6 @@ impl Supervisor {
                 _ => "exited".to_string(),
             };
             self.record(swarm, i, "exit", how);
-            if failed {
-                // A killed process leaves its iceoryx2 node behind; its successor (and every
-                // peer) needs it gone. Listing nodes is slow at hundreds of robots: off this loop.
-                let config = swarm.prefix.config(swarm.scenario.robots());
-                std::thread::spawn(move || crate::transport::remove_dead_nodes(&config));
-            }
             let restarts = swarm.procs.all[i].incarnation + 1;
             if swarm.stopped() || swarm.spec.mode == Mode::Lockstep || !self.opts.restart.wants(failed) {
                 continue;
