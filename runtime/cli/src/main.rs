@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 a run failed after it started (what was written stays), 2 bad input
 //! (command line, scenario file).
 
+mod bench;
 mod demo;
 
 use clap::{Args, Parser, Subcommand};
@@ -65,6 +66,15 @@ enum Command {
     Discovery {
         #[arg(long)]
         spec: PathBuf,
+    },
+    /// Consensus-messaging latency, timestep jitter, data age and the lockstep tick rate, idle and
+    /// under a realtime swarm, beside raw iceoryx2, sockets, a channel and a bare thread.
+    Bench(bench::BenchArgs),
+    /// (internal) A peer process of `covey bench`.
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(long)]
+        spec: String,
     },
     /// List the shipped presets, or print one as TOML.
     Presets {
@@ -160,7 +170,7 @@ struct PaperArgs {
 }
 
 /// An error of the command, with its exit code.
-enum Failure {
+pub(crate) enum Failure {
     BadInput(String),
     Run(String),
 }
@@ -389,6 +399,8 @@ fn main() -> ExitCode {
         Command::Robot { spec, id } => role(covey_robot::run(&spec, id)),
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),
         Command::Discovery { spec } => role(covey_runtime::swarm::discovery::run(&spec)),
+        Command::Bench(a) => bench::run(a),
+        Command::BenchPeer { spec } => bench::peer(&spec),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

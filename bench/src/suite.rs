@@ -1,0 +1,459 @@
+//! `covey bench`: every case at every load, then the outputs.
+
+use crate::case::{Case, Figures, Metric, Transport, WakeMode};
+use crate::env::Env;
+use crate::error::BenchError;
+use crate::jitter::{self, Swarm};
+use crate::latency::{self, Budget};
+use crate::load::{self, Load, LoadFacts};
+use crate::report::{self, Measured, Verdict};
+use crate::stats::Hist;
+use covey_runtime::progress::Progress;
+use covey_runtime::swarm::rt::{self, RtApplied};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// The loads of a full run.
+pub const FULL_LOADS: [usize; 5] = [0, 20, 100, 200, 500];
+/// The loads of a quick run.
+pub const QUICK_LOADS: [usize; 2] = [0, 20];
+/// The cross-process transports.
+pub const CROSS_PROCESS: [Transport; 4] =
+    [Transport::Covey, Transport::Iceoryx2Raw, Transport::Uds, Transport::Udp];
+/// The jitter loops' rates.
+pub const JITTER_RATES: [f64; 2] = [100.0, 1000.0];
+
+/// What `covey bench` is asked for.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    pub out: PathBuf,
+    pub quick: bool,
+    /// Robot counts of the load swarms (0: idle); default by `quick`.
+    pub loads: Option<Vec<usize>>,
+    /// Apply affinity, SCHED_FIFO and mlockall where permitted.
+    pub rt: bool,
+    pub quiet: bool,
+    /// The covey executable (peers and swarms are started from it).
+    pub exe: PathBuf,
+}
+
+/// How much of everything.
+#[derive(Clone, Debug)]
+struct Plan {
+    loads: Vec<usize>,
+    ping: Budget,
+    fanouts: Vec<u32>,
+    fanout_samples: u64,
+    jitter_seconds: f64,
+    lockstep: Vec<(usize, f64)>,
+}
+
+impl Plan {
+    fn of(o: &BenchOptions) -> Plan {
+        let loads =
+            o.loads
+                .clone()
+                .unwrap_or_else(|| if o.quick { QUICK_LOADS.to_vec() } else { FULL_LOADS.to_vec() });
+        if o.quick {
+            Plan {
+                loads,
+                ping: Budget { samples: 2_000, max_seconds: 0.3, warmup: 50 },
+                fanouts: vec![6],
+                fanout_samples: 200,
+                jitter_seconds: 2.0,
+                lockstep: vec![(20, 1.0)],
+            }
+        } else {
+            Plan {
+                loads,
+                ping: Budget { samples: 50_000, max_seconds: 3.0, warmup: 500 },
+                fanouts: vec![6, 12],
+                fanout_samples: 2_000,
+                jitter_seconds: 15.0,
+                lockstep: vec![(20, 10.0), (100, 2.0)],
+            }
+        }
+    }
+
+    /// Progress units: one per case group.
+    fn units(&self) -> u64 {
+        let per_load = 5 + 4 + self.fanouts.len() as u64 * 8 + 1 + self.lockstep.len() as u64;
+        per_load * self.loads.len() as u64
+    }
+}
+
+/// The load rate for a swarm of `robots` (within the 20-50 Hz).
+pub fn load_rate(robots: usize) -> f64 {
+    if robots > 200 {
+        20.0
+    } else {
+        50.0
+    }
+}
+
+/// What a run produced.
+#[derive(Debug)]
+pub struct BenchOutcome {
+    pub files: Vec<PathBuf>,
+    pub cases: Vec<Measured>,
+    pub verdicts: Vec<Verdict>,
+    pub failures: Vec<String>,
+}
+
+impl BenchOptions {
+    /// # Errors
+    /// A setting is out of range or the output folder cannot be written.
+    pub fn validate(&self) -> Result<(), BenchError> {
+        if let Some(loads) = &self.loads {
+            if loads.is_empty() {
+                return Err(BenchError::BadSetting("--loads needs at least one robot count".into()));
+            }
+            if let Some(bad) = loads.iter().find(|&&n| n > 900) {
+                return Err(BenchError::BadSetting(format!(
+                    "--loads: {bad} robots is more than the 900 the bench supports"
+                )));
+            }
+        }
+        std::fs::create_dir_all(&self.out).map_err(BenchError::output(&self.out))?;
+        let probe = self.out.join(".covey-bench-probe");
+        std::fs::write(&probe, b"").map_err(BenchError::output(&self.out))?;
+        let _ = std::fs::remove_file(&probe);
+        if !crate::transport::socket_path_fits(&std::env::temp_dir()) {
+            return Err(BenchError::BadSetting(
+                "the temporary folder's path is too long for Unix sockets".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+struct Runner<'a> {
+    env: &'a Env,
+    plan: Plan,
+    cases: Vec<Measured>,
+    failures: Vec<String>,
+    settings: Vec<(String, RtApplied)>,
+    progress: Progress,
+    done: u64,
+    quiet: bool,
+}
+
+impl Runner<'_> {
+    fn step(&mut self) {
+        self.done += 1;
+        self.progress.set(self.done);
+    }
+
+    fn push(
+        &mut self,
+        metric: Metric,
+        transport: Transport,
+        wake: WakeMode,
+        fanout: u32,
+        load: usize,
+        rate: Option<f64>,
+        h: Hist,
+    ) {
+        let case = Case {
+            metric,
+            transport,
+            wake,
+            fanout,
+            load_robots: load,
+            rate_hz: rate,
+            figures: Figures::Percentiles(h.summary()),
+        };
+        self.cases.push(Measured { case, hist: Some(h) });
+    }
+
+    /// Notes a failed case and goes on, unless the run was interrupted.
+    fn outcome<T>(&mut self, what: &str, r: Result<T, BenchError>) -> Result<Option<T>, BenchError> {
+        match r {
+            Ok(v) => Ok(Some(v)),
+            Err(BenchError::Interrupted) => Err(BenchError::Interrupted),
+            Err(e) => {
+                let msg = format!("{what}: {e}");
+                if !self.quiet {
+                    eprintln!("covey bench: {msg}");
+                }
+                self.failures.push(msg);
+                Ok(None)
+            }
+        }
+    }
+
+    fn note(&mut self, role: String, applied: Option<RtApplied>) {
+        if let Some(a) = applied {
+            if !self.settings.iter().any(|(r, _)| *r == role) {
+                self.settings.push((role, a));
+            }
+        }
+    }
+
+    fn messaging(&mut self, load: usize) -> Result<(), BenchError> {
+        let budget = self.plan.ping;
+        for transport in CROSS_PROCESS.into_iter().chain([Transport::Crossbeam]) {
+            for wake in [WakeMode::Poll, WakeMode::Event] {
+                self.env.check()?;
+                let what = format!("ping-pong over {} ({}) at load {load}", transport.label(), wake.label());
+                let r = if transport == Transport::Crossbeam {
+                    latency::crossbeam(self.env, wake, budget)
+                } else {
+                    latency::ping_pong(self.env, transport, wake, budget)
+                };
+                if let Some(p) = self.outcome(&what, r)? {
+                    let mut s = p.settings.into_iter();
+                    self.note(format!("{} sender", transport.label()), s.next());
+                    self.note(format!("{} echo", transport.label()), s.next());
+                    self.push(Metric::LatencyOneway, transport, wake, 1, load, None, p.oneway);
+                    self.push(Metric::LatencyRtt, transport, wake, 1, load, None, p.rtt);
+                }
+            }
+            self.step();
+        }
+        for n in self.plan.fanouts.clone() {
+            for transport in CROSS_PROCESS {
+                for wake in [WakeMode::Poll, WakeMode::Event] {
+                    self.env.check()?;
+                    let what = format!(
+                        "fan-out to {n} over {} ({}) at load {load}",
+                        transport.label(),
+                        wake.label()
+                    );
+                    let r =
+                        latency::fanout(self.env, transport, wake, n, self.plan.fanout_samples, 1_000_000);
+                    if let Some(f) = self.outcome(&what, r)? {
+                        if f.incomplete > 0 && !self.quiet {
+                            eprintln!("covey bench: {what}: {} samples missed a receiver", f.incomplete);
+                        }
+                        self.push(Metric::LatencyOneway, transport, wake, n, load, None, f.to_last);
+                    }
+                    self.step();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn timing(&mut self, load: usize, swarm: &Swarm) -> Result<(), BenchError> {
+        let seconds = self.plan.jitter_seconds;
+        let env = self.env;
+        let cyclic = jitter::cyclictest_available();
+        let (loops, cyc) = std::thread::scope(|s| {
+            let cyc =
+                cyclic.then(|| s.spawn(move || jitter::cyclictest(env, 1000, (seconds * 1000.0) as u64)));
+            let loops = jitter::periodic(env, swarm, &JITTER_RATES, seconds);
+            (loops, cyc.map(|h| h.join().unwrap_or_else(|_| Err(BenchError::Interrupted))))
+        });
+        if let Some(results) = self.outcome(&format!("periodic loops at load {load}"), loops)? {
+            for r in results {
+                self.note(format!("robot loop {} Hz", r.rate_hz), r.covey.settings.clone());
+                self.note(format!("bare thread {} Hz", r.rate_hz), r.bare.settings.clone());
+                let rate = Some(r.rate_hz);
+                self.push(Metric::Jitter, Transport::Covey, WakeMode::Timer, 1, load, rate, r.covey.lateness);
+                self.push(
+                    Metric::Jitter,
+                    Transport::BareThread,
+                    WakeMode::Timer,
+                    1,
+                    load,
+                    rate,
+                    r.bare.lateness,
+                );
+                self.push(
+                    Metric::DataAge,
+                    Transport::Covey,
+                    WakeMode::Timer,
+                    1,
+                    load,
+                    rate,
+                    r.covey.data_age,
+                );
+            }
+        }
+        if let Some(c) = cyc {
+            if let Some((h, _args)) = self.outcome(&format!("cyclictest at load {load}"), c)? {
+                self.push(Metric::Jitter, Transport::Cyclictest, WakeMode::Timer, 1, load, Some(1000.0), h);
+            }
+        }
+        self.step();
+        for (robots, seconds) in self.plan.lockstep.clone() {
+            self.env.check()?;
+            let r = load::lockstep(self.env, robots, seconds);
+            if let Some(t) =
+                self.outcome(&format!("lockstep tick rate of {robots} robots at load {load}"), r)?
+            {
+                let case = Case {
+                    metric: Metric::TickRate,
+                    transport: Transport::Covey,
+                    wake: WakeMode::Event,
+                    fanout: 1,
+                    load_robots: load,
+                    rate_hz: None,
+                    figures: Figures::TickRate {
+                        ticks_per_s: t.ticks_per_s,
+                        robots: t.robots,
+                        steps: t.steps,
+                    },
+                };
+                self.cases.push(Measured { case, hist: None });
+            }
+            self.step();
+        }
+        Ok(())
+    }
+
+    fn at_load(&mut self, load: usize) -> Result<Option<LoadFacts>, BenchError> {
+        let running = if load > 0 {
+            if !self.quiet {
+                eprintln!(
+                    "covey bench: starting a realtime swarm of {load} robots at {} Hz",
+                    load_rate(load)
+                );
+            }
+            match self
+                .outcome(&format!("load of {load} robots"), Load::start(self.env, load, load_rate(load)))?
+            {
+                Some(l) => Some(l),
+                None => return Ok(None),
+            }
+        } else {
+            None
+        };
+        let own = self.env.prefix();
+        let swarm = match &running {
+            Some(l) => Swarm { prefix: l.prefix.clone(), robots: load, rate_hz: l.rate_hz },
+            None => Swarm { prefix: own.clone(), robots: 0, rate_hz: load_rate(20) },
+        };
+        let r = self.messaging(load).and_then(|()| self.timing(load, &swarm));
+        self.env.release(&own);
+        let facts = running.map(Load::stop);
+        r.map(|()| facts)
+    }
+}
+
+fn machine() -> serde_json::Value {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
+    let cpuinfo = read("/proc/cpuinfo");
+    let model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .unwrap_or("?")
+        .trim()
+        .to_string();
+    serde_json::json!({
+        "cpus": std::thread::available_parallelism().map_or(0, |n| n.get()),
+        "cpu_model": model,
+        "kernel": read("/proc/sys/kernel/osrelease").trim(),
+        "loadavg_start": read("/proc/loadavg").split_whitespace().take(3).collect::<Vec<_>>().join(" "),
+        "rt_runtime_us": read("/proc/sys/kernel/sched_rt_runtime_us").trim(),
+        "unix_time_start": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
+    })
+}
+
+/// Runs the whole bench and writes its outputs into `opts.out`.
+///
+/// # Errors
+/// Bad settings, an unwritable output folder, an interruption, or outputs that cannot be written.
+pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
+    opts.validate()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| BenchError::Spawn { what: "the signal handlers".into(), source: e })?;
+    }
+    let swept = covey_runtime::transport::sweep_stale_runs();
+    let header_machine = machine();
+    let env = Env::new(opts.exe.clone(), opts.rt, stop)?;
+    let plan = Plan::of(opts);
+    let units = plan.units();
+    let mut runner = Runner {
+        env: &env,
+        plan: plan.clone(),
+        cases: Vec::new(),
+        failures: Vec::new(),
+        settings: Vec::new(),
+        progress: Progress::new("covey bench", units, opts.quiet),
+        done: 0,
+        quiet: opts.quiet,
+    };
+    let main_applied =
+        rt::apply(&covey_runtime::swarm::rt::RtSettings { lock_memory: opts.rt, ..Default::default() });
+    runner.note("bench process".into(), Some(main_applied.clone()));
+    let mut loads = Vec::new();
+    for &load in &plan.loads {
+        if let Some(f) = runner.at_load(load)? {
+            loads.push(f);
+        }
+    }
+    runner.progress.finish();
+    env.cleanup();
+    let header = header(opts, &plan, header_machine, &runner, &loads, &main_applied, swept);
+    let verdicts = report::verdicts(&runner.cases, &plan.loads);
+    let mut files = report::write(&opts.out, &header, &runner.cases, &verdicts)?;
+    let png = opts.out.join("percentiles.png");
+    crate::plot::percentile_plot(&png, &runner.cases, &plan.loads)?;
+    files.push(png);
+    Ok(BenchOutcome { files, cases: runner.cases, verdicts, failures: runner.failures })
+}
+
+fn header(
+    opts: &BenchOptions,
+    plan: &Plan,
+    machine: serde_json::Value,
+    runner: &Runner<'_>,
+    loads: &[LoadFacts],
+    main: &RtApplied,
+    swept: usize,
+) -> serde_json::Value {
+    let cyclictest = if jitter::cyclictest_available() {
+        serde_json::json!({"available": true, "args": "-q -i 1000 -l <n> -h 20000 (and -m -p 80 with real-time settings)"})
+    } else {
+        serde_json::json!({"available": false, "skipped": "cyclictest is not on PATH (Debian package rt-tests)"})
+    };
+    let roles: serde_json::Map<String, serde_json::Value> = runner
+        .settings
+        .iter()
+        .map(|(role, a)| (role.clone(), serde_json::to_value(a).expect("settings serialise")))
+        .collect();
+    let all_locked = runner.settings.iter().all(|(_, a)| a.memory_locked);
+    let fifo = runner.settings.iter().any(|(_, a)| a.scheduler.starts_with("SCHED_FIFO"));
+    let summary = if opts.rt {
+        format!(
+            "real-time settings requested: messaging endpoints pinned to one CPU each (sender / receiver), SCHED_OTHER; periodic loops SCHED_FIFO {}; mlockall everywhere. Took effect: SCHED_FIFO {}, memory locked in every process {}.",
+            crate::env::FIFO_LEVEL,
+            if fifo { "yes" } else { "no" },
+            if all_locked { "yes" } else { "no" }
+        )
+    } else {
+        "no real-time settings requested (--no-rt): SCHED_OTHER, no affinity, no mlockall".to_string()
+    };
+    serde_json::json!({
+        "covey_version": env!("CARGO_PKG_VERSION"),
+        "command": "bench",
+        "machine": machine,
+        "settings": {
+            "quick": opts.quick,
+            "loads": plan.loads,
+            "load_rates_hz": plan.loads.iter().map(|&n| if n == 0 { None } else { Some(load_rate(n)) }).collect::<Vec<_>>(),
+            "ping_pong": {"samples": plan.ping.samples, "max_seconds": plan.ping.max_seconds, "warmup": plan.ping.warmup},
+            "fanout": {"receivers": plan.fanouts, "samples": plan.fanout_samples, "interval_ns": 1_000_000},
+            "jitter": {"rates_hz": JITTER_RATES, "seconds": plan.jitter_seconds, "neighbours": jitter::NEIGHBOURS, "coordinated_omission_corrected": true},
+            "lockstep": plan.lockstep.iter().map(|(r, s)| serde_json::json!({"robots": r, "simulated_seconds": s})).collect::<Vec<_>>(),
+            "payload_bytes": crate::payload::WIRE_BYTES,
+            "rt_requested": opts.rt,
+            "summary": summary,
+            "scheduler": main.scheduler,
+            "affinity": main.cpus,
+            "mlockall": main.memory_locked,
+            "priorities": {"periodic_loops": if opts.rt { format!("SCHED_FIFO {}", crate::env::FIFO_LEVEL) } else { "inherited".into() }, "messaging": "inherited (SCHED_OTHER)"},
+            "applied": roles,
+            "cyclictest": cyclictest,
+            "stale_resources_swept": swept,
+        },
+        "loads": loads,
+        "failures": runner.failures,
+    })
+}
