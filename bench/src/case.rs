@@ -88,6 +88,53 @@ impl WakeMode {
     }
 }
 
+/// What identifies a case (everything but its figures).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Key {
+    pub metric: Metric,
+    pub transport: Transport,
+    pub wake: WakeMode,
+    pub fanout: u32,
+    pub load_robots: usize,
+    pub rate_hz: Option<f64>,
+}
+
+impl Key {
+    pub fn new(
+        metric: Metric,
+        transport: Transport,
+        wake: WakeMode,
+        fanout: u32,
+        load_robots: usize,
+        rate_hz: Option<f64>,
+    ) -> Key {
+        Key { metric, transport, wake, fanout, load_robots, rate_hz }
+    }
+
+    /// The case of this key with these figures.
+    pub fn with(self, figures: Figures) -> Case {
+        Case {
+            metric: self.metric,
+            transport: self.transport,
+            wake: self.wake,
+            fanout: self.fanout,
+            load_robots: self.load_robots,
+            rate_hz: self.rate_hz,
+            figures,
+        }
+    }
+
+    /// Whether `case` has this key.
+    pub fn matches(&self, case: &Case) -> bool {
+        case.metric == self.metric
+            && case.transport == self.transport
+            && case.wake == self.wake
+            && case.fanout == self.fanout
+            && case.load_robots == self.load_robots
+            && case.rate_hz == self.rate_hz
+    }
+}
+
 /// What a case reports: percentiles, or (tick rate) a rate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Figures {

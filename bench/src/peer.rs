@@ -115,7 +115,7 @@ fn watch_stdin(stop: Arc<AtomicBool>) {
         let mut line = String::new();
         let stdin = std::io::stdin();
         let mut lock = stdin.lock();
-        while lock.read_line(&mut line).map_or(false, |n| n > 0) {
+        while lock.read_line(&mut line).is_ok_and(|n| n > 0) {
             line.clear();
         }
         stop.store(true, Ordering::Relaxed);

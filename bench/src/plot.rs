@@ -90,21 +90,11 @@ fn panel(area: &Area<'_>, title: &str, curves: &[Curve]) -> Result<(), String> {
         .x_desc("percentile (1/(1-q): 10 = p90, 100 = p99, ...)")
         .y_desc("microseconds")
         .x_label_formatter(&|x| {
-            let q = 100.0 * (1.0 - 1.0 / x);
             if *x < 1.5 {
-                "0".into()
-            } else {
-                format!(
-                    "{q:.*}",
-                    if *x >= 1000.0 {
-                        2
-                    } else if *x >= 100.0 {
-                        1
-                    } else {
-                        0
-                    }
-                )
+                return "0".into();
             }
+            let decimals = (x.log10().round() as usize).saturating_sub(2);
+            format!("{:.*}", decimals, 100.0 * (1.0 - 1.0 / x))
         })
         .label_style((FONT, 12))
         .draw()

@@ -1,7 +1,7 @@
 //! The outputs of a bench run: `bench.json`, one `.hgrm` file per case, `bench.md` (the tables
 //! and the verdict on each target) and the percentile plot.
 
-use crate::case::{Case, Figures, Metric, Transport, WakeMode};
+use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::error::BenchError;
 use crate::stats::{Hist, Summary};
 use serde::Serialize;
@@ -29,30 +29,11 @@ pub struct Verdict {
     pub met: bool,
 }
 
-fn find<'a>(
-    cases: &'a [Measured],
-    metric: Metric,
-    transport: Transport,
-    wake: WakeMode,
-    fanout: u32,
-    load: usize,
-    rate: Option<f64>,
-) -> Option<&'a Summary> {
-    cases
-        .iter()
-        .map(|m| &m.case)
-        .find(|c| {
-            c.metric == metric
-                && c.transport == transport
-                && c.wake == wake
-                && c.fanout == fanout
-                && c.load_robots == load
-                && c.rate_hz == rate
-        })
-        .and_then(|c| match &c.figures {
-            Figures::Percentiles(s) if s.count > 0 => Some(s),
-            _ => None,
-        })
+fn find(cases: &[Measured], key: Key) -> Option<&Summary> {
+    cases.iter().map(|m| &m.case).find(|c| key.matches(c)).and_then(|c| match &c.figures {
+        Figures::Percentiles(s) if s.count > 0 => Some(s),
+        _ => None,
+    })
 }
 
 /// The verdict on every target that this run measured.
@@ -81,7 +62,7 @@ pub fn verdicts(cases: &[Measured], loads: &[usize]) -> Vec<Verdict> {
     let p50 = |s: &Summary| s.p50_ns;
     let p99 = |s: &Summary| s.p99_ns;
     for &load in loads {
-        let one = |t, w| find(cases, Metric::LatencyOneway, t, w, 1, load, None);
+        let one = |t, w| find(cases, Key::new(Metric::LatencyOneway, t, w, 1, load, None));
         for wake in [WakeMode::Poll, WakeMode::Event] {
             let w = wake.label();
             ratio(
@@ -113,7 +94,7 @@ pub fn verdicts(cases: &[Measured], loads: &[usize]) -> Vec<Verdict> {
             );
         }
         for wake in [WakeMode::Poll, WakeMode::Event] {
-            let f = |t| find(cases, Metric::LatencyOneway, t, wake, 6, load, None);
+            let f = |t| find(cases, Key::new(Metric::LatencyOneway, t, wake, 6, load, None));
             ratio(
                 format!("fan-out to 6, p50 to the last, covey / uds ({}) <= 0.2", wake.label()),
                 load,
@@ -124,7 +105,7 @@ pub fn verdicts(cases: &[Measured], loads: &[usize]) -> Vec<Verdict> {
             );
         }
         for rate in [100.0, 1000.0] {
-            let j = |t| find(cases, Metric::Jitter, t, WakeMode::Timer, 1, load, Some(rate));
+            let j = |t| find(cases, Key::new(Metric::Jitter, t, WakeMode::Timer, 1, load, Some(rate)));
             ratio(
                 format!("jitter p99 at {rate} Hz, covey loop / bare thread <= 1.5"),
                 load,

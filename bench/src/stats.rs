@@ -187,7 +187,7 @@ mod tests {
         let text = h.hgrm();
         assert!(text.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"), "{text}");
         assert!(text.contains("#[Max     ="), "{text}");
-        let last_row = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).last().unwrap();
+        let last_row = text.lines().rfind(|l| !l.starts_with('#') && !l.trim().is_empty()).unwrap();
         assert!(last_row.contains("1.000000000000"), "{last_row}");
         let curve = h.curve();
         assert!(curve.windows(2).all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1));

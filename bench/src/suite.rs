@@ -1,6 +1,6 @@
 //! `covey bench`: every case at every load, then the outputs.
 
-use crate::case::{Case, Figures, Metric, Transport, WakeMode};
+use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::env::Env;
 use crate::error::BenchError;
 use crate::jitter::{self, Swarm};
@@ -145,25 +145,8 @@ impl Runner<'_> {
         self.progress.set(self.done);
     }
 
-    fn push(
-        &mut self,
-        metric: Metric,
-        transport: Transport,
-        wake: WakeMode,
-        fanout: u32,
-        load: usize,
-        rate: Option<f64>,
-        h: Hist,
-    ) {
-        let case = Case {
-            metric,
-            transport,
-            wake,
-            fanout,
-            load_robots: load,
-            rate_hz: rate,
-            figures: Figures::Percentiles(h.summary()),
-        };
+    fn push(&mut self, key: Key, h: Hist) {
+        let case = key.with(Figures::Percentiles(h.summary()));
         self.cases.push(Measured { case, hist: Some(h) });
     }
 
@@ -206,8 +189,8 @@ impl Runner<'_> {
                     let mut s = p.settings.into_iter();
                     self.note(format!("{} sender", transport.label()), s.next());
                     self.note(format!("{} echo", transport.label()), s.next());
-                    self.push(Metric::LatencyOneway, transport, wake, 1, load, None, p.oneway);
-                    self.push(Metric::LatencyRtt, transport, wake, 1, load, None, p.rtt);
+                    self.push(Key::new(Metric::LatencyOneway, transport, wake, 1, load, None), p.oneway);
+                    self.push(Key::new(Metric::LatencyRtt, transport, wake, 1, load, None), p.rtt);
                 }
             }
             self.step();
@@ -227,7 +210,7 @@ impl Runner<'_> {
                         if f.incomplete > 0 && !self.quiet {
                             eprintln!("covey bench: {what}: {} samples missed a receiver", f.incomplete);
                         }
-                        self.push(Metric::LatencyOneway, transport, wake, n, load, None, f.to_last);
+                        self.push(Key::new(Metric::LatencyOneway, transport, wake, n, load, None), f.to_last);
                     }
                     self.step();
                 }
@@ -244,37 +227,33 @@ impl Runner<'_> {
             let cyc =
                 cyclic.then(|| s.spawn(move || jitter::cyclictest(env, 1000, (seconds * 1000.0) as u64)));
             let loops = jitter::periodic(env, swarm, &JITTER_RATES, seconds);
-            (loops, cyc.map(|h| h.join().unwrap_or_else(|_| Err(BenchError::Interrupted))))
+            (loops, cyc.map(|h| h.join().unwrap_or(Err(BenchError::Interrupted))))
         });
         if let Some(results) = self.outcome(&format!("periodic loops at load {load}"), loops)? {
             for r in results {
                 self.note(format!("robot loop {} Hz", r.rate_hz), r.covey.settings.clone());
                 self.note(format!("bare thread {} Hz", r.rate_hz), r.bare.settings.clone());
                 let rate = Some(r.rate_hz);
-                self.push(Metric::Jitter, Transport::Covey, WakeMode::Timer, 1, load, rate, r.covey.lateness);
                 self.push(
-                    Metric::Jitter,
-                    Transport::BareThread,
-                    WakeMode::Timer,
-                    1,
-                    load,
-                    rate,
+                    Key::new(Metric::Jitter, Transport::Covey, WakeMode::Timer, 1, load, rate),
+                    r.covey.lateness,
+                );
+                self.push(
+                    Key::new(Metric::Jitter, Transport::BareThread, WakeMode::Timer, 1, load, rate),
                     r.bare.lateness,
                 );
                 self.push(
-                    Metric::DataAge,
-                    Transport::Covey,
-                    WakeMode::Timer,
-                    1,
-                    load,
-                    rate,
+                    Key::new(Metric::DataAge, Transport::Covey, WakeMode::Timer, 1, load, rate),
                     r.covey.data_age,
                 );
             }
         }
         if let Some(c) = cyc {
             if let Some((h, _args)) = self.outcome(&format!("cyclictest at load {load}"), c)? {
-                self.push(Metric::Jitter, Transport::Cyclictest, WakeMode::Timer, 1, load, Some(1000.0), h);
+                self.push(
+                    Key::new(Metric::Jitter, Transport::Cyclictest, WakeMode::Timer, 1, load, Some(1000.0)),
+                    h,
+                );
             }
         }
         self.step();

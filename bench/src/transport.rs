@@ -102,7 +102,7 @@ fn raw_event(
 
 enum TxKind {
     Covey { _links: Links, publisher: StatePublisher, wakers: Vec<WakeNotifier> },
-    Raw { _node: Node<ipc::Service>, publisher: RawPublisher, notifier: Option<RawNotifier> },
+    Raw { _node: Box<Node<ipc::Service>>, publisher: Box<RawPublisher>, notifier: Option<Box<RawNotifier>> },
     Uds { socket: UnixDatagram, dests: Vec<PathBuf> },
     Udp { socket: UdpSocket, dests: Vec<SocketAddr> },
 }
@@ -157,7 +157,11 @@ impl Tx {
                 } else {
                     None
                 };
-                TxKind::Raw { _node: node, publisher, notifier }
+                TxKind::Raw {
+                    _node: Box::new(node),
+                    publisher: Box::new(publisher),
+                    notifier: notifier.map(Box::new),
+                }
             }
             Transport::Uds => TxKind::Uds {
                 socket: UnixDatagram::unbound().map_err(BenchError::transport("a Unix datagram socket"))?,
@@ -230,8 +234,8 @@ impl Tx {
 }
 
 enum RxKind {
-    Covey { _links: Links, subscriber: StateSubscriber, wake: Option<Wake>, region: Region },
-    Raw { _node: Node<ipc::Service>, subscriber: RawSubscriber, listener: Option<RawListener> },
+    Covey { _links: Links, subscriber: Box<StateSubscriber>, wake: Option<Box<Wake>>, region: Region },
+    Raw { _node: Box<Node<ipc::Service>>, subscriber: Box<RawSubscriber>, listener: Option<Box<RawListener>> },
     Uds { socket: UnixDatagram, path: PathBuf },
     Udp { socket: UdpSocket },
 }
@@ -267,8 +271,13 @@ impl Rx {
             Transport::Covey => {
                 let links = Links::open(&place.prefix, 16, &format!("bench-rx-{}", spec.own))?;
                 let subscriber = links.state_subscriber(spec.from)?;
-                let wake = if event { Some(links.robot_wake(spec.own)?) } else { None };
-                RxKind::Covey { _links: links, subscriber, wake, region: payload::region() }
+                let wake = if event { Some(Box::new(links.robot_wake(spec.own)?)) } else { None };
+                RxKind::Covey {
+                    _links: links,
+                    subscriber: Box::new(subscriber),
+                    wake,
+                    region: payload::region(),
+                }
             }
             Transport::Iceoryx2Raw => {
                 let node = raw_node(place, &format!("raw-rx-{}", spec.own))?;
@@ -286,7 +295,11 @@ impl Rx {
                 } else {
                     None
                 };
-                RxKind::Raw { _node: node, subscriber, listener }
+                RxKind::Raw {
+                    _node: Box::new(node),
+                    subscriber: Box::new(subscriber),
+                    listener: listener.map(Box::new),
+                }
             }
             Transport::Uds => {
                 let path = place.uds_path(spec.own);
