@@ -37,7 +37,7 @@ impl Hist {
     }
 
     /// Records `ns` and, for coordinated omission, the values the wake-ups that `ns` delayed would
-    /// have seen: `ns - interval`, `ns - 2 interval`, ... down to `interval`.
+    /// have seen: `ns - interval`, `ns - 2 interval`, ... while they are at least `interval`.
     pub fn record_correct(&mut self, ns: u64, interval_ns: u64) {
         let v = ns.clamp(1, MAX_NS);
         if self.0.record_correct(v, interval_ns).is_err() {
@@ -174,8 +174,9 @@ mod tests {
     fn coordinated_omission_fills_in_the_delayed_wake_ups() {
         let mut h = Hist::default();
         h.record_correct(10_500_000, 1_000_000);
-        // 10.5 ms late with a 1 ms period: 10 more wake-ups were delayed (9.5 ms ... 0.5 ms).
-        assert_eq!(h.len(), 11);
+        // 10.5 ms late with a 1 ms period: the wake-ups it delayed saw 9.5 ms ... 1.5 ms (those
+        // still later than one period).
+        assert_eq!(h.len(), 10);
     }
 
     #[test]
