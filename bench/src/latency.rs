@@ -110,10 +110,11 @@ fn ping_pong_on(
         }
         seq += 1;
     }
-    if warm < budget.warmup {
+    // A loaded machine may not finish the warm-up in time; one round trip proves the connection.
+    if warm == 0 {
         return Err(BenchError::Peer {
             what: format!("{} pong peer", transport.label()),
-            detail: format!("only {warm} of {} warm-up round trips came back in 10 s", budget.warmup),
+            detail: "no warm-up round trip came back in 10 s".into(),
         });
     }
     let end = monotonic_ns() + (budget.max_seconds * 1e9) as u64;

@@ -83,6 +83,7 @@ pub struct PeerReport {
 pub fn run(spec_json: &str) -> Result<(), BenchError> {
     let spec: PeerSpec = serde_json::from_str(spec_json)
         .map_err(|e| BenchError::BadSetting(format!("the peer spec is not valid: {e}")))?;
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let applied = rt::apply(&spec.rt);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {

@@ -270,6 +270,12 @@ pub fn markdown(header: &serde_json::Value, cases: &[Measured], verdicts: &[Verd
             );
         }
     }
+    if let Some(n) = header["notes"].as_array().filter(|n| !n.is_empty()) {
+        let _ = writeln!(s, "\n## Notes\n");
+        for e in n {
+            let _ = writeln!(s, "- {}", e.as_str().unwrap_or(""));
+        }
+    }
     if let Some(f) = header["failures"].as_array().filter(|f| !f.is_empty()) {
         let _ = writeln!(s, "\n## Cases that failed\n");
         for e in f {

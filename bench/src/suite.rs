@@ -133,6 +133,8 @@ struct Runner<'a> {
     plan: Plan,
     cases: Vec<Measured>,
     failures: Vec<String>,
+    /// What the reader of the figures should know (fan-out samples some receiver missed).
+    notes: Vec<String>,
     settings: Vec<(String, RtApplied)>,
     progress: Progress,
     done: u64,
@@ -207,8 +209,15 @@ impl Runner<'_> {
                     let r =
                         latency::fanout(self.env, transport, wake, n, self.plan.fanout_samples, 1_000_000);
                     if let Some(f) = self.outcome(&what, r)? {
-                        if f.incomplete > 0 && !self.quiet {
-                            eprintln!("covey bench: {what}: {} samples missed a receiver", f.incomplete);
+                        if f.incomplete > 0 {
+                            let note = format!(
+                                "{what}: {} of {} samples missed some receiver (its buffer overflowed before it ran) and are not in the figures",
+                                f.incomplete, self.plan.fanout_samples
+                            );
+                            if !self.quiet {
+                                eprintln!("covey bench: {note}");
+                            }
+                            self.notes.push(note);
                         }
                         self.push(Key::new(Metric::LatencyOneway, transport, wake, n, load, None), f.to_last);
                     }
@@ -338,6 +347,7 @@ fn machine() -> serde_json::Value {
 /// Bad settings, an unwritable output folder, an interruption, or outputs that cannot be written.
 pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
     opts.validate()?;
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))
@@ -353,6 +363,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
         plan: plan.clone(),
         cases: Vec::new(),
         failures: Vec::new(),
+        notes: Vec::new(),
         settings: Vec::new(),
         progress: Progress::new("covey bench", units, opts.quiet),
         done: 0,
@@ -434,5 +445,6 @@ fn header(
         },
         "loads": loads,
         "failures": runner.failures,
+        "notes": runner.notes,
     })
 }
