@@ -78,7 +78,7 @@ impl Plan {
 
     /// Progress units: one per case group.
     fn units(&self) -> u64 {
-        let per_load = 5 + 4 + self.fanouts.len() as u64 * 8 + 1 + self.lockstep.len() as u64;
+        let per_load = 5 + self.fanouts.len() as u64 * 8 + 1 + self.lockstep.len() as u64;
         per_load * self.loads.len() as u64
     }
 }
