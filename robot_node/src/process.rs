@@ -352,7 +352,8 @@ impl Robot {
             if g.magic == covey_wire::MAGIC && g.version == covey_wire::LAYOUT_VERSION {
                 // Newer by sequence, or from a restarted discovery (its sequence starts again,
                 // its publish time does not go back).
-                let newer = g.sequence > self.graph.sequence || g.publish_time_ns > self.graph.publish_time_ns;
+                let newer =
+                    g.sequence > self.graph.sequence || g.publish_time_ns > self.graph.publish_time_ns;
                 if !self.have_graph || newer {
                     *self.graph = *g;
                     self.have_graph = true;

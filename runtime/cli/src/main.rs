@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 a run failed after it started (what was written stays), 2 bad input
 //! (command line, scenario file).
 
+mod bench;
 mod demo;
 mod rehearse;
 mod soak;
@@ -88,6 +89,15 @@ enum Command {
         /// 0 at the start of a run; n after the supervisor restarted it n times.
         #[arg(long, default_value_t = 0)]
         incarnation: u32,
+    },
+    /// Consensus-messaging latency, timestep jitter, data age and the lockstep tick rate, idle and
+    /// under a realtime swarm, beside raw iceoryx2, sockets, a channel and a bare thread.
+    Bench(bench::BenchArgs),
+    /// (internal) A peer process of `covey bench`.
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(long)]
+        spec: String,
     },
     /// List the shipped presets, or print one as TOML.
     Presets {
@@ -183,7 +193,7 @@ struct PaperArgs {
 }
 
 /// An error of the command, with its exit code.
-enum Failure {
+pub(crate) enum Failure {
     BadInput(String),
     Run(String),
 }
@@ -418,6 +428,8 @@ fn main() -> ExitCode {
         Command::Discovery { spec, incarnation } => {
             role(covey_runtime::swarm::discovery::run(&spec, incarnation))
         }
+        Command::Bench(a) => bench::run(a),
+        Command::BenchPeer { spec } => bench::peer(&spec),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

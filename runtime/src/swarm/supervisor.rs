@@ -160,7 +160,12 @@ impl Supervisor {
                 for i in 0..swarm.procs.all.len() {
                     let p = &mut swarm.procs.all[i];
                     if kill && p.signal(Signal::SIGKILL) {
-                        self.record(swarm, i, "give-up", "SIGKILL: still running 40 s after the run's end".into());
+                        self.record(
+                            swarm,
+                            i,
+                            "give-up",
+                            "SIGKILL: still running 40 s after the run's end".into(),
+                        );
                     } else {
                         swarm.procs.all[i].signal(Signal::SIGTERM);
                     }
