@@ -176,7 +176,7 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         tick_work: NanosHistogram::default(),
         meter: AllocMeter::default(),
         watchdog: Watchdog::new(spec.watchdog_overruns),
-        beats: Beats::new(beat_writer.ok(), beat_every),
+        beats: Beats::new(beat_writer.ok().map(|w| record.spool(w)), beat_every),
         sequence: 0,
         record,
         stop,

@@ -1,15 +1,47 @@
-//! A robot's trajectory record, `robot-<id>.csv`: `step,x,y,a0,...` per completed step, written
-//! straight into a buffered file (no per-step allocation), and read back by a restarted robot.
+//! A robot's trajectory record, `robot-<id>.csv`: `step,x,y,a0,...` per completed step, and read
+//! back by a restarted robot.
+//!
+//! The control loop never touches the disk: it hands fixed-size lines (and heartbeats) to a
+//! writer thread through a bounded channel allocated at start-up, and that thread formats and
+//! writes them. A write into a page the kernel is writing back waits for the writeback (stable
+//! pages): on this machine's ext4 that stalled SCHED_FIFO robot loops for up to 120 ms, about
+//! every 30 s (the dirty-page expiry).
 
 use covey_core::{ParamVector, Point, RobotState, MAX_BASIS};
+use covey_runtime::swarm::heartbeat::{Heartbeat, HeartbeatWriter};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+
+/// Lines the loop may be ahead of the disk before `write` waits (80 s at 50 Hz).
+const SPOOL_LINES: usize = 4096;
+
+/// What the loop hands to the writer thread.
+#[derive(Debug)]
+pub enum Spooled {
+    Line {
+        step: u64,
+        x: f64,
+        y: f64,
+        len: usize,
+        a: [f64; MAX_BASIS],
+    },
+    Beat(Heartbeat),
+    /// The file the beats go to.
+    BeatFile(HeartbeatWriter),
+    /// Flush everything written so far and acknowledge.
+    Flush(SyncSender<std::io::Result<()>>),
+}
+
+/// A sender into the writer thread (the heartbeats hold one).
+pub type Spool = SyncSender<Spooled>;
 
 /// The open record of one robot.
 #[derive(Debug)]
 pub struct Record {
-    out: BufWriter<File>,
+    tx: Spool,
+    worker: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Record {
@@ -24,7 +56,20 @@ impl Record {
             write!(out, ",a{j}")?;
         }
         writeln!(out)?;
-        Ok(Record { out })
+        Self::spawn(out)
+    }
+
+    fn spawn(out: BufWriter<File>) -> std::io::Result<Self> {
+        let (tx, rx) = sync_channel(SPOOL_LINES);
+        let worker =
+            std::thread::Builder::new().name("record-writer".into()).spawn(move || write_loop(out, rx))?;
+        Ok(Record { tx, worker: Some(worker) })
+    }
+
+    /// A sender for heartbeats, written by the same thread into `beats`.
+    pub fn spool(&self, beats: HeartbeatWriter) -> Spool {
+        let _ = self.tx.send(Spooled::BeatFile(beats));
+        self.tx.clone()
     }
 
     /// A restarted robot appends to the record of its predecessor. A predecessor killed
@@ -46,7 +91,7 @@ impl Record {
         }
         file.set_len(keep)?;
         file.seek(SeekFrom::End(0))?;
-        Ok(Record { out: BufWriter::new(file) })
+        Self::spawn(BufWriter::new(file))
     }
 
     /// Appends the state of `step`.
@@ -54,18 +99,68 @@ impl Record {
     /// # Errors
     /// The write fails.
     pub fn write(&mut self, step: u64, s: &RobotState) -> std::io::Result<()> {
-        write!(self.out, "{step},{},{}", s.position.x, s.position.y)?;
-        for a in s.estimate.as_slice() {
-            write!(self.out, ",{a}")?;
-        }
-        writeln!(self.out)
+        let est = s.estimate.as_slice();
+        let mut a = [0.0; MAX_BASIS];
+        a[..est.len()].copy_from_slice(est);
+        let line = Spooled::Line { step, x: s.position.x, y: s.position.y, len: est.len(), a };
+        self.tx.send(line).map_err(|_| std::io::Error::other("the record writer stopped"))
     }
 
+    /// Waits until everything handed over is written and flushed (not for the control loop).
+    ///
     /// # Errors
-    /// The write fails.
+    /// A write failed.
     pub fn flush(&mut self) -> std::io::Result<()> {
-        self.out.flush()
+        let (ack, done) = sync_channel(1);
+        self.tx.send(Spooled::Flush(ack)).map_err(|_| std::io::Error::other("the record writer stopped"))?;
+        done.recv().unwrap_or_else(|_| Err(std::io::Error::other("the record writer stopped")))
     }
+}
+
+impl Drop for Record {
+    fn drop(&mut self) {
+        let _ = self.flush();
+        // The heartbeats' sender may outlive this one; the thread ends with the last sender.
+        drop(self.worker.take());
+    }
+}
+
+/// The writer thread: formats lines into the record, rewrites the beat file; the first error is
+/// kept and reported at the next flush.
+fn write_loop(mut out: BufWriter<File>, rx: Receiver<Spooled>) {
+    let mut beats: Option<HeartbeatWriter> = None;
+    let mut failed: Option<std::io::Error> = None;
+    while let Ok(msg) = rx.recv() {
+        let result = match msg {
+            Spooled::Line { step, x, y, len, a } => (|| {
+                write!(out, "{step},{x},{y}")?;
+                for v in &a[..len] {
+                    write!(out, ",{v}")?;
+                }
+                writeln!(out)
+            })(),
+            Spooled::Beat(beat) => match &mut beats {
+                Some(w) => w.write(&beat),
+                None => Ok(()),
+            },
+            Spooled::BeatFile(w) => {
+                beats = Some(w);
+                Ok(())
+            }
+            Spooled::Flush(ack) => {
+                let r = match failed.take() {
+                    Some(e) => Err(e),
+                    None => out.flush(),
+                };
+                let _ = ack.send(r);
+                Ok(())
+            }
+        };
+        if let Err(e) = result {
+            failed.get_or_insert(e);
+        }
+    }
+    let _ = out.flush();
 }
 
 /// The length of `file` up to and including its last newline.

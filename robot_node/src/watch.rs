@@ -3,7 +3,7 @@
 
 use crate::alloc_count::thread_allocations;
 use covey_runtime::swarm::counters::ProcessCounters;
-use covey_runtime::swarm::heartbeat::{Heartbeat, HeartbeatWriter};
+use covey_runtime::swarm::heartbeat::Heartbeat;
 use std::collections::BTreeMap;
 
 /// Counts deadline overruns in a row; a streak that reaches the limit flags the process.
@@ -200,7 +200,8 @@ impl AllocMeter {
 /// The robot's heartbeat file and the cadence of its beats.
 #[derive(Debug)]
 pub struct Beats {
-    writer: Option<HeartbeatWriter>,
+    /// To the record's writer thread (the loop never writes a file itself).
+    writer: Option<crate::record::Spool>,
     /// Beat when this many steps or ticks passed since the last beat.
     every: u64,
     last: Option<u64>,
@@ -210,7 +211,7 @@ pub struct Beats {
 
 impl Beats {
     /// Beats into `writer` every `every` ticks (a missing writer: never).
-    pub fn new(writer: Option<HeartbeatWriter>, every: u64) -> Self {
+    pub fn new(writer: Option<crate::record::Spool>, every: u64) -> Self {
         Beats { writer, every: every.max(1), last: None, failures: 0 }
     }
 
@@ -222,8 +223,9 @@ impl Beats {
     /// Writes `beat` now and notes `tick` as the time of the last beat.
     pub fn beat(&mut self, tick: u64, beat: &Heartbeat) {
         self.last = Some(tick);
-        if let Some(w) = &mut self.writer {
-            if w.write(beat).is_err() {
+        if let Some(w) = &self.writer {
+            // Never waits: a beat that does not fit is dropped and counted.
+            if w.try_send(crate::record::Spooled::Beat(*beat)).is_err() {
                 self.failures += 1;
             }
         }

@@ -88,7 +88,7 @@ fn an_impossible_jitter_budget_is_a_no_go_that_names_it() {
         .replacen("duration_s = 60.0", "duration_s = 14.0", 1)
         .replacen("at_s = 20.0", "at_s = 5.0", 1)
         .replacen("jitter_p99_us = 2000.0", "jitter_p99_us = 1.0", 1)
-        .replacen("jitter_max_us = 20000.0", "jitter_max_us = 10000000.0", 1)
+        .replacen("jitter_max_us = 80000.0", "jitter_max_us = 10000000.0", 1)
         .replacen("data_age_p99_ms = 60.0", "data_age_p99_ms = 10000.0", 1)
         .replacen("deadline_miss_ratio = 0.001", "deadline_miss_ratio = 1.0", 1)
         .replacen("leave_s = 1.0", "leave_s = 5.0", 1)
