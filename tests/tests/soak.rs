@@ -110,3 +110,46 @@ fn a_swarm_survives_kills_restarts_and_a_freeze() {
     assert!(shm_files_with_prefix(prefix).is_empty(), "shared memory left");
     covey_tests::assert_run_cleaned_up(&out);
 }
+
+#[test]
+fn a_robot_whose_heartbeat_stops_is_killed_and_restarted_by_the_policy() {
+    let dir = Scratch::new("soak-watchdog");
+    let out = dir.join("out");
+    let mut child = covey_tests::spawn_covey(
+        &[
+            "soak",
+            "--preset",
+            "paper-consensus",
+            "--robots",
+            "10",
+            "--duration",
+            "25s",
+            "--rate-hz",
+            "20",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ],
+        dir.path(),
+    );
+    covey_tests::wait_until_stepping(&mut child, &out, 3, 2000);
+    // Frozen behind the supervisor's back (not by the plan): its heartbeat stops.
+    let robot = covey_tests::robot_pid(&child, 3);
+    nix::sys::signal::kill(robot, nix::sys::signal::SIGSTOP).unwrap();
+    let status = child.wait().unwrap();
+    let report = read_json(&out.join("soak.json"));
+    let events = report["supervisor_events"].as_array().unwrap();
+    let pid = robot.as_raw() as u64;
+    let watchdog = events.iter().find(|e| e["kind"] == "watchdog" && e["pid"] == pid);
+    assert!(
+        watchdog.is_some_and(|e| e["detail"].as_str().unwrap().contains("heartbeat stopped")),
+        "{events:#?}"
+    );
+    let restarted = events.iter().any(|e| e["kind"] == "restart" && e["process"] == "robot-3");
+    assert!(restarted, "robot-3 was not restarted: {events:#?}");
+    let finished =
+        report["invariants"].as_array().unwrap().iter().find(|i| i["name"] == "robots-finished").unwrap();
+    assert_eq!(finished["ok"], true, "{finished}");
+    assert!(status.code().is_some(), "the soak ended by a signal");
+    covey_tests::assert_run_cleaned_up(&out);
+}

@@ -44,7 +44,8 @@ pub struct SupervisorEvent {
     pub pid: u32,
     pub incarnation: u32,
     /// `kill`, `stop`, `cont` (faults); `exit` (reaped); `restart` (spawned again); `ready` (the
-    /// restarted process is ready and was told the start); `give-up` (not restarted, see detail).
+    /// restarted process is ready and was told the start); `watchdog` (acted on a heartbeat);
+    /// `give-up` (not restarted, see detail).
     pub kind: String,
     pub detail: String,
 }
@@ -78,7 +79,13 @@ pub struct Supervisor {
     /// Frozen processes to continue: (index, when).
     to_continue: Vec<(usize, u64)>,
     next_fault: usize,
+    /// Robot incarnations (pids) the watchdog already acted on.
+    watched: std::collections::BTreeSet<u32>,
+    last_watch_ns: u64,
 }
+
+/// A running robot whose heartbeat is older than this is hung (not frozen by the plan).
+const STALE_BEAT_NS: u64 = 5_000_000_000;
 
 impl Supervisor {
     pub fn new(opts: SupervisorOptions, swarm: &Swarm) -> Self {
@@ -96,6 +103,8 @@ impl Supervisor {
             awaiting_go: Vec::new(),
             to_continue: Vec::new(),
             next_fault: 0,
+            watched: std::collections::BTreeSet::new(),
+            last_watch_ns: 0,
         }
     }
 
@@ -145,6 +154,10 @@ impl Supervisor {
             }
             self.continue_due(swarm, now);
             self.go_when_ready(swarm);
+            if realtime && !swarm.stopped() && now < end_ns && now > self.last_watch_ns + 1_000_000_000 {
+                self.last_watch_ns = now;
+                self.watch(swarm, now);
+            }
             if swarm.stopped() && !forwarded {
                 forwarded = true;
                 self.pending.clear();
@@ -236,6 +249,42 @@ impl Supervisor {
                 continue;
             }
             self.pending.push(PendingRestart { index: i, at_ns });
+        }
+    }
+
+    /// Acts on the robots' heartbeats by the restart policy: a robot its watchdog flagged (too
+    /// many deadline overruns in a row), or whose heartbeat stopped while it is neither frozen by
+    /// the plan nor starting, is killed, and then restarted like any failed process. With the
+    /// policy `never` it is only reported.
+    fn watch(&mut self, swarm: &mut Swarm, now: u64) {
+        for i in 0..swarm.procs.all.len() {
+            let p = &mut swarm.procs.all[i];
+            let pid = p.pid();
+            if p.robot_id().is_none() || p.poll() || self.watched.contains(&pid) {
+                continue;
+            }
+            if self.awaiting_go.contains(&i) || self.to_continue.iter().any(|(j, _)| *j == i) {
+                continue;
+            }
+            let path = super::heartbeat::beat_path(&swarm.spec.dir, &p.name);
+            let Some(beat) = super::heartbeat::Heartbeat::read(&path) else { continue };
+            if beat.pid != pid {
+                continue; // not written by this incarnation yet
+            }
+            let why = if beat.flagged != 0 {
+                format!("its watchdog flagged it ({} overruns in a row)", beat.overrun_streak)
+            } else if now.saturating_sub(beat.time_ns) > STALE_BEAT_NS {
+                format!("its heartbeat stopped {:.1} s ago", now.saturating_sub(beat.time_ns) as f64 / 1e9)
+            } else {
+                continue;
+            };
+            self.watched.insert(pid);
+            if self.opts.restart.policy == super::faults::RestartPolicy::Never {
+                self.record(swarm, i, "watchdog", format!("{why}; left running (restart policy never)"));
+            } else {
+                self.record(swarm, i, "watchdog", format!("{why}; SIGKILL, to be restarted"));
+                swarm.procs.all[i].signal(Signal::SIGKILL);
+            }
         }
     }
 
