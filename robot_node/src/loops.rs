@@ -220,11 +220,11 @@ impl Robot {
             // Off the control path: drop stale subscriptions; missing ones are opened by the
             // opener thread and taken when ready.
             let mark = self.meter.mark();
-            // At most one subscription closed per robot every 8 ticks, staggered by id: robots
+            // At most two subscriptions closed per robot every other tick, staggered by id: robots
             // that stop needing many subscriptions at once (after a swarm-wide change) would
             // otherwise all unlink their shared-memory files in the same instant, and those
             // contend for the one /dev/shm directory, stalling every process of the run.
-            let close = usize::from((tick + u64::from(self.id)) % 8 == 0);
+            let close = if (tick + u64::from(self.id)) % 2 == 0 { 2 } else { 0 };
             self.table.retain_recent(&self.ids, tick, KEEP_UNUSED_STEPS, Some(&self.opener), close);
             for &j in self.ids.iter() {
                 self.table.request(&self.opener, j, &mut self.counters);

@@ -55,6 +55,13 @@ impl RunPrefix {
         let root = format!("{}/", self.root_dir().display());
         c.global.set_root_path(&IoxPath::new(root.as_bytes()).expect("the root folder is a valid path"));
         c.global.creation_timeout = std::time::Duration::from_secs(10);
+        // One cleaner of dead nodes (the supervisor, after it reaped a killed child; discovery
+        // after a robot died) instead of every process that opens a service or creates a node:
+        // a killed oracle or discovery is attached to every robot's service, and hundreds of
+        // processes trying to clean it up at once (most refused with
+        // AnotherInstanceIsCleaningUpTheNode) held restarts up for tens of seconds.
+        c.global.service.cleanup_dead_nodes_on_open = false;
+        c.global.node.cleanup_dead_nodes_on_creation = false;
         let ports = robots + 8;
         let d = &mut c.defaults;
         d.publish_subscribe.max_subscribers = ports;

@@ -233,6 +233,13 @@ impl Supervisor {
                 _ => "exited".to_string(),
             };
             self.record(swarm, i, "exit", how);
+            if failed {
+                // A killed process leaves its iceoryx2 node behind; its successor (and every
+                // peer) needs it gone. This is the run's one cleaner (see `RunPrefix::config`);
+                // listing nodes is slow at hundreds of robots, so it runs off this loop.
+                let config = swarm.prefix.config(swarm.scenario.robots());
+                std::thread::spawn(move || crate::transport::remove_dead_nodes(&config));
+            }
             let restarts = swarm.procs.all[i].incarnation + 1;
             if swarm.stopped() || swarm.spec.mode == Mode::Lockstep || !self.opts.restart.wants(failed) {
                 continue;
