@@ -6,33 +6,15 @@ use crate::case::{Metric, Transport, WakeMode};
 use crate::error::BenchError;
 use crate::report::Measured;
 use plotters::prelude::*;
-use plotters::style::{register_font, FontStyle};
 use std::path::Path;
-use std::sync::Once;
 
-const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!("../../runtime/assets/DejaVuSans.ttf");
-static FONT_ONCE: Once = Once::new();
-
-/// Tableau 10, as covey's other figures.
-const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+use covey_runtime::plot::{colour as palette, ensure_font, FONT};
 
 /// The largest 1/(1-q) on the x axis (the 99.999th percentile).
 const X_MAX: f64 = 1e5;
 
 fn colour(t: Transport) -> RGBColor {
-    PALETTE[match t {
+    palette(match t {
         Transport::Covey => 0,
         Transport::Iceoryx2Raw => 1,
         Transport::Uds => 2,
@@ -40,7 +22,7 @@ fn colour(t: Transport) -> RGBColor {
         Transport::Crossbeam => 4,
         Transport::BareThread => 5,
         Transport::Cyclictest => 6,
-    }]
+    })
 }
 
 struct Curve {
@@ -128,9 +110,7 @@ fn panel(area: &Area<'_>, title: &str, curves: &[Curve]) -> Result<(), String> {
 /// # Errors
 /// The font or the PNG could not be written.
 pub fn percentile_plot(path: &Path, cases: &[Measured], loads: &[usize]) -> Result<(), BenchError> {
-    FONT_ONCE.call_once(|| {
-        let _ = register_font(FONT, FontStyle::Normal, FONT_BYTES);
-    });
+    ensure_font(path).map_err(|e| BenchError::Plot(e.to_string()))?;
     let mut columns: Vec<usize> = vec![loads.iter().copied().min().unwrap_or(0)];
     if let Some(&max) = loads.iter().max() {
         if max != columns[0] {

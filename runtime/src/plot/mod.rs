@@ -98,13 +98,16 @@ impl std::error::Error for PlotError {
 }
 
 /// The font family every figure uses; registered from the embedded bytes.
-const FONT: &str = "sans-serif";
+pub const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 static FONT_ONCE: Once = Once::new();
 static FONT_OK: AtomicBool = AtomicBool::new(false);
 
 /// Registers the embedded font (once per process); `path` names the figure for the error.
-fn ensure_font(path: &Path) -> Result<(), PlotError> {
+///
+/// # Errors
+/// The font cannot be registered with plotters.
+pub fn ensure_font(path: &Path) -> Result<(), PlotError> {
     FONT_ONCE.call_once(|| {
         let ok = register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok();
         FONT_OK.store(ok, Ordering::Release);
@@ -130,6 +133,7 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-fn colour(i: usize) -> RGBColor {
+/// Colour `i` of the palette every figure uses (cycled).
+pub fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
