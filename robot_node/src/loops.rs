@@ -150,6 +150,7 @@ impl Robot {
             let mark = self.meter.mark();
             let mut late = clock.wait(tick);
             self.lateness.record(late);
+            self.worst_wakes.observe(clock.deadline(tick), late);
             let overrun = late > period_ns;
             if overrun {
                 self.counters.deadline_misses += 1;
@@ -199,12 +200,25 @@ impl Robot {
             self.record.write(tick, &state)?;
             self.meter.charge(Part::Record, mark);
             let mark = self.meter.mark();
-            let (next, control) = if self.have_graph {
+            // A robot the graph leaves out (restarted and not yet readmitted, or back from a
+            // freeze) holds its position: with no neighbours its cell would be all of Q.
+            let member = self.have_graph && self.graph.member[self.id as usize] != 0;
+            if member {
                 self.take_neighbour_states(None);
+            }
+            let (next, control) = if member && self.nbs.len() == self.ids.len() {
                 let out = self.step(tick, &state, measurement)?;
                 (out.next, out.control)
+            } else if member {
+                // A neighbour the graph names has no state here yet (its subscription is still
+                // being opened): the cell would take in part of that neighbour's and the step
+                // would pull the robot into it; the move changes the graph, which brings new
+                // neighbours, and the swarm can churn for seconds. Hold until all are heard.
+                self.counters.steps_held += 1;
+                (state, Point::ORIGIN)
             } else {
-                // No graph yet: hold position rather than treat the whole region as this cell.
+                // No graph yet, or not in it: hold position.
+                self.counters.steps_held += u64::from(self.have_graph);
                 (state, Point::ORIGIN)
             };
             state = next;

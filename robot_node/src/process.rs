@@ -15,7 +15,7 @@ use crate::watch::{AllocMeter, Beats, Part, Watchdog};
 use covey_core::{Adaptation, Controller, NeighbourState, Point, RobotState};
 use covey_runtime::scenario::Scenario;
 use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters};
+use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters, WorstWakes};
 use covey_runtime::swarm::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
 use covey_runtime::swarm::links::{
     robot_node_name, GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier,
@@ -77,6 +77,7 @@ pub(crate) struct Robot {
     pub nbs: Bounded<NeighbourState>,
     pub counters: ProcessCounters,
     pub lateness: NanosHistogram,
+    pub worst_wakes: WorstWakes,
     pub data_age: NanosHistogram,
     pub tick_work: NanosHistogram,
     pub meter: AllocMeter,
@@ -172,6 +173,7 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         nbs: Bounded::with_capacity(covey_wire::MAX_DEGREE),
         counters,
         lateness: NanosHistogram::default(),
+        worst_wakes: WorstWakes::default(),
         data_age: NanosHistogram::default(),
         tick_work: NanosHistogram::default(),
         meter: AllocMeter::default(),
@@ -183,7 +185,11 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         lockstep: spec.mode == Mode::Lockstep,
         scenario,
     };
-    robot.subscribe_initial_neighbours()?;
+    // A restarted robot's neighbours are not those of the initial placement: it subscribes to
+    // the ones discovery's graph names once it is readmitted.
+    if robot.counters.incarnation == 0 {
+        robot.subscribe_initial_neighbours()?;
+    }
     let start_ns = spec.handshake(&format!("robot-{id}")).map_err(RobotError::Handshake)?;
     let initial = match resumed {
         Some((_, state)) => state,
@@ -219,6 +225,7 @@ impl Robot {
     fn finish_counters(&mut self) {
         let c = &mut self.counters;
         c.wake_lateness = self.lateness.summary();
+        c.worst_wakes = self.worst_wakes.sorted();
         c.data_age = self.data_age.summary();
         c.subscribe_time = self.table.subscribe_time.summary();
         c.tick_work = self.tick_work.summary();

@@ -1,7 +1,6 @@
-//! The soak and fault campaign of the real binaries: a realtime swarm while robots, the oracle
-//! and discovery are killed and restarted and a robot is frozen; every invariant must hold, and
-//! nothing of the run may be left. (20 robots: at 100 robots the campaign does not hold yet, see
-//! docs/SOAK.md.)
+//! The soak and fault campaign of the real binaries: a realtime swarm of 100 robots for 60 s while
+//! ten robots, the oracle and discovery are killed and restarted and a robot is frozen; every
+//! invariant must hold, and nothing of the run may be left.
 
 use covey_tests::{covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch};
 
@@ -14,10 +13,10 @@ fn a_swarm_survives_kills_restarts_and_a_freeze() {
         &plan,
         "seed = 5\n\
          [restart]\npolicy = \"on-failure\"\ndelay_s = 1.0\nbackoff = 2.0\n\
-         [kill_robots]\ncount = 3\nfrom_s = 8\nto_s = 30\n\
-         [[fault]]\nat_s = 14\naction = \"kill\"\nprocess = \"oracle\"\n\
-         [[fault]]\nat_s = 22\naction = \"kill\"\nprocess = \"discovery\"\n\
-         [[fault]]\nat_s = 34\naction = \"stop\"\nprocess = \"random-robot\"\nfor_s = 2\n",
+         [kill_robots]\nfraction = 0.1\nfrom_s = 10\nto_s = 50\n\
+         [[fault]]\nat_s = 20\naction = \"kill\"\nprocess = \"oracle\"\n\
+         [[fault]]\nat_s = 32\naction = \"kill\"\nprocess = \"discovery\"\n\
+         [[fault]]\nat_s = 42\naction = \"stop\"\nprocess = \"random-robot\"\nfor_s = 2\n",
     )
     .unwrap();
     let o = covey(
@@ -26,11 +25,11 @@ fn a_swarm_survives_kills_restarts_and_a_freeze() {
             "--preset",
             "paper-consensus",
             "--robots",
-            "20",
+            "100",
             "--duration",
-            "45s",
+            "60s",
             "--rate-hz",
-            "20",
+            "10",
             "--faults",
             plan.to_str().unwrap(),
             "--out",
@@ -83,21 +82,21 @@ fn a_swarm_survives_kills_restarts_and_a_freeze() {
             .filter(|e| e["kind"] == kind && e["process"].as_str().unwrap().starts_with(process))
             .count()
     };
-    assert_eq!(count("kill", "robot-"), 3);
+    assert_eq!(count("kill", "robot-"), 10);
     assert_eq!(count("kill", "oracle"), 1);
     assert_eq!(count("kill", "discovery"), 1);
     assert_eq!(count("stop", "robot-"), 1);
     assert_eq!(count("cont", "robot-"), 1);
-    assert_eq!(count("restart", "robot-"), 3, "every killed robot is restarted");
+    assert_eq!(count("restart", "robot-"), 10, "every killed robot is restarted");
     assert_eq!(count("restart", "oracle"), 1);
     assert_eq!(count("restart", "discovery"), 1);
     let recoveries = report["recoveries"].as_array().unwrap();
-    assert_eq!(recoveries.len(), 6);
+    assert_eq!(recoveries.len(), 13);
     for r in recoveries {
         assert!(r["recovered_after_s"].is_number(), "a fault without recovery: {r}");
     }
     let accounts = &report["accounts"];
-    assert!(accounts["samples_received"].as_u64().unwrap() > 20 * 20 * 30, "{accounts}");
+    assert!(accounts["samples_received"].as_u64().unwrap() > 100 * 10 * 40, "{accounts}");
     assert_eq!(accounts["samples_rejected"], 0);
 
     // The report, its figure and the time series are written; nothing of the run is left.

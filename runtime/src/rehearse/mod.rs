@@ -4,10 +4,13 @@
 //! a verdict: go or no-go, in `rehearsal.json` and `rehearsal.md` (beside the soak's accounts).
 
 mod manifest;
+mod probe;
 
 pub use manifest::{Budgets, Deployment, Manifest, ManifestError};
+pub use probe::{MachineProbe, MachineReport, ProbeThread};
 
 use crate::soak::{self, Invariant, SoakError, SoakLimits, SoakOptions, SoakOutcome};
+use crate::swarm::counters::{LateWake, WORST_WAKES};
 use crate::swarm::launcher::LaunchError;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -39,6 +42,8 @@ pub struct Rehearsal {
     pub budgets: Vec<Budget>,
     /// The soak's invariants (nothing lost, nothing leaked, everything reaped), also needed for go.
     pub checks: Vec<Invariant>,
+    /// What bare threads at the robots' priority saw of the machine meanwhile.
+    pub machine: MachineReport,
     pub files: Vec<PathBuf>,
 }
 
@@ -90,8 +95,11 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
         launch: d.launch.clone(),
         figures: true,
     };
-    let (budgets, checks, outcome) = match soak::soak(&d.scenario, &soak_opts) {
-        Ok(o) => (measure(d, &o), o.invariants.clone(), Some(o)),
+    let probe = MachineProbe::start(&d.launch.settings.robot, m.rate_hz);
+    let soaked = soak::soak(&d.scenario, &soak_opts);
+    let machine = probe.stop();
+    let (budgets, checks, outcome) = match soaked {
+        Ok(o) => (measure(d, &o, &machine), o.invariants.clone(), Some(o)),
         Err(SoakError::Launch(LaunchError::Startup(why))) => {
             let failed = budget("startup", "every part ready within its timeout", why.clone(), false, why);
             (vec![failed], Vec::new(), None)
@@ -99,7 +107,7 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
         Err(e) => return Err(RehearseError(e.to_string())),
     };
     let go = budgets.iter().all(|b| b.ok) && checks.iter().all(|c| c.ok);
-    let mut r = Rehearsal { go, budgets, checks, files: Vec::new() };
+    let mut r = Rehearsal { go, budgets, checks, machine, files: Vec::new() };
     r.files = write(d, &r, outcome.as_ref(), &opts.out)?;
     Ok(r)
 }
@@ -115,7 +123,7 @@ fn counter_values(o: &SoakOutcome, field: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn measure(d: &Deployment, o: &SoakOutcome) -> Vec<Budget> {
+fn measure(d: &Deployment, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget> {
     let b = &d.manifest.budgets;
     let robots: Vec<_> = o.run.counters.iter().filter(|c| c.role == "robot").collect();
     let services: Vec<_> = o.run.counters.iter().filter(|c| c.role != "robot").collect();
@@ -159,14 +167,17 @@ fn measure(d: &Deployment, o: &SoakOutcome) -> Vec<Budget> {
         ));
     }
     if let Some(limit) = b.jitter_max_us {
-        let v = max(&mut robots.iter().map(|c| c.wake_lateness.max_ns)) as f64 / 1e3;
-        out.push(budget(
-            "jitter-max-us",
-            limit,
-            v,
-            v <= limit && !robots.is_empty(),
-            "largest wake-up lateness of any robot".into(),
-        ));
+        let overall = max(&mut robots.iter().map(|c| c.wake_lateness.max_ns));
+        let kept: Vec<(Vec<LateWake>, bool)> =
+            robots.iter().map(|c| (c.worst_wakes.clone(), c.worst_wakes.len() == WORST_WAKES)).collect();
+        let v = machine.own_lateness_ns(&kept) as f64 / 1e3;
+        let shared: usize = kept.iter().flat_map(|(w, _)| w).filter(|w| machine.shared(w)).count();
+        let detail = format!(
+            "largest wake-up lateness of any robot that the machine did not share ({shared} of the robots' latest wake-ups happened while the probes were stalled too; the latest of all was {:.1} ms); {}",
+            overall as f64 / 1e6,
+            machine_line(machine)
+        );
+        out.push(budget("jitter-max-us", limit, v, v <= limit && !robots.is_empty(), detail));
     }
     if let Some(limit) = b.data_age_p99_ms {
         let v = max(&mut robots.iter().map(|c| c.data_age.p99_ns)) as f64 / 1e6;
@@ -225,6 +236,30 @@ fn measure(d: &Deployment, o: &SoakOutcome) -> Vec<Budget> {
     out
 }
 
+/// What the probes saw, in one line: the machine's own stalls beside the robots'.
+fn machine_line(machine: &MachineReport) -> String {
+    let probes: Vec<String> = machine
+        .probes
+        .iter()
+        .map(|p| {
+            format!(
+                "{} ({}) late by at most {:.1} ms at {:.1} s, p99 {:.0} us",
+                p.cpu.map_or("unpinned".to_string(), |c| format!("cpu {c}")),
+                p.scheduler,
+                p.lateness_max_us / 1e3,
+                p.lateness_max_at_s,
+                p.lateness_p99_us
+            )
+        })
+        .collect();
+    let steal = machine.steal_ms.map_or("steal not readable".to_string(), |s| format!("steal {s:.0} ms"));
+    format!(
+        "a bare thread at the robots' priority waking at {:.0} Hz on {}; {steal}",
+        machine.rate_hz,
+        probes.join(", ")
+    )
+}
+
 fn show(v: &serde_json::Value) -> String {
     match v {
         serde_json::Value::Number(n) if n.is_f64() => format!("{:.3}", n.as_f64().unwrap_or(f64::NAN)),
@@ -267,6 +302,7 @@ fn write(
         "checks": r.checks,
         "startup": o.map(|o| o.ready_after.iter().map(|(p, s)| serde_json::json!({"part": p.name(), "ready_after_s": s})).collect::<Vec<_>>()),
         "settings_requested": d.launch.settings,
+        "machine": r.machine,
         "settings_applied": {
             "oracle": settings("oracle"),
             "discovery": settings("discovery"),
@@ -315,6 +351,11 @@ fn write(
     for role in ["oracle", "discovery", "robot-0"] {
         let _ = writeln!(md, "- {role}: {}", show(&settings(role)));
     }
+    let _ = writeln!(
+        md,
+        "\n## The machine meanwhile\n\n{}. A robot stall that the bare threads saw at the same moment is the machine's (a descheduled vCPU, an interrupt storm), not covey's.",
+        machine_line(&r.machine)
+    );
     let _ = writeln!(md, "\nHow each budget was measured:\n");
     for b in &r.budgets {
         let _ = writeln!(md, "- `{}`: {}", b.name, b.detail);

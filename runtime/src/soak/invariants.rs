@@ -164,8 +164,8 @@ fn service_back(e: &Evidence, process: &str, ready_ns: u64) -> Option<u64> {
     None
 }
 
-/// (growth of rss, fds, shm) of one process after warm-up, if it has enough samples.
-fn growth(s: &ProcSeries, warmup_s: f64) -> Option<(i64, i64, i64)> {
+/// [growth of private resident memory (kB), fds, shm files] of one process after warm-up, if it has enough samples.
+fn growth(s: &ProcSeries, warmup_s: f64) -> Option<[i64; 3]> {
     // A restarted process has a warm-up of its own.
     let from = match s.points.first() {
         Some(first) if s.incarnation > 0 => first.t_s + warmup_s,
@@ -185,7 +185,7 @@ fn growth(s: &ProcSeries, warmup_s: f64) -> Option<(i64, i64, i64)> {
         let mut last: Vec<u64> = pts[pts.len() - q..].iter().map(|p| sel(p)).collect();
         median(&mut last) - median(&mut first)
     };
-    Some((f(|p| p.rss_kb), f(|p| p.fds), f(|p| p.shm_files)))
+    Some([f(|p| p.private_kb), f(|p| p.fds), f(|p| p.shm_files)])
 }
 
 /// Every invariant of a soak.
@@ -276,55 +276,28 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
         ));
     }
 
-    let mut worst = (0i64, 0i64, 0i64);
-    let mut who = (String::new(), String::new(), String::new());
-    let mut measured = 0;
-    for s in e.sampler.processes.values() {
-        if let Some((r, f, m)) = growth(s, limits.warmup_s) {
-            measured += 1;
-            let name = format!("{} (pid {})", s.name, s.pid);
-            if r > worst.0 {
-                worst.0 = r;
-                who.0 = name.clone();
-            }
-            if f > worst.1 {
-                worst.1 = f;
-                who.1 = name.clone();
-            }
-            if m > worst.2 {
-                worst.2 = m;
-                who.2 = name;
-            }
-        }
-    }
-    let grow_detail = |w: &str| {
-        format!(
-            "largest growth over {measured} processes after {} s of warm-up (of the run, and of each restarted process; median of the last quarter of samples minus the first){}",
+    let grown: Vec<(String, [i64; 3])> = e
+        .sampler
+        .processes
+        .values()
+        .filter_map(|s| Some((format!("{} (pid {})", s.name, s.pid), growth(s, limits.warmup_s)?)))
+        .collect();
+    let growths = [
+        ("rss-growth-kb", limits.rss_growth_kb),
+        ("fd-growth", limits.fd_growth),
+        ("shm-files-open-growth", limits.shm_growth),
+    ];
+    for (k, (name, limit)) in growths.into_iter().enumerate() {
+        let worst = grown.iter().filter(|(_, g)| g[k] > 0).max_by_key(|(_, g)| g[k]);
+        let measured = worst.map_or(0, |(_, g)| g[k]);
+        let detail = format!(
+            "largest growth over {} processes after {} s of warm-up (of the run, and of each restarted process; median of the last quarter of samples minus the first){}",
+            grown.len(),
             limits.warmup_s,
-            if w.is_empty() { String::new() } else { format!("; worst: {w}") }
-        )
-    };
-    out.push(inv(
-        "rss-growth-kb",
-        worst.0,
-        limits.rss_growth_kb,
-        worst.0 <= limits.rss_growth_kb as i64,
-        grow_detail(&who.0),
-    ));
-    out.push(inv(
-        "fd-growth",
-        worst.1,
-        limits.fd_growth,
-        worst.1 <= limits.fd_growth as i64,
-        grow_detail(&who.1),
-    ));
-    out.push(inv(
-        "shm-files-open-growth",
-        worst.2,
-        limits.shm_growth,
-        worst.2 <= limits.shm_growth as i64,
-        grow_detail(&who.2),
-    ));
+            worst.map_or(String::new(), |(who, _)| format!("; worst: {who}"))
+        );
+        out.push(inv(name, measured, limit, measured <= limit as i64, detail));
+    }
     out.push(inv(
         "shared-memory-left-after-exit",
         e.leftover,

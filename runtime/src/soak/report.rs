@@ -98,12 +98,12 @@ pub(super) fn write(
     write_file(&path, &csv)?;
     files.push(path);
 
-    let mut csv = String::from("process,pid,incarnation,samples,first_t_s,last_t_s,rss_first_kb,rss_last_kb,rss_max_kb,fds_first,fds_last,fds_max,shm_first,shm_last\n");
+    let mut csv = String::from("process,pid,incarnation,samples,first_t_s,last_t_s,rss_first_kb,rss_last_kb,rss_max_kb,private_first_kb,private_last_kb,fds_first,fds_last,fds_max,shm_first,shm_last\n");
     for p in s.processes.values() {
         let (Some(a), Some(b)) = (p.points.first(), p.points.last()) else { continue };
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.1},{:.1},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{:.1},{:.1},{},{},{},{},{},{},{},{},{},{}",
             p.name,
             p.pid,
             p.incarnation,
@@ -113,6 +113,8 @@ pub(super) fn write(
             a.rss_kb,
             b.rss_kb,
             p.points.iter().map(|q| q.rss_kb).max().unwrap_or(0),
+            a.private_kb,
+            b.private_kb,
             a.fds,
             b.fds,
             p.points.iter().map(|q| q.fds).max().unwrap_or(0),
@@ -121,6 +123,28 @@ pub(super) fn write(
         );
     }
     let path = out.join("soak-processes.csv");
+    write_file(&path, &csv)?;
+    files.push(path);
+
+    let mut csv = String::from("process,pid,incarnation,t_s,rss_kb,private_kb,fds,shm_files,subscriptions\n");
+    for p in s.processes.values() {
+        for q in &p.points {
+            let _ = writeln!(
+                csv,
+                "{},{},{},{:.2},{},{},{},{},{}",
+                p.name,
+                p.pid,
+                p.incarnation,
+                q.t_s,
+                q.rss_kb,
+                q.private_kb,
+                q.fds,
+                q.shm_files,
+                q.subscriptions
+            );
+        }
+    }
+    let path = out.join("soak-process-series.csv");
     write_file(&path, &csv)?;
     files.push(path);
 

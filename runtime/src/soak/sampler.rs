@@ -15,9 +15,14 @@ pub struct ProcPoint {
     /// Seconds since the run's start.
     pub t_s: f64,
     pub rss_kb: u64,
+    /// The private part of `rss_kb` (heap, stacks: what a leak grows), without the pages of
+    /// shared memory and files it maps, which grow as it touches more of its peers' segments.
+    pub private_kb: u64,
     pub fds: u64,
     /// Descriptors of this process open on files of the run in /dev/shm.
     pub shm_files: u64,
+    /// A robot's neighbour subscriptions, from its heartbeat (0 for the services).
+    pub subscriptions: u64,
 }
 
 /// The resource history of one incarnation of one process.
@@ -140,10 +145,12 @@ impl Sampler {
         let mut point = SwarmPoint { t_s, ..Default::default() };
         for (name, pid, incarnation, running, robot) in &snap.procs {
             let pid = *pid;
+            let mut subscriptions = 0;
             if *robot {
                 // Also after it exited: its last beat holds its final accounts.
                 if let Some(beat) = Heartbeat::read(&beat_path(&snap.dir, name)) {
                     if beat.pid == pid {
+                        subscriptions = beat.subscriptions;
                         self.robot_beats.insert(pid, (name.clone(), beat));
                     }
                 }
@@ -151,7 +158,7 @@ impl Sampler {
             if !running {
                 continue;
             }
-            let Some(rss_kb) = resident_kb(pid) else { continue };
+            let Some((rss_kb, private_kb)) = resident_kb(pid) else { continue };
             let (fds, shm_files) = descriptors(pid, &snap.shm_prefix);
             let series = self.processes.entry((name.clone(), *incarnation)).or_insert_with(|| ProcSeries {
                 name: name.clone(),
@@ -159,7 +166,7 @@ impl Sampler {
                 incarnation: *incarnation,
                 points: Vec::new(),
             });
-            series.points.push(ProcPoint { t_s, rss_kb, fds, shm_files });
+            series.points.push(ProcPoint { t_s, rss_kb, private_kb, fds, shm_files, subscriptions });
             if *robot {
                 point.robots_running += 1;
                 rss.push(rss_kb);
@@ -215,11 +222,14 @@ impl Sampler {
     }
 }
 
-/// Resident memory of process `pid`, kB (from /proc/<pid>/statm, the cheapest place).
-fn resident_kb(pid: u32) -> Option<u64> {
+/// Resident memory of process `pid` and its private part (resident less shared: file and
+/// shared-memory pages), kB, from /proc/<pid>/statm, the cheapest place.
+fn resident_kb(pid: u32) -> Option<(u64, u64)> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/statm")).ok()?;
-    let pages: u64 = text.split_whitespace().nth(1)?.parse().ok()?;
-    Some(pages * crate::swarm::rt::page_size() / 1024)
+    let mut fields = text.split_whitespace().skip(1).map(|f| f.parse::<u64>().ok());
+    let (resident, shared) = (fields.next()??, fields.next()??);
+    let kb = |pages: u64| pages * crate::swarm::rt::page_size() / 1024;
+    Some((kb(resident), kb(resident.saturating_sub(shared))))
 }
 
 /// Open descriptors of process `pid`, and how many of them are files of the run in /dev/shm.

@@ -47,6 +47,51 @@ impl NanosHistogram {
     }
 }
 
+/// A late wake-up of a periodic loop: when it was due and how late it came (CLOCK_MONOTONIC ns).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LateWake {
+    pub due_ns: u64,
+    pub late_ns: u64,
+}
+
+impl LateWake {
+    pub fn woke_ns(&self) -> u64 {
+        self.due_ns + self.late_ns
+    }
+}
+
+/// How many of a loop's latest wake-ups [`WorstWakes`] keeps.
+pub const WORST_WAKES: usize = 16;
+
+/// The [`WORST_WAKES`] latest wake-ups of a loop, in fixed storage (nothing allocated per tick).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WorstWakes {
+    wakes: [LateWake; WORST_WAKES],
+}
+
+impl WorstWakes {
+    /// Keeps this wake-up if it is later than the earliest one kept.
+    pub fn observe(&mut self, due_ns: u64, late_ns: u64) {
+        let (i, least) = self
+            .wakes
+            .iter()
+            .enumerate()
+            .min_by_key(|(_, w)| w.late_ns)
+            .map(|(i, w)| (i, w.late_ns))
+            .unwrap_or((0, 0));
+        if late_ns > least {
+            self.wakes[i] = LateWake { due_ns, late_ns };
+        }
+    }
+
+    /// The wake-ups kept, latest first.
+    pub fn sorted(&self) -> Vec<LateWake> {
+        let mut v: Vec<LateWake> = self.wakes.iter().copied().filter(|w| w.late_ns > 0).collect();
+        v.sort_by_key(|w| std::cmp::Reverse(w.late_ns));
+        v
+    }
+}
+
 /// One process's counters.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -73,6 +118,9 @@ pub struct ProcessCounters {
     pub ticks_skipped: u64,
     /// Steps that ran without a measurement (oracle unreachable or late).
     pub measurements_missing: u64,
+    /// Realtime steps a robot held its position because a neighbour of the graph had no state
+    /// yet (just subscribed to), or the graph did not hold the robot (not yet readmitted).
+    pub steps_held: u64,
     /// Error responses (oracle: sent; robot: received).
     pub oracle_errors: u64,
     /// Neighbour lists cut at the wire's maximum degree.
@@ -85,6 +133,9 @@ pub struct ProcessCounters {
     pub tick_work: Percentiles,
     /// Realtime: lateness of each periodic wake-up against its deadline.
     pub wake_lateness: Percentiles,
+    /// Realtime: the [`WORST_WAKES`] latest wake-ups, latest first (to line a stall up with the
+    /// machine's: see `covey rehearse`'s probe).
+    pub worst_wakes: Vec<LateWake>,
     /// Realtime: age of the neighbour data a step used (now minus its publish time).
     pub data_age: Percentiles,
     /// Peak resident memory (VmHWM), kB.

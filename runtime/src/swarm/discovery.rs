@@ -163,6 +163,8 @@ struct Discovery {
     /// Robots that announced a sample since the last drain.
     woken: Vec<usize>,
     last_full_drain_ns: u64,
+    /// Realtime: when the first robot was heard (the gathering window runs from here).
+    first_heard_ns: Option<u64>,
 }
 
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
@@ -178,6 +180,9 @@ const QUIET_NS: u64 = 60_000_000;
 const BEAT_PERIOD_NS: u64 = 1_000_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
 const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
+/// Realtime: how long a starting (or restarted) discovery gathers robots before its first graph,
+/// unless every robot has spoken sooner.
+const GATHER_NS: u64 = 2_000_000_000;
 
 /// Runs discovery for the run described by `spec_path`.
 ///
@@ -234,6 +239,7 @@ pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
         started_ns: 0,
         woken: Vec::with_capacity(n),
         last_full_drain_ns: 0,
+        first_heard_ns: None,
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
     d.started_ns = monotonic_ns();
@@ -460,6 +466,10 @@ impl Discovery {
                 self.last_beat_ns = now;
                 self.heartbeat(now);
             }
+            if self.gathering(now) {
+                let _ = self.publisher.update_connections();
+                continue;
+            }
             let mut positions = Vec::new();
             for id in 0..self.members.len() {
                 let m = &self.members[id];
@@ -497,6 +507,24 @@ impl Discovery {
 }
 
 impl Discovery {
+    /// Realtime: true while the first graph is held back. A graph of the few robots heard first
+    /// gives each of them far-away neighbours; as the rest are heard the graph would change at
+    /// every tick, and every robot would subscribe to (and later drop) dozens of transient
+    /// neighbours, hundreds of descriptors and megabytes each. Robots keep their last graph (or
+    /// hold position) meanwhile, so the first graph waits until every robot not known dead has
+    /// spoken, or [`GATHER_NS`] after the first did.
+    fn gathering(&mut self, now: u64) -> bool {
+        if self.epoch_sequence > 0 {
+            return false;
+        }
+        let heard = self.members.iter().filter(|m| m.dead || m.newest().is_some()).count();
+        if heard == 0 {
+            return true;
+        }
+        let first = *self.first_heard_ns.get_or_insert(now);
+        heard < self.members.len() && now < first + GATHER_NS
+    }
+
     /// Writes the heartbeat: graphs published, robots in the graph and its edges.
     fn heartbeat(&mut self, now: u64) {
         let members = self.members.iter().filter(|m| m.member).count() as u64;

@@ -3,7 +3,7 @@
 //!
 //! | service | pattern | writer | readers |
 //! |---|---|---|---|
-//! | `covey/robot/<i>/state` | pub/sub, 1 publisher, history 2 | robot i | its neighbours, discovery |
+//! | `covey/robot/<i>/state` | pub/sub, 1 publisher, history 2, buffer 8 | robot i | its neighbours, discovery |
 //! | `covey/graph` | pub/sub, 1 publisher, history 1 | discovery | every robot |
 //! | `covey/oracle` | request-response, 1 server | robots (clients) | the oracle |
 //! | `covey/robot/<i>/wake`, `covey/discovery/wake`, `covey/oracle/wake` | event | | the one listener |
@@ -20,6 +20,11 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc_threadsafe, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
 use iceoryx2::service::port_factory::PortFactory as _;
 use std::fmt;
+
+/// Samples a subscriber to a robot's state holds before the oldest is dropped (and counted as
+/// missed): 8 periods, 160 ms at 50 Hz. A robot that cannot run for longer loses its neighbours'
+/// samples; this VM's hypervisor was seen to stall a vCPU for up to 156 ms.
+pub const STATE_BUFFER: usize = 8;
 
 /// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
 /// subscriptions on a helper thread and hands them to its control loop.
@@ -108,6 +113,16 @@ impl Links {
         self.robots + 8
     }
 
+    /// Subscribers a robot's state service admits: the robots that have it as a neighbour now
+    /// or had it recently (a Delaunay degree is at most the wire's [`covey_wire::MAX_DEGREE`];
+    /// twice that leaves room for a changing graph), discovery, and a few more (a restarted
+    /// discovery beside its dead predecessor's ports, a monitor). Not every robot of the run:
+    /// the publisher's data segment holds `STATE_BUFFER` samples per admitted subscriber, every
+    /// subscriber maps it, and a robot that locks its memory makes all of it resident.
+    fn state_subscribers(&self) -> usize {
+        self.robots.min(2 * covey_wire::MAX_DEGREE) + 8
+    }
+
     fn state_service(
         &self,
         id: u32,
@@ -120,10 +135,10 @@ impl Links {
             .service_builder(&name(ServiceNames::robot_state(id), &what)?)
             .publish_subscribe::<RobotStateSample>()
             .max_publishers(1)
-            .max_subscribers(self.ports())
+            .max_subscribers(self.state_subscribers())
             .max_nodes(self.ports() + 4)
             .history_size(2)
-            .subscriber_max_buffer_size(4)
+            .subscriber_max_buffer_size(STATE_BUFFER)
             .open_or_create()
             .map_err(|e| fail(what)(&e))
     }
