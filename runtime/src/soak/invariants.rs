@@ -283,15 +283,19 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
         .filter_map(|s| Some((format!("{} (pid {})", s.name, s.pid), growth(s, limits.warmup_s)?)))
         .collect();
     let growths = [
-        ("rss-growth-kb", limits.rss_growth_kb),
-        ("fd-growth", limits.fd_growth),
-        ("shm-files-open-growth", limits.shm_growth),
+        (
+            "rss-growth-kb",
+            limits.rss_growth_kb,
+            "private resident memory (RSS less the pages of shared memory and files it maps: those grow as a process touches more of its peers' segments, and are bounded by them)",
+        ),
+        ("fd-growth", limits.fd_growth, "open descriptors"),
+        ("shm-files-open-growth", limits.shm_growth, "descriptors open on the run's files in /dev/shm"),
     ];
-    for (k, (name, limit)) in growths.into_iter().enumerate() {
+    for (k, (name, limit, what)) in growths.into_iter().enumerate() {
         let worst = grown.iter().filter(|(_, g)| g[k] > 0).max_by_key(|(_, g)| g[k]);
         let measured = worst.map_or(0, |(_, g)| g[k]);
         let detail = format!(
-            "largest growth over {} processes after {} s of warm-up (of the run, and of each restarted process; median of the last quarter of samples minus the first){}",
+            "largest growth of {what} over {} processes after {} s of warm-up (of the run, and of each restarted process; median of the last quarter of samples minus the first){}",
             grown.len(),
             limits.warmup_s,
             worst.map_or(String::new(), |(who, _)| format!("; worst: {who}"))

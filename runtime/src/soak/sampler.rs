@@ -70,7 +70,8 @@ pub struct Sampler {
     pub robot_beats: BTreeMap<u32, (String, Heartbeat)>,
     /// The last beat of the discovery (any incarnation).
     pub discovery_beat: Option<Heartbeat>,
-    last_run_files: Option<u64>,
+    /// Inodes of /dev/shm in use that are not the run's, from the one listing at the first look.
+    foreign_inodes: Option<u64>,
 }
 
 /// What the supervisor's thread hands over: which processes exist (cheap to take).
@@ -180,13 +181,17 @@ impl Sampler {
         point.rss_median_kb = rss.get(rss.len() / 2).copied().unwrap_or(0);
         point.rss_max_kb = rss.last().copied().unwrap_or(0);
         // Listing /dev/shm (thousands of files at hundreds of robots) holds its directory lock
-        // against every robot that opens or closes a subscription: only every tenth look.
-        point.shm_files = if self.swarm.len() % 10 == 0 || self.last_run_files.is_none() {
-            let n = run_files(&snap.shm_prefix);
-            self.last_run_files = Some(n);
-            n
-        } else {
-            self.last_run_files.unwrap_or(0)
+        // against every robot that creates or removes a segment: it is listed once, at the first
+        // look, and after that the run's files are the file system's inodes in use (statvfs, no
+        // lock) less the others counted then.
+        point.shm_files = match (self.foreign_inodes, shm_inodes_used()) {
+            (Some(foreign), Some(used)) => used.saturating_sub(foreign),
+            (None, used) => {
+                let n = run_files(&snap.shm_prefix);
+                self.foreign_inodes = used.map(|u| u.saturating_sub(n));
+                n
+            }
+            (Some(_), None) => 0,
         };
         for (_, b) in self.robot_beats.values() {
             point.steps += b.steps;
@@ -249,6 +254,17 @@ fn descriptors(pid: u32, shm_prefix: &str) -> (u64, u64) {
 
 /// Files and folders of the run in /dev/shm (`shm_prefix` is /dev/shm/<prefix>), counting the
 /// content of its root folder.
+/// Inodes in use on the /dev/shm file system.
+#[allow(unsafe_code)]
+#[allow(clippy::unnecessary_cast)] // fsfilcnt_t is 32 bits on some targets
+fn shm_inodes_used() -> Option<u64> {
+    let path = std::ffi::CString::new("/dev/shm").ok()?;
+    // SAFETY: statvfs writes into the zeroed struct it is given, and reads the path's C string.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(path.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_files.saturating_sub(st.f_ffree) as u64)
+}
+
 fn run_files(shm_prefix: &str) -> u64 {
     let Some(name) = shm_prefix.strip_prefix("/dev/shm/") else { return 0 };
     let Ok(dir) = std::fs::read_dir("/dev/shm") else { return 0 };

@@ -163,8 +163,10 @@ struct Discovery {
     /// Robots that announced a sample since the last drain.
     woken: Vec<usize>,
     last_full_drain_ns: u64,
-    /// Realtime: when the first robot was heard (the gathering window runs from here).
+    /// Realtime: when the first robot was heard (the gathering window runs from here), and how
+    /// many robots had been heard, and since when.
     first_heard_ns: Option<u64>,
+    heard: (usize, u64),
 }
 
 /// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
@@ -180,9 +182,13 @@ const QUIET_NS: u64 = 60_000_000;
 const BEAT_PERIOD_NS: u64 = 1_000_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
 const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
-/// Realtime: how long a starting (or restarted) discovery gathers robots before its first graph,
-/// unless every robot has spoken sooner.
-const GATHER_NS: u64 = 2_000_000_000;
+/// Realtime: a starting (or restarted) discovery gathers robots before its first graph until
+/// every robot has spoken, or no new robot has for `GATHER_QUIET_NS` (and at least
+/// `GATHER_MIN_NS` passed), and at most `GATHER_MAX_NS`, from the first robot heard. Hundreds of
+/// robots connecting to a new discovery at once take seconds.
+const GATHER_MIN_NS: u64 = 2_000_000_000;
+const GATHER_QUIET_NS: u64 = 1_000_000_000;
+const GATHER_MAX_NS: u64 = 10_000_000_000;
 
 /// Runs discovery for the run described by `spec_path`.
 ///
@@ -240,6 +246,7 @@ pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
         woken: Vec::with_capacity(n),
         last_full_drain_ns: 0,
         first_heard_ns: None,
+        heard: (0, 0),
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
     d.started_ns = monotonic_ns();
@@ -512,7 +519,7 @@ impl Discovery {
     /// every tick, and every robot would subscribe to (and later drop) dozens of transient
     /// neighbours, hundreds of descriptors and megabytes each. Robots keep their last graph (or
     /// hold position) meanwhile, so the first graph waits until every robot not known dead has
-    /// spoken, or [`GATHER_NS`] after the first did.
+    /// spoken, or until the robots stop coming (see [`GATHER_MIN_NS`]).
     fn gathering(&mut self, now: u64) -> bool {
         if self.epoch_sequence > 0 {
             return false;
@@ -521,8 +528,12 @@ impl Discovery {
         if heard == 0 {
             return true;
         }
+        if heard > self.heard.0 {
+            self.heard = (heard, now);
+        }
         let first = *self.first_heard_ns.get_or_insert(now);
-        heard < self.members.len() && now < first + GATHER_NS
+        let settled = now >= first + GATHER_MIN_NS && now >= self.heard.1 + GATHER_QUIET_NS;
+        heard < self.members.len() && !settled && now < first + GATHER_MAX_NS
     }
 
     /// Writes the heartbeat: graphs published, robots in the graph and its edges.
