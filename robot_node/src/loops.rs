@@ -15,6 +15,9 @@ use std::time::Duration;
 const LOCKSTEP_WAIT: Duration = Duration::from_secs(20);
 /// A subscription to a robot that has not been a neighbour for this many steps is dropped.
 const KEEP_UNUSED_STEPS: u64 = 100;
+/// Realtime: a graph older than this (or three periods) is stale: discovery republishes at every
+/// one of its ticks, at the robots' rate.
+const GRAPH_STALE_NS: u64 = 1_000_000_000;
 /// How long to wait for one missing neighbour sample before stepping without it (it died).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
 
@@ -201,8 +204,13 @@ impl Robot {
             self.meter.charge(Part::Record, mark);
             let mark = self.meter.mark();
             // A robot the graph leaves out (restarted and not yet readmitted, or back from a
-            // freeze) holds its position: with no neighbours its cell would be all of Q.
-            let member = self.have_graph && self.graph.member[self.id as usize] != 0;
+            // freeze) holds its position: with no neighbours its cell would be all of Q. So does
+            // one whose graph is stale (discovery down): as the robots move, the neighbours of
+            // an old graph are no longer all of a robot's Voronoi neighbours, its cell takes in
+            // parts of others', and over seconds the errors feed each other.
+            let stale_ns = GRAPH_STALE_NS.max(3 * period_ns);
+            let fresh = monotonic_ns().saturating_sub(self.graph_received_ns) < stale_ns;
+            let member = self.have_graph && fresh && self.graph.member[self.id as usize] != 0;
             if member {
                 self.take_neighbour_states(None);
             }

@@ -66,6 +66,8 @@ pub(crate) struct Robot {
     /// The newest graph (valid once `have_graph`); allocated once, overwritten in place.
     pub graph: Box<GraphSample>,
     pub have_graph: bool,
+    /// When (this process's CLOCK_MONOTONIC) the newest graph came.
+    pub graph_received_ns: u64,
     pub oracle: OracleClient,
     pub oracle_wake: WakeNotifier,
     pub pending: Option<(u64, Pending)>,
@@ -166,6 +168,7 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         graph_sub: links.graph_subscriber()?,
         graph: Box::new(GraphSample::empty(n as u32)),
         have_graph: false,
+        graph_received_ns: 0,
         oracle: links.oracle_client()?,
         oracle_wake: links.oracle_waker()?,
         pending: None,
@@ -364,6 +367,7 @@ impl Robot {
                 if !self.have_graph || newer {
                     *self.graph = *g;
                     self.have_graph = true;
+                    self.graph_received_ns = monotonic_ns();
                     if self.graph.overflow.get(self.id as usize).is_some_and(|&o| o != 0) {
                         self.counters.graph_overflows += 1;
                     }
