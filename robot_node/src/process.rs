@@ -340,9 +340,12 @@ impl Robot {
         if *s != step {
             return None;
         }
-        let response = pending.receive().ok()??;
-        let r = *response.payload();
-        drop(response);
+        // iceoryx2's: after the oracle was restarted, taking a response sets up the connection
+        // to the new server (and allocates).
+        let mark = self.meter.mark();
+        let r = pending.receive().ok().flatten().map(|response| *response.payload());
+        self.meter.charge(Part::Iceoryx2Connections, mark);
+        let r = r?;
         self.pending = None;
         match MeasurementStatus::from_code(r.status) {
             Some(MeasurementStatus::Ok) if r.step == step && r.value.is_finite() => Some(Ok(r.value)),

@@ -142,8 +142,25 @@ fn an_impossible_jitter_budget_is_a_no_go_that_names_it() {
             report["settings_applied"]
         );
     }
+    // The machine was probed beside the swarm, at the robots' priority on each of their CPUs, and
+    // covey's own latest wake-up is at most the latest of all.
+    let probes = report["machine"]["probes"].as_array().expect("rehearsal.json has the machine's probes");
+    assert_eq!(probes.len(), 2, "one probe per robot CPU: {probes:?}");
+    for p in probes {
+        assert!(p["wakes"].as_u64().unwrap() > 0, "{p}");
+        assert_eq!(p["scheduler"], report["settings_applied"]["robot-0"]["scheduler"], "{p}");
+    }
+    let own = budgets.iter().find(|b| b["name"] == "jitter-max-us").unwrap();
+    let latest = (0..10)
+        .map(|i| read_json(&out.join(format!("processes/robot-{i}.json"))))
+        .map(|c| c["wake_lateness"]["max_ns"].as_f64().unwrap() / 1e3)
+        .fold(0.0, f64::max);
+    let measured = own["measured"].as_f64().unwrap();
+    assert!(measured > 0.0 && measured <= latest * 1.001, "own {measured} us, latest {latest} us");
+    assert!(own["detail"].as_str().unwrap().contains("did not share"), "{own}");
     let md = std::fs::read_to_string(out.join("rehearsal.md")).unwrap();
     assert!(md.contains("NO-GO") && md.contains("jitter-p99-us"), "{md}");
+    assert!(md.contains("## The machine meanwhile"), "{md}");
     assert!(shm_files_with_prefix(soak["iceoryx2_prefix"].as_str().unwrap()).is_empty());
     covey_tests::assert_run_cleaned_up(&out);
 }

@@ -99,6 +99,19 @@ fn a_swarm_survives_kills_restarts_and_a_freeze() {
     assert!(accounts["samples_received"].as_u64().unwrap() > 100 * 10 * 40, "{accounts}");
     assert_eq!(accounts["samples_rejected"], 0);
 
+    // No churn of subscriptions after the faults: a robot holds about its Delaunay degree (6 on
+    // average, 11 seen), not the dozens of transient neighbours that a graph refilled robot by
+    // robot, or robots stepping on a partial view, once gave it.
+    let series = std::fs::read_to_string(out.join("soak-process-series.csv")).unwrap();
+    let most = series
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("robot-"))
+        .filter_map(|l| l.rsplit(',').next()?.parse::<u64>().ok())
+        .max()
+        .expect("the series has the robots' subscriptions");
+    assert!((1..=20).contains(&most), "a robot held {most} subscriptions at once");
+
     // The report, its figure and the time series are written; nothing of the run is left.
     for f in ["soak.md", "soak_timeline.png", "soak-timeline.csv", "soak-processes.csv", "summary.json"] {
         assert!(out.join(f).exists(), "{f} is missing");
