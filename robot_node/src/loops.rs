@@ -210,14 +210,14 @@ impl Robot {
             // parts of others', and over seconds the errors feed each other.
             let stale_ns = GRAPH_STALE_NS.max(3 * period_ns);
             let fresh = monotonic_ns().saturating_sub(self.graph_received_ns) < stale_ns;
-            let member = self.have_graph && fresh && self.graph.member[self.id as usize] != 0;
-            if member {
+            let in_fresh_graph = self.have_graph && fresh && self.graph.member[self.id as usize] != 0;
+            if in_fresh_graph {
                 self.take_neighbour_states(None);
             }
-            let (next, control) = if member && self.nbs.len() == self.ids.len() {
+            let (next, control) = if in_fresh_graph && self.nbs.len() == self.ids.len() {
                 let out = self.step(tick, &state, measurement)?;
                 (out.next, out.control)
-            } else if member {
+            } else if in_fresh_graph {
                 // A neighbour the graph names has no state here yet (its subscription is still
                 // being opened): the cell would take in part of that neighbour's and the step
                 // would pull the robot into it; the move changes the graph, which brings new

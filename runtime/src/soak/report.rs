@@ -55,6 +55,8 @@ pub(super) fn write(
             "samples_rejected": last.samples_rejected,
             "deadline_misses": last.deadline_misses,
             "measurements_missing": last.measurements_missing,
+            // From each robot's final counters (its last incarnation's).
+            "steps_held": o.run.counters.iter().filter(|c| c.role == "robot").map(|c| c.steps_held).sum::<u64>(),
             "watchdog_flagged": last.watchdog_flagged,
             "restarts": restarts,
             "processes_sampled": s.processes.len(),

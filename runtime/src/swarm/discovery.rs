@@ -114,7 +114,9 @@ struct Seen {
 
 struct Member {
     sub: StateSubscriber,
-    waker: WakeNotifier,
+    /// Lockstep only (realtime robots read the newest graph at their tick): opening a port costs
+    /// milliseconds, and a restarted discovery of hundreds of robots opens them all.
+    waker: Option<WakeNotifier>,
     sequence: SequenceTracker,
     recent: [Option<Seen>; 3],
     /// In the graph.
@@ -216,7 +218,7 @@ pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
     for id in 0..n as u32 {
         members.push(Member {
             sub: links.state_subscriber(id)?,
-            waker: links.robot_waker(id)?,
+            waker: if spec.mode == Mode::Lockstep { Some(links.robot_waker(id)?) } else { None },
             sequence: SequenceTracker::default(),
             recent: [None; 3],
             member: false,
@@ -397,7 +399,9 @@ impl Discovery {
         self.counters.steps += 1;
         if self.notify_robots {
             for &(id, _) in positions {
-                let _ = self.members[id].waker.notify();
+                if let Some(w) = &self.members[id].waker {
+                    let _ = w.notify();
+                }
             }
         }
         Ok(())
