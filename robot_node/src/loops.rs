@@ -209,7 +209,7 @@ impl Robot {
             // an old graph are no longer all of a robot's Voronoi neighbours, its cell takes in
             // parts of others', and over seconds the errors feed each other.
             let stale_ns = GRAPH_STALE_NS.max(3 * period_ns);
-            let fresh = monotonic_ns().saturating_sub(self.graph_received_ns) < stale_ns;
+            let fresh = now.saturating_sub(self.graph_received_ns) < stale_ns;
             let in_fresh_graph = self.have_graph && fresh && self.graph.member[self.id as usize] != 0;
             if in_fresh_graph {
                 self.take_neighbour_states(None);
