@@ -1,50 +1,34 @@
 //! Floating-point functions behind one path.
 //!
-//! With the `std` feature the elementary functions come from std (the platform's libm); without it,
-//! from the pure-Rust `libm` crate, so that the core builds with `no_std`. `erf`/`erfc` always come
-//! from `libm`: std has no stable error function.
+//! Every elementary function comes from the pure-Rust `libm` crate on every target, std or not, so
+//! that a step computed on the host and on a microcontroller from the same inputs gives the same
+//! bits (the platform's libm differs between targets and versions). `sqrt` is correctly rounded
+//! under IEEE 754 either way; `libm` uses the hardware instruction where the target has one. The
+//! cost against std's functions on the host is measured in docs/BENCHMARKS.md.
 
-#[cfg(feature = "std")]
-mod imp {
-    #[inline]
-    pub fn sqrt(x: f64) -> f64 {
-        x.sqrt()
-    }
-    #[inline]
-    pub fn exp(x: f64) -> f64 {
-        x.exp()
-    }
-    #[inline]
-    pub fn atan2(y: f64, x: f64) -> f64 {
-        y.atan2(x)
-    }
-    #[inline]
-    pub fn cos(x: f64) -> f64 {
-        x.cos()
-    }
+/// The square root (correctly rounded).
+#[inline]
+pub fn sqrt(x: f64) -> f64 {
+    libm::sqrt(x)
 }
 
-#[cfg(not(feature = "std"))]
-mod imp {
-    #[inline]
-    pub fn sqrt(x: f64) -> f64 {
-        libm::sqrt(x)
-    }
-    #[inline]
-    pub fn exp(x: f64) -> f64 {
-        libm::exp(x)
-    }
-    #[inline]
-    pub fn atan2(y: f64, x: f64) -> f64 {
-        libm::atan2(y, x)
-    }
-    #[inline]
-    pub fn cos(x: f64) -> f64 {
-        libm::cos(x)
-    }
+/// `e^x`.
+#[inline]
+pub fn exp(x: f64) -> f64 {
+    libm::exp(x)
 }
 
-pub use imp::{atan2, cos, exp, sqrt};
+/// The angle of `(x, y)` in `(-pi, pi]`.
+#[inline]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    libm::atan2(y, x)
+}
+
+/// The cosine.
+#[inline]
+pub fn cos(x: f64) -> f64 {
+    libm::cos(x)
+}
 
 /// The complementary error function, accurate also in the far tail (no `1 - erf` cancellation).
 #[inline]
@@ -58,7 +42,7 @@ pub fn erf(x: f64) -> f64 {
     libm::erf(x)
 }
 
-/// `ceil` without std (only needed for small positive counts).
+/// `ceil` (only needed for small positive counts).
 #[inline]
 pub fn ceil(x: f64) -> f64 {
     libm::ceil(x)
