@@ -15,7 +15,7 @@ use crate::watch::{AllocMeter, Beats, Part, Watchdog};
 use covey_core::{Adaptation, Controller, NeighbourState, Point, RobotState};
 use covey_runtime::scenario::Scenario;
 use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters, WorstWakes};
+use covey_runtime::swarm::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
 use covey_runtime::swarm::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
 use covey_runtime::swarm::links::{
     robot_node_name, GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier,
@@ -206,6 +206,13 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
     robot.record.flush()?;
     robot.finish_counters();
     robot.counters.save(&spec.counters_path(&format!("robot-{id}")))?;
+    if spec.mode == Mode::Realtime {
+        let hist = LoopHistograms {
+            wake_lateness: robot.lateness.to_counts(),
+            data_age: robot.data_age.to_counts(),
+        };
+        hist.save(&LoopHistograms::path(&spec.dir, &format!("robot-{id}")))?;
+    }
     match result {
         Err(RobotError::Interrupted) => Ok(()),
         other => other,

@@ -45,6 +45,41 @@ impl NanosHistogram {
             max_ns: h.max(),
         }
     }
+
+    /// The recorded values as (value ns, count) pairs: the whole distribution, so that several
+    /// processes' histograms can be merged after a run.
+    pub fn to_counts(&self) -> Vec<(u64, u64)> {
+        self.0.iter_recorded().map(|v| (v.value_iterated_to(), v.count_at_value())).collect()
+    }
+}
+
+/// A realtime loop's whole distributions (the counters keep only percentiles, which cannot be
+/// merged across robots), written as `<process>.hist.json` beside the counters.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LoopHistograms {
+    /// Wake-up lateness, (value ns, count), as recorded (no coordinated-omission correction).
+    pub wake_lateness: Vec<(u64, u64)>,
+    /// Age of the neighbour data a step used, (value ns, count).
+    pub data_age: Vec<(u64, u64)>,
+}
+
+impl LoopHistograms {
+    /// The file of `process` (`robot-3`) in a run's process folder `dir`.
+    pub fn path(dir: &std::path::Path, process: &str) -> std::path::PathBuf {
+        dir.join(format!("{process}.hist.json"))
+    }
+
+    /// # Errors
+    /// The file cannot be written.
+    pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
+        std::fs::write(path, serde_json::to_string(self).expect("histograms serialise"))
+    }
+
+    /// The histograms saved at `path`, if the file exists and parses.
+    pub fn load(path: &std::path::Path) -> Option<LoopHistograms> {
+        serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+    }
 }
 
 /// A late wake-up of a periodic loop: when it was due and how late it came (CLOCK_MONOTONIC ns).
@@ -371,5 +406,8 @@ mod tests {
         assert_eq!(s.count, 10_000);
         assert!(s.p50_ns <= s.p99_ns && s.p99_ns <= s.p999_ns && s.p999_ns <= s.max_ns);
         assert!((s.p50_ns as f64 - 5e6).abs() < 5e6 * 0.01);
+        let counts = h.to_counts();
+        assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), 10_000);
+        assert!(counts.windows(2).all(|w| w[0].0 < w[1].0), "ascending values");
     }
 }
