@@ -1,11 +1,20 @@
+#[cfg(feature = "delaunay")]
 use super::Point;
+#[cfg(feature = "delaunay")]
 use crate::error::GraphError;
+#[cfg(feature = "delaunay")]
 use alloc::collections::BTreeMap;
+#[cfg(feature = "delaunay")]
 use alloc::vec;
 use alloc::vec::Vec;
+#[cfg(feature = "delaunay")]
 use spade::{DelaunayTriangulation, Point2, Triangulation};
 
 /// The Delaunay (Voronoi-neighbour) graph of the robot positions, as sorted adjacency lists.
+///
+/// A robot only ever reads its own neighbour list (given to [`crate::Controller`] as
+/// [`crate::NeighbourState`]s); triangulating the whole swarm ([`NeighbourGraph::delaunay`]) is
+/// discovery's and the simulator's job and needs the `delaunay` feature (spade, which needs std).
 ///
 /// Robots at exactly the same position: the first (lowest index) is in the triangulation, each
 /// later one is linked to it alone (see [`crate::geometry::CellBuilder`] for their cells). With
@@ -21,6 +30,7 @@ impl NeighbourGraph {
     ///
     /// # Errors
     /// A non-finite or out-of-range coordinate.
+    #[cfg(feature = "delaunay")]
     pub fn delaunay(positions: &[Point]) -> Result<Self, GraphError> {
         let n = positions.len();
         if n > u32::MAX as usize {
