@@ -4,36 +4,62 @@
 //! # The discrete step (from step k to k+1, time t_k = k dt)
 //! 1. Cell V_i from p_i and the neighbours' positions p_j (all of step k); moments about p_i.
 //! 2. `u = k (C^ - p)` with C^ from a^_i of step k (eq. 12). An empty cell gives u = 0.
-//! 3. Integrators with the measurement phi_i = phi(p_i) and K_i = K(p_i):
+//! 3. Integrators with the measurement phi_i = phi(p_i) and K_i = K(p_i), held over the step:
 //!    `Lambda += dt w K K^T`, `lambda += dt w K phi` (eq. 13), or for the forgetting factor
-//!    `Lambda = e^{-r dt} Lambda + dt K K^T` (likewise lambda), the exact decay of
-//!    `Lambda' = -r Lambda + K K^T`.
+//!    `Lambda = e^{-r dt} Lambda + (1 - e^{-r dt}) / r  K K^T` (likewise lambda), the exact
+//!    solution of `Lambda' = -r Lambda + K K^T` over the step with K K^T held.
 //! 4. The adaptation (eq. 24, with zeta = 0 for eq. 15), implicit in every term that acts on a^_i
-//!    itself and explicit in the neighbours' a^_j of step k:
-//!    `(Gamma^-1 + dt (F + gamma Lambda + zeta d I)) a^(k+1)
-//!        = Gamma^-1 a^(k) + dt (gamma lambda + zeta sum_j a^_j(k))`,
-//!    with F = B B^T / M^ (eq. 14, B the m x 2 moment, M^ from a^(k)) and d the neighbour count.
-//!    The matrix is symmetric positive definite, solved by Cholesky.
-//! 5. Projection (eq. 16-17): every entry of a^(k+1) below a_min is set to a_min.
-//! 6. `p(k+1) = p(k) + dt u`.
+//!    itself and explicit in the neighbours' a^_j of step k. With
+//!    `S = Gamma^-1 + dt (F + gamma Lambda + zeta d I)` and
+//!    `rhs = Gamma^-1 a^(k) + dt (gamma lambda + zeta sum_j a^_j(k))`
+//!    (F = B B^T / M^ of eq. 14, B the m x 2 moment, M^ from a^(k); d the neighbour count),
+//!    a^(k+1) is the solution of the box-constrained problem
+//!    `a >= a_min,  S a - rhs = mu,  mu >= 0,  mu_j (a_j - a_min) = 0`,
+//!    i.e. the minimiser of `1/2 a^T S a - rhs^T a` over the box (`crate::projection`).
+//! 5. `p(k+1) = p(k) + dt u`.
 //!
-//! Why this is eq. (16)-(17): without the projection, step 4 is backward Euler for
-//! `Gamma^-1 a' = a'_pre` (eq. 15/24), with F frozen at step k and the neighbour term explicit;
-//! backward Euler is unconditionally stable for the PSD terms gamma Lambda + F (whose eigenvalues
-//! reach ~1e3 with gamma = 1000, so explicit Euler with dt = 0.01 diverges), and the Laplacian split
-//! (own degree implicit, neighbours explicit) is a Jacobi sweep, stable for any dt. The projection
-//! stops an entry at a_min exactly when its pre-projection rate would take it below a_min, which is
-//! the case `I_proj = 1` of eq. (17); entries above a_min move freely (`I_proj = 0`). Clamping the
-//! implicit update is the projected backward-Euler step, whose fixed points are those of (16)-(17),
-//! and it keeps every a^ >= a_min as Assumption 2 requires.
+//! # Why step 4 is the projected law
+//! Write g(a) = (F + gamma Lambda + zeta d I) a - gamma lambda - zeta sum_j a^_j, so that eq.
+//! (15)/(24) reads `a'_pre = -g(a)` and eq. (16)-(17) `a' = Gamma (a'_pre - I_proj a'_pre)`.
+//! Dividing the KKT conditions of step 4 by dt, with `nu = mu / dt`:
+//!
+//! ```text
+//!     Gamma^-1 (a^(k+1) - a^(k)) / dt = -g(a^(k+1)) + nu,   nu >= 0,   nu_j (a_j - a_min) = 0.
+//! ```
+//!
+//! On an entry above a_min, nu_j = 0 and the entry follows `a' = Gamma a'_pre` (I_proj = 0). On an
+//! entry at a_min, nu_j = g_j >= 0 cancels the push below the bound exactly: the entry stays put
+//! because its pre-projection rate is negative (I_proj = 1); an entry at a_min whose rate is
+//! positive is released (I_proj = 0). This is backward Euler for the projected law, in the form of
+//! a differential inclusion with the normal cone of the box (Moreau's sweeping process), with F
+//! frozen at step k and the neighbours' estimates explicit. Its fixed points are exactly those of
+//! (16)-(17): a = a(k+1) = a(k) gives g_j = 0 on free entries and g_j >= 0 on bound ones, whatever
+//! dt. The step is first order in dt: the frozen F and the explicit neighbour term are each
+//! O(dt) per unit time, like backward Euler itself.
+//!
+//! Stability: the minimiser of a strictly convex quadratic over a convex set exists, is unique
+//! and is a non-expansive function of rhs in the S-norm, so the step is well defined for any dt.
+//! S is symmetric positive definite (Gamma^-1 > 0 plus PSD terms), and backward Euler damps the
+//! stiff modes of gamma Lambda + F (eigenvalues up to ~1e3 with gamma = 1000, so explicit Euler
+//! with dt = 0.01 diverges); the Laplacian split (own degree implicit, neighbours explicit) is a
+//! Jacobi sweep, stable for any dt. Every a^ stays >= a_min, as Assumption 2 requires.
+//!
+//! Clamping the unconstrained solution `S^-1 rhs` at a_min, covey's step before this one, is not
+//! this step when S is not diagonal (it is only consistent as dt -> 0) and has other fixed points
+//! when a multiplier is positive at equilibrium (noisy measurements); [`Projection::Clamp`] keeps
+//! it for comparison.
+//!
+//! The presets' w = 1 and dt = 0.01 are covey's choices: the paper gives neither (it names a
+//! fixed-step solver and w(t) >= 0 in L^1, section III-A).
 
 use crate::basis::GaussianBasis;
 use crate::error::{ParamsError, StepError};
 use crate::geometry::{CellBuilder, Neighbour, Point, Region};
 use crate::integrals::{CellMoments, IntegrationMethod, Integrator};
 use crate::linalg::{ParamVector, SquareMatrix};
-use crate::math;
 use crate::metrics::RobotMetrics;
+use crate::projection::{self, BoxSolveError};
+pub use crate::weighting::Weighting;
 
 /// Which adaptation law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,67 +68,6 @@ pub enum Law {
     Basic,
     /// Eq. (24)-(25) with consensus gain zeta.
     Consensus { zeta: f64 },
-}
-
-/// The data-collection weighting w of eq. (13) (paper, section III-A).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Weighting {
-    /// w = value.
-    Constant { value: f64 },
-    /// w = 1 until `until`, then 0.
-    SquareWave { until: f64 },
-    /// w = exp(-rate t).
-    ExponentialDecay { rate: f64 },
-    /// w = (erf(centre - t) + 1) / 2.
-    DecayingSigmoid { centre: f64 },
-    /// w = |p_dot|^2 until `until`, then 0.
-    SpeedSquared { until: f64 },
-    /// w(t, tau) = exp(-rate (t - tau)): the integrators forget at `rate`.
-    Forgetting { rate: f64 },
-}
-
-impl Weighting {
-    /// w at time t for a robot moving at squared speed `speed_squared` (1 for [`Weighting::Forgetting`],
-    /// whose decay is applied to the integrators instead).
-    pub fn weight(&self, t: f64, speed_squared: f64) -> f64 {
-        match *self {
-            Weighting::Constant { value } => value,
-            Weighting::SquareWave { until } => f64::from(u8::from(t < until)),
-            Weighting::ExponentialDecay { rate } => math::exp(-rate * t),
-            Weighting::DecayingSigmoid { centre } => 0.5 * (math::erf(centre - t) + 1.0),
-            Weighting::SpeedSquared { until } => {
-                if t < until {
-                    speed_squared
-                } else {
-                    0.0
-                }
-            }
-            Weighting::Forgetting { .. } => 1.0,
-        }
-    }
-
-    /// The factor the integrators are multiplied by over one step of length dt.
-    pub fn decay(&self, dt: f64) -> f64 {
-        match *self {
-            Weighting::Forgetting { rate } => math::exp(-rate * dt),
-            _ => 1.0,
-        }
-    }
-
-    fn validate(&self) -> Result<(), ParamsError> {
-        let (name, value) = match *self {
-            Weighting::Constant { value } => ("w", value),
-            Weighting::SquareWave { until } => ("T_w", until),
-            Weighting::ExponentialDecay { rate } => ("the decay rate of w", rate),
-            Weighting::DecayingSigmoid { centre } => ("the sigmoid centre c", centre),
-            Weighting::SpeedSquared { until } => ("T_w", until),
-            Weighting::Forgetting { rate } => ("the forgetting rate", rate),
-        };
-        if !(value.is_finite() && value >= 0.0) {
-            return Err(ParamsError::Negative { name, value });
-        }
-        Ok(())
-    }
 }
 
 /// The gains of the law.
@@ -119,6 +84,18 @@ pub struct Gains {
     pub a_min: f64,
 }
 
+/// How the adaptation step keeps the estimate at or above a_min.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Projection {
+    /// The projected backward-Euler step: the box-constrained solve (module docs). The default.
+    #[default]
+    BoxConstrained,
+    /// The unconstrained implicit solution with every entry below a_min set to a_min: covey's
+    /// step before the box-constrained one, kept for comparison. Not the projected law when the
+    /// system is not diagonal (consistent only as dt -> 0), with other fixed points under noise.
+    Clamp,
+}
+
 /// Everything a robot's controller is configured with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControllerParams {
@@ -126,11 +103,12 @@ pub struct ControllerParams {
     pub weighting: Weighting,
     /// The fixed time step.
     pub dt: f64,
+    pub projection: Projection,
 }
 
 impl ControllerParams {
     /// The paper's consensus controller for m basis functions: k = 3, Gamma = I, gamma = 100,
-    /// zeta = 5, a_min = 0.1, w = 1, dt = 0.01.
+    /// zeta = 5, a_min = 0.1; with covey's w = 1 and dt = 0.01 (the paper gives neither).
     pub fn paper_consensus(m: usize) -> Self {
         ControllerParams {
             gains: Gains {
@@ -142,6 +120,7 @@ impl ControllerParams {
             },
             weighting: Weighting::Constant { value: 1.0 },
             dt: 0.01,
+            projection: Projection::BoxConstrained,
         }
     }
 
@@ -377,13 +356,14 @@ impl Controller {
             let k_i = self.basis.eval(own.position);
             let w = self.params.weighting.weight(t, control.norm_squared());
             let decay = self.params.weighting.decay(dt);
-            adaptation.lambda_matrix.decay_add_outer(decay, dt * w, &k_i);
+            let input = self.params.weighting.input_factor(dt) * w;
+            adaptation.lambda_matrix.decay_add_outer(decay, input, &k_i);
             for (l, k) in adaptation.lambda_vector.as_mut_slice().iter_mut().zip(k_i.as_slice()) {
-                *l = decay * *l + dt * w * measurement * k;
+                *l = decay * *l + input * measurement * k;
             }
         }
 
-        // Eq. (24) implicit: S a = rhs with S = Gamma^-1 + dt (F + gamma Lambda + zeta d I).
+        // Eq. (24) implicit: S = Gamma^-1 + dt (F + gamma Lambda + zeta d I), rhs (module docs).
         let (zeta, degree) = match gains.law {
             Law::Basic => (0.0, 0.0),
             Law::Consensus { zeta } => (zeta, neighbours.len() as f64),
@@ -410,16 +390,27 @@ impl Controller {
                 *x = inv[j] * est[j] + dt * (gains.gamma * lv[j] + zeta * coupling);
             }
         }
-        if !system.cholesky_solve_in_place(&mut rhs) || !rhs.is_finite() {
-            return Err(StepError::Singular { robot: id });
-        }
-        // Eq. (16)-(17): the projection as a clamp at a_min.
-        for a in rhs.as_mut_slice() {
-            if *a < gains.a_min {
-                *a = gains.a_min;
+        let estimate = match self.params.projection {
+            Projection::BoxConstrained => match projection::solve_lower_bounded(&system, &rhs, gains.a_min) {
+                Ok(solution) => solution.x,
+                Err(BoxSolveError::NotPositiveDefinite) => return Err(StepError::Singular { robot: id }),
+                Err(BoxSolveError::NoConvergence { passes }) => {
+                    return Err(StepError::ProjectionStalled { robot: id, passes })
+                }
+            },
+            Projection::Clamp => {
+                if !system.cholesky_solve_in_place(&mut rhs) || !rhs.is_finite() {
+                    return Err(StepError::Singular { robot: id });
+                }
+                for a in rhs.as_mut_slice() {
+                    if *a < gains.a_min {
+                        *a = gains.a_min;
+                    }
+                }
+                rhs
             }
-        }
-        let next = RobotState { position: own.position + control * dt, estimate: rhs };
+        };
+        let next = RobotState { position: own.position + control * dt, estimate };
         Ok(StepOutput { next, control })
     }
 

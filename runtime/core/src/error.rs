@@ -126,6 +126,8 @@ pub enum StepError {
     OutsideRegion { robot: u32, x: f64, y: f64 },
     /// The implicit adaptation system was not positive definite (non-finite input).
     Singular { robot: u32 },
+    /// The box-constrained adaptation solve did not settle (a nearly singular system).
+    ProjectionStalled { robot: u32, passes: u32 },
 }
 
 impl fmt::Display for StepError {
@@ -137,6 +139,10 @@ impl fmt::Display for StepError {
             StepError::Singular { robot } => {
                 write!(f, "robot {robot}'s adaptation system is singular (non-finite state or measurement)")
             }
+            StepError::ProjectionStalled { robot, passes } => write!(
+                f,
+                "robot {robot}'s box-constrained adaptation step did not settle within {passes} passes"
+            ),
         }
     }
 }
@@ -149,4 +155,5 @@ mod std_impls {
     impl std::error::Error for super::GraphError {}
     impl std::error::Error for super::ParamsError {}
     impl std::error::Error for super::StepError {}
+    impl std::error::Error for crate::projection::BoxSolveError {}
 }

@@ -33,14 +33,17 @@ pub mod integrals;
 mod linalg;
 mod math;
 mod metrics;
+mod projection;
+mod weighting;
 
 pub use basis::{Gaussian, GaussianBasis, MAX_BASIS};
 pub use controller::{
-    Adaptation, CellEvaluation, Controller, ControllerParams, Gains, Law, NeighbourState, RobotState,
-    StepOutput, Weighting,
+    Adaptation, CellEvaluation, Controller, ControllerParams, Gains, Law, NeighbourState, Projection,
+    RobotState, StepOutput, Weighting,
 };
 pub use error::{BasisError, GraphError, ParamsError, RegionError, StepError};
 pub use geometry::{NeighbourGraph, Point, Region};
 pub use integrals::{CellMoments, IntegrationMethod, Integrator};
 pub use linalg::{ParamVector, SquareMatrix};
 pub use metrics::{RobotMetrics, SwarmMetrics};
+pub use projection::{solve_lower_bounded, BoundSet, BoxSolution, BoxSolveError};

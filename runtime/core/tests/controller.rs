@@ -4,10 +4,10 @@
 
 mod common;
 
-use common::{random_basis, random_region, robots_in, Rng};
+use common::{brute_force_box, kkt_violation, random_basis, random_region, robots_in, Rng};
 use covey_core::{
     Adaptation, Controller, ControllerParams, Gains, GaussianBasis, IntegrationMethod, Law, NeighbourGraph,
-    NeighbourState, ParamVector, Point, Region, RobotState, SwarmMetrics, Weighting,
+    NeighbourState, ParamVector, Point, Projection, Region, RobotState, SwarmMetrics, Weighting,
 };
 use proptest::prelude::*;
 
@@ -35,6 +35,7 @@ fn random_params(rng: &mut Rng, m: usize) -> ControllerParams {
         },
         weighting,
         dt,
+        projection: Projection::BoxConstrained,
     };
     params.validate(m).expect("random params are valid");
     params
@@ -62,34 +63,8 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
     a
 }
 
-/// Dense Gaussian elimination with partial pivoting: an independent solver for the check.
-fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
-    let n = b.len();
-    for col in 0..n {
-        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap();
-        a.swap(col, pivot);
-        b.swap(col, pivot);
-        let pivot_row = a[col].clone();
-        for row in col + 1..n {
-            let f = a[row][col] / pivot_row[col];
-            for (x, y) in a[row][col..].iter_mut().zip(&pivot_row[col..]) {
-                *x -= f * y;
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = vec![0.0; n];
-    for row in (0..n).rev() {
-        let s: f64 = (row + 1..n).map(|c| a[row][c] * x[c]).sum();
-        x[row] = (b[row] - s) / a[row][row];
-    }
-    x
-}
-
-/// The documented discrete step (controller module docs, steps 2-6), written out independently.
-/// Returns the next position and estimate, the integrators, and the rounding bound of the
-/// estimate: the unprojected solution's size times an upper bound on the system's condition
-/// number (trace over the smallest possible eigenvalue, min Gamma^-1) times 1e-14.
+/// The documented discrete step (controller module docs, steps 2-5), written out independently:
+/// the next position, the system S and right-hand side of step 4 (dense), and the integrators.
 #[allow(clippy::too_many_arguments)]
 fn expected_step(
     params: &ControllerParams,
@@ -100,18 +75,21 @@ fn expected_step(
     adaptation: &Adaptation,
     neighbours: &[NeighbourState],
     phi: f64,
-) -> (Point, ParamVector, Vec<f64>, Vec<f64>, f64) {
+) -> (Point, Vec<Vec<f64>>, Vec<f64>, Vec<f64>, Vec<f64>) {
     let m = basis.len();
     let (dt, g) = (params.dt, &params.gains);
     let u = eval.estimated_offset * g.k;
     let k_i: Vec<f64> = basis.gaussians().iter().map(|gauss| gauss.eval(own.position)).collect();
     let w = params.weighting.weight(t, u.norm_squared());
-    let decay = params.weighting.decay(dt);
+    let (decay, input) = match params.weighting {
+        Weighting::Forgetting { rate } if rate > 0.0 => ((-rate * dt).exp(), -(-rate * dt).exp_m1() / rate),
+        _ => (1.0, dt),
+    };
     let lam: Vec<f64> = (0..m * m)
-        .map(|rc| decay * adaptation.lambda_matrix.as_slice()[rc] + dt * w * k_i[rc / m] * k_i[rc % m])
+        .map(|rc| decay * adaptation.lambda_matrix.as_slice()[rc] + input * w * k_i[rc / m] * k_i[rc % m])
         .collect();
     let lv: Vec<f64> =
-        (0..m).map(|j| decay * adaptation.lambda_vector.as_slice()[j] + dt * w * phi * k_i[j]).collect();
+        (0..m).map(|j| decay * adaptation.lambda_vector.as_slice()[j] + input * w * phi * k_i[j]).collect();
     let zeta = match g.law {
         Law::Basic => 0.0,
         Law::Consensus { zeta } => zeta,
@@ -130,12 +108,7 @@ fn expected_step(
         let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
         rhs[r] = inv * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
     }
-    let trace: f64 = (0..m).map(|r| s[r][r]).sum();
-    let smallest = g.adaptation_gain.as_slice().iter().map(|x| 1.0 / x).fold(f64::INFINITY, f64::min);
-    let unprojected = solve(s, rhs);
-    let size = unprojected.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let a: Vec<f64> = unprojected.into_iter().map(|x| x.max(g.a_min)).collect();
-    (own.position + u * dt, ParamVector::from_slice(&a), lam, lv, 1e-14 * size * trace / smallest)
+    (own.position + u * dt, s, rhs, lam, lv)
 }
 
 proptest! {
@@ -186,14 +159,21 @@ proptest! {
         for (j, &a) in step.next.estimate.as_slice().iter().enumerate() {
             prop_assert!(a >= a_min, "entry {j} = {a} < a_min = {a_min}");
         }
-        let (position, estimate, lam, lv, rounding) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
+        let (position, system, rhs, lam, lv) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
         prop_assert_eq!(step.control, eval.estimated_offset * params.gains.k);
         prop_assert!((step.next.position - position).norm() <= 1e-15 * region.diameter());
         prop_assert!(region.contains(step.next.position), "k dt <= 1 keeps the robot in Q");
-        prop_assert!(
-            step.next.estimate.sub(&estimate).norm() <= 1e-12 * estimate.norm() + rounding,
-            "estimate {:?}, expected {:?}", step.next.estimate.as_slice(), estimate.as_slice()
-        );
+        // The estimate is the box-constrained minimiser of step 4: its KKT conditions hold for
+        // the independently built system, and for small m it is the brute-force enumeration's.
+        let estimate = step.next.estimate.as_slice();
+        let violation = kkt_violation(&system, &rhs, a_min, estimate);
+        prop_assert!(violation <= 1e-10, "KKT violated by {violation:e}: {estimate:?}");
+        if m <= 8 {
+            let reference = brute_force_box(&system, &rhs, a_min);
+            let size = reference.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let far = estimate.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            prop_assert!(far <= 1e-8 * size, "estimate {estimate:?}, brute force {reference:?}");
+        }
         for (x, y) in adaptation.lambda_matrix.as_slice().iter().zip(&lam) {
             prop_assert!((x - y).abs() <= 1e-14 * (x.abs() + y.abs()) + 1e-300);
         }
@@ -265,9 +245,7 @@ proptest! {
 }
 
 /// The projection is active: a strongly negative measurement drives the unprojected estimate far
-/// below a_min near the robot, and the step clamps those entries to a_min exactly. (Entries far
-/// from the robot can rise: the implicit solve couples them to the unprojected values through
-/// F. That is the documented projected backward-Euler step, not an active-set solve.)
+/// below a_min near the robot, and the step holds those entries at a_min exactly.
 #[test]
 fn a_negative_measurement_clamps_at_a_min() {
     let basis = GaussianBasis::paper();
@@ -353,12 +331,14 @@ fn weightings_drive_the_integrators() {
     assert_eq!(a[2], a[1]);
     assert_eq!(a[3], a[1]);
     assert!((a[1].lambda_vector.as_slice()[4] - 2.0 * dt * phi * k.as_slice()[4]).abs() <= 1e-14 * phi);
-    // Forgetting: Lambda <- e^{-r dt} Lambda + dt K K^T.
+    // Forgetting: Lambda <- e^{-r dt} Lambda + (1 - e^{-r dt}) / r K K^T.
     let a = run(Weighting::Forgetting { rate: 3.0 }, &[0.0, 0.01, 0.02]);
     let decay = (-3.0 * dt).exp();
+    let input = (1.0 - decay) / 3.0;
+    assert!(input < dt && input > dt * (1.0 - 1.5 * dt), "the input weight is dt to first order");
     for r in 0..9 {
         for c in 0..9 {
-            let expected = dt * kk(r, c) * (1.0 + decay + decay * decay);
+            let expected = input * kk(r, c) * (1.0 + decay + decay * decay);
             assert!((a[2].lambda_matrix.get(r, c) - expected).abs() <= 1e-14 * expected.abs().max(1e-300));
         }
     }

@@ -137,7 +137,24 @@ pub enum MethodName {
     Grid,
 }
 
-/// `[integration]`: how cell integrals are computed.
+/// How the adaptation step keeps the estimate above a_min.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProjectionName {
+    /// The projected backward-Euler step (the box-constrained solve).
+    #[default]
+    Box,
+    /// The old, inconsistent step: the unconstrained solution clamped at a_min (for comparison).
+    Clamp,
+}
+
+impl ProjectionName {
+    fn is_default(&self) -> bool {
+        *self == ProjectionName::Box
+    }
+}
+
+/// `[integration]`: how cell integrals are computed and how the adaptation step is projected.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(deny_unknown_fields)]
 pub struct IntegrationSpec {
@@ -146,6 +163,9 @@ pub struct IntegrationSpec {
     /// Points per side of the grid method (the paper: 7).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grid_points: Option<usize>,
+    /// `"box"` (default) or `"clamp"`.
+    #[serde(default, skip_serializing_if = "ProjectionName::is_default")]
+    pub projection: ProjectionName,
 }
 
 /// `[time]`: the fixed step and the length of the run.

@@ -4,7 +4,7 @@ use super::file::*;
 use super::ScenarioError;
 use covey_core::{
     ControllerParams, Gains, Gaussian, GaussianBasis, IntegrationMethod, Law, ParamVector, ParamsError,
-    Point, Region, Weighting,
+    Point, Projection, Region, Weighting,
 };
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 
@@ -265,6 +265,10 @@ fn controller_params(file: &ScenarioFile, m: usize) -> Result<ControllerParams> 
         },
         weighting,
         dt: positive("time.dt", file.time.dt)?,
+        projection: match file.integration.projection {
+            ProjectionName::Box => Projection::BoxConstrained,
+            ProjectionName::Clamp => Projection::Clamp,
+        },
     };
     params.validate(m).map_err(|e| {
         let field = match e {

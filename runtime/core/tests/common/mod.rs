@@ -344,3 +344,79 @@ pub fn paper_truth() -> covey_core::ParamVector {
     a.as_mut_slice()[8] = 100.0;
     a
 }
+
+/// Dense Gaussian elimination with partial pivoting: an independent solver for the checks.
+pub fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+    let n = b.len();
+    for col in 0..n {
+        let pivot = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs())).unwrap();
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        let pivot_row = a[col].clone();
+        for row in col + 1..n {
+            let f = a[row][col] / pivot_row[col];
+            for (x, y) in a[row][col..].iter_mut().zip(&pivot_row[col..]) {
+                *x -= f * y;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|c| a[row][c] * x[c]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    x
+}
+
+/// How far `x` is from the KKT point of `min 1/2 x^T S x - rhs^T x` over `x >= lower`, relative
+/// to the size of the terms: the worst of the bound's violation, a free entry's residual, a
+/// bound entry's negative multiplier, and the complementarity product. 0 at the exact solution.
+/// An entry counts as bound when it equals `lower` exactly.
+pub fn kkt_violation(s: &[Vec<f64>], rhs: &[f64], lower: f64, x: &[f64]) -> f64 {
+    let scale_x = x.iter().map(|v| v.abs()).fold(lower.abs(), f64::max);
+    let mut worst = 0.0f64;
+    for (j, row) in s.iter().enumerate() {
+        let mu: f64 = row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() - rhs[j];
+        let magnitude: f64 = row.iter().zip(x).map(|(a, b)| (a * b).abs()).sum::<f64>() + rhs[j].abs();
+        let magnitude = magnitude.max(f64::MIN_POSITIVE);
+        worst = worst.max((lower - x[j]).max(0.0) / scale_x);
+        if x[j] == lower {
+            worst = worst.max((-mu).max(0.0) / magnitude);
+        } else {
+            worst = worst.max(mu.abs() / magnitude);
+        }
+    }
+    worst
+}
+
+/// The box-constrained minimiser by enumerating every set of bound entries (2^m solves): the
+/// unique set whose face solution is feasible with non-negative multipliers. For small m only.
+pub fn brute_force_box(s: &[Vec<f64>], rhs: &[f64], lower: f64) -> Vec<f64> {
+    let m = rhs.len();
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for set in 0u32..(1 << m) {
+        let free: Vec<usize> = (0..m).filter(|&j| set & (1 << j) == 0).collect();
+        let mut x = vec![lower; m];
+        if !free.is_empty() {
+            let a: Vec<Vec<f64>> = free.iter().map(|&r| free.iter().map(|&c| s[r][c]).collect()).collect();
+            let b: Vec<f64> = free
+                .iter()
+                .map(|&r| {
+                    rhs[r] - (0..m).filter(|&c| set & (1 << c) != 0).map(|c| s[r][c] * lower).sum::<f64>()
+                })
+                .collect();
+            for (&j, v) in free.iter().zip(dense_solve(a, b)) {
+                x[j] = v;
+            }
+        }
+        // Among the candidate sets, keep the one closest to KKT (rounding can make an exact
+        // zero multiplier or a free entry at the bound come out a few ulps on the wrong side).
+        let violation = kkt_violation(s, rhs, lower, &x.iter().map(|&v| v.max(lower)).collect::<Vec<_>>())
+            + (0..m).map(|j| (lower - x[j]).max(0.0)).sum::<f64>();
+        if best.as_ref().is_none_or(|(v, _)| violation < *v) {
+            best = Some((violation, x));
+        }
+    }
+    best.expect("at least one set").1
+}

@@ -1,0 +1,227 @@
+//! The projected implicit step's linear algebra: the minimiser of `1/2 a^T S a - rhs^T a` over the
+//! box `a >= lower`, for a symmetric positive-definite S of dimension m <= [`MAX_BASIS`].
+//!
+//! Its KKT conditions are the discrete form of the projection of eq. (16)-(17):
+//!
+//! ```text
+//!     a >= lower,   S a - rhs = mu,   mu >= 0,   mu_j (a_j - lower) = 0,
+//! ```
+//!
+//! so on a free entry the implicit equation holds exactly, and a bound entry is held at `lower`
+//! only while the step would push it further down (`mu_j > 0`). Clamping the unconstrained solution
+//! `S^-1 rhs` satisfies neither half when S is not diagonal: an entry moved up to `lower` changes
+//! what the others should be, and an entry the solve pushed below `lower` through its coupling to
+//! the others may belong above it.
+//!
+//! The solve is a primal active-set method (Nocedal & Wright, *Numerical Optimization*, Alg. 16.3,
+//! specialised to bounds). It starts from the clamp, which is feasible, with the clamped entries
+//! bound; each pass solves the free block by Cholesky with the bound entries held at `lower`; a
+//! free entry that the solve takes below `lower` stops the move at the bound and becomes bound; if
+//! the move is whole, the bound entry with the most negative multiplier is released. The objective
+//! falls strictly with every move, so no set of bound entries comes back and the loop ends; in the
+//! paper's runs it takes one to three passes. Nothing allocates.
+
+use crate::basis::MAX_BASIS;
+use crate::linalg::{ParamVector, SquareMatrix};
+use core::fmt;
+
+/// The entries held at the bound, one bit per entry.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BoundSet(u32);
+
+// One bit per entry of a parameter vector.
+const _: () = assert!(MAX_BASIS <= 32);
+
+impl BoundSet {
+    /// Whether entry `j` is held at the bound.
+    #[inline]
+    pub fn contains(self, j: usize) -> bool {
+        self.0 & (1 << j) != 0
+    }
+
+    /// How many entries are held at the bound.
+    #[inline]
+    pub fn len(self) -> usize {
+        self.0.count_ones() as usize
+    }
+
+    #[inline]
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    #[inline]
+    fn insert(&mut self, j: usize) {
+        self.0 |= 1 << j;
+    }
+
+    #[inline]
+    fn remove(&mut self, j: usize) {
+        self.0 &= !(1 << j);
+    }
+}
+
+/// The minimiser over the box and how it was found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoxSolution {
+    /// The minimiser: every entry >= the bound, bound entries exactly at it.
+    pub x: ParamVector,
+    /// The entries held at the bound.
+    pub bound: BoundSet,
+    /// Cholesky solves used (1 when the unconstrained solution is feasible).
+    pub passes: u32,
+}
+
+/// Why a box-constrained solve failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoxSolveError {
+    /// S (or a block of it) has a pivot that is not positive and finite: S is not positive
+    /// definite, or S or rhs is not finite.
+    NotPositiveDefinite,
+    /// The active-set loop did not settle within its cap of 3 m passes (it cannot, in exact
+    /// arithmetic; rounding on a nearly singular S can make it cycle).
+    NoConvergence { passes: u32 },
+}
+
+impl fmt::Display for BoxSolveError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BoxSolveError::NotPositiveDefinite => {
+                write!(f, "the system is not positive definite (or not finite)")
+            }
+            BoxSolveError::NoConvergence { passes } => {
+                write!(f, "the active-set solve did not settle within {passes} passes")
+            }
+        }
+    }
+}
+
+/// The minimiser of `1/2 x^T S x - rhs^T x` subject to `x >= lower` (every entry), for a symmetric
+/// positive-definite `system`. See the module docs for the method.
+///
+/// # Errors
+/// [`BoxSolveError::NotPositiveDefinite`] if a Cholesky pivot fails or the solution is not finite;
+/// [`BoxSolveError::NoConvergence`] past 3 m passes.
+///
+/// # Panics
+/// If `rhs.len() != system.dim()`.
+pub fn solve_lower_bounded(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    lower: f64,
+) -> Result<BoxSolution, BoxSolveError> {
+    let m = system.dim();
+    assert_eq!(rhs.len(), m, "the right-hand side has {} entries for a {m} x {m} system", rhs.len());
+    let mut x = solve_face(system, rhs, lower, BoundSet::default())?;
+    let mut passes = 1;
+    // The clamp: a feasible start, with what it moved held at the bound.
+    let mut bound = BoundSet::default();
+    for (j, v) in x.as_mut_slice().iter_mut().enumerate() {
+        if *v < lower {
+            *v = lower;
+            bound.insert(j);
+        }
+    }
+    if bound.is_empty() {
+        return Ok(BoxSolution { x, bound, passes });
+    }
+    let cap = 3 * m as u32 + 1;
+    loop {
+        if passes >= cap {
+            return Err(BoxSolveError::NoConvergence { passes });
+        }
+        let target = solve_face(system, rhs, lower, bound)?;
+        passes += 1;
+        // The longest part of the move from x to target that keeps every free entry feasible.
+        let mut step = 1.0;
+        let mut blocking = None;
+        for j in (0..m).filter(|&j| !bound.contains(j)) {
+            let (from, to) = (x.as_slice()[j], target.as_slice()[j]);
+            if to < lower {
+                let fraction = if from > lower { (from - lower) / (from - to) } else { 0.0 };
+                if fraction < step {
+                    step = fraction;
+                    blocking = Some(j);
+                }
+            }
+        }
+        if let Some(b) = blocking {
+            for j in (0..m).filter(|&j| !bound.contains(j)) {
+                let v = &mut x.as_mut_slice()[j];
+                *v = (*v + step * (target.as_slice()[j] - *v)).max(lower);
+            }
+            x.as_mut_slice()[b] = lower;
+            bound.insert(b);
+            continue;
+        }
+        x = target;
+        match most_negative_multiplier(system, rhs, &x, bound) {
+            Some(j) => bound.remove(j),
+            None => return Ok(BoxSolution { x, bound, passes }),
+        }
+    }
+}
+
+/// The minimiser on the face where the `bound` entries equal `lower`: the free block of
+/// `S x = rhs` solved with the bound entries moved to the right-hand side. The bound rows and
+/// columns are replaced by the identity, so the factor keeps the dimension m and the bound entries
+/// come out exactly `lower`.
+fn solve_face(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    lower: f64,
+    bound: BoundSet,
+) -> Result<ParamVector, BoxSolveError> {
+    let m = system.dim();
+    let mut face = system.clone();
+    let mut x = *rhs;
+    if !bound.is_empty() {
+        for r in 0..m {
+            if bound.contains(r) {
+                x.as_mut_slice()[r] = lower;
+                continue;
+            }
+            let held: f64 = (0..m).filter(|&c| bound.contains(c)).map(|c| system.get(r, c) * lower).sum();
+            x.as_mut_slice()[r] -= held;
+        }
+        for r in 0..m {
+            for c in 0..m {
+                if bound.contains(r) || bound.contains(c) {
+                    face.set(r, c, f64::from(u8::from(r == c)));
+                }
+            }
+        }
+    }
+    if face.cholesky_solve_in_place(&mut x) && x.is_finite() {
+        Ok(x)
+    } else {
+        Err(BoxSolveError::NotPositiveDefinite)
+    }
+}
+
+/// The bound entry whose multiplier `(S x - rhs)_j` is most negative beyond rounding, if any.
+/// Rounding: a multiplier that is zero in exact arithmetic comes out at most a few ulps of the
+/// terms it is summed from; 64 ulps of their magnitude keeps the loop from chasing it.
+fn most_negative_multiplier(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    x: &ParamVector,
+    bound: BoundSet,
+) -> Option<usize> {
+    let m = system.dim();
+    let mut worst = None;
+    let mut worst_value = 0.0;
+    for j in (0..m).filter(|&j| bound.contains(j)) {
+        let row = &system.as_slice()[j * m..(j + 1) * m];
+        let (mut mu, mut magnitude) = (-rhs.as_slice()[j], rhs.as_slice()[j].abs());
+        for (s, v) in row.iter().zip(x.as_slice()) {
+            mu += s * v;
+            magnitude += (s * v).abs();
+        }
+        if mu < -64.0 * f64::EPSILON * magnitude && mu < worst_value {
+            worst = Some(j);
+            worst_value = mu;
+        }
+    }
+    worst
+}
