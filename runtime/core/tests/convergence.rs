@@ -129,3 +129,79 @@ fn the_projected_step_converges_to_the_continuous_law_and_the_clamp_does_not() {
         "the clamp {clamp:?} agrees with the law {reference:?}: the test no longer tells the two apart"
     );
 }
+
+/// The projected fixed-point residual of eq. (16)-(17) at one state: g = F a + gamma (Lambda a -
+/// lambda) is the negated pre-projection rate; a free entry must have g_j = 0, a bound one g_j >= 0.
+/// Returns the residual entries (g_j on free entries, min(g_j, 0) on bound ones) and the scale
+/// gamma |lambda| they are measured against.
+fn fixed_point_residual(
+    eval: &covey_core::CellEvaluation,
+    adaptation: &Adaptation,
+    a: &ParamVector,
+    gamma: f64,
+    a_min: f64,
+) -> (Vec<f64>, f64) {
+    let m = a.len();
+    let b = eval.moments.first();
+    let mass = eval.moments.weighted_mass(a);
+    let ba = b.iter().zip(a.as_slice()).fold(Point::ORIGIN, |s, (&bj, &x)| s + bj * x);
+    let lam = adaptation.lambda_matrix.as_slice();
+    let lv = adaptation.lambda_vector.as_slice();
+    let residual = (0..m)
+        .map(|r| {
+            let lambda_a: f64 = (0..m).map(|c| lam[r * m + c] * a.as_slice()[c]).sum();
+            let g = b[r].dot(ba) / mass + gamma * (lambda_a - lv[r]);
+            if a.as_slice()[r] > a_min {
+                g
+            } else {
+                g.min(0.0)
+            }
+        })
+        .collect();
+    let scale = gamma * adaptation.lambda_vector.norm();
+    (residual, scale)
+}
+
+/// With noisy measurements the multipliers of the bound entries stay positive at equilibrium, so
+/// the clamp's fixed point is not the law's. Over the last third of a 60 s run with noise of
+/// standard deviation 0.5 (fixed seed) along the path, the time average of the projected
+/// fixed-point residual, relative to gamma |lambda|, is below 1e-8 for the box-constrained step
+/// (it telescopes to the drift of a^ over the window; measured 2.4e-10) and above 1e-5 for the
+/// clamp (measured 1.3e-4, from bound entries held where the law releases them).
+#[test]
+fn under_noise_the_projected_step_has_the_laws_fixed_point_and_the_clamp_does_not() {
+    let run = |projection: Projection| -> f64 {
+        let (dt, duration, noise) = (0.01, 60.0, 0.5);
+        let truth = common::paper_truth();
+        let basis = GaussianBasis::paper();
+        let params = basic_params(dt, projection);
+        let (gamma, a_min) = (params.gains.gamma, params.gains.a_min);
+        let mut ctl =
+            Controller::new(Region::unit_square(), basis.clone(), params, IntegrationMethod::Exact).unwrap();
+        let mut rng = common::Rng::new(common::SEED);
+        let mut estimate = ctl.initial_state(path(0.0)).estimate;
+        let mut adaptation = Adaptation::new(9);
+        let steps = (duration / dt) as u64;
+        let (mut sum, mut scale, mut count) = (vec![0.0; 9], 0.0, 0.0);
+        for k in 0..=steps {
+            let t = k as f64 * dt;
+            let own = RobotState { position: path(t), estimate };
+            let eval = ctl.evaluate(0, &own, &[]).unwrap();
+            if k >= 2 * steps / 3 {
+                let (residual, s) = fixed_point_residual(&eval, &adaptation, &estimate, gamma, a_min);
+                sum.iter_mut().zip(&residual).for_each(|(a, r)| *a += r);
+                scale += s;
+                count += 1.0;
+            }
+            let phi = basis.phi(own.position, &truth) + noise * rng.normal();
+            estimate = ctl.advance(0, t, &own, &eval, &mut adaptation, &[], phi).unwrap().next.estimate;
+        }
+        let mean = ParamVector::from_slice(&sum.iter().map(|s| s / count).collect::<Vec<_>>());
+        mean.norm() / (scale / count)
+    };
+    let boxed = run(Projection::BoxConstrained);
+    let clamp = run(Projection::Clamp);
+    eprintln!("time-averaged fixed-point residual / (gamma |lambda|): box {boxed:e}, clamp {clamp:e}");
+    assert!(boxed <= 1e-8, "the box-constrained step's residual {boxed:e}");
+    assert!(clamp >= 1e-5, "the clamp's residual {clamp:e}: the test no longer tells the two apart");
+}
