@@ -128,13 +128,21 @@ pub fn periodic(
 /// A thread that sleeps to absolute deadlines at `rate_hz` for `seconds` and records how late it
 /// woke (the operating system's floor).
 fn bare_thread(env: &Env, rate_hz: f64, seconds: f64) -> LoopResult {
-    let applied = rt::apply(&env.periodic());
     let period = (1e9 / rate_hz).round() as u64;
     let clock = Periodic { start_ns: monotonic_ns() + 20_000_000, period_ns: period };
-    let end = clock.start_ns + (seconds * 1e9) as u64;
+    bare_thread_on(env, clock, clock.start_ns + (seconds * 1e9) as u64)
+}
+
+/// The bare thread on a given schedule until `end_ns`, with `env.periodic()`'s real-time
+/// settings applied to the calling thread first; it starts at the first deadline at least 1 ms
+/// after that (locking memory may take a while). Run it on a thread of its own, beside what it is
+/// the floor of (`covey demo` runs it beside its realtime swarm, in a phase no robot uses).
+pub fn bare_thread_on(env: &Env, clock: Periodic, end_ns: u64) -> LoopResult {
+    let applied = rt::apply(&env.periodic());
+    let period = clock.period_ns;
     let mut lateness = Hist::default();
-    let mut tick = 0;
-    while !env.stopped() && clock.deadline(tick) < end {
+    let mut tick = (monotonic_ns() + 1_000_000).saturating_sub(clock.start_ns).div_ceil(period);
+    while !env.stopped() && clock.deadline(tick) < end_ns {
         let late = clock.wait(tick);
         lateness.record_correct(late, period);
         tick += late / period + 1;

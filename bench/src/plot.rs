@@ -25,11 +25,23 @@ fn colour(t: Transport) -> RGBColor {
     })
 }
 
-struct Curve {
-    label: String,
-    colour: RGBColor,
-    dashed: bool,
-    points: Vec<(f64, f64)>,
+/// One percentile curve of a panel.
+#[derive(Clone, Debug)]
+pub struct Curve {
+    pub label: String,
+    pub colour: RGBColor,
+    pub dashed: bool,
+    /// (1/(1-q), microseconds), as [`percentile_points`] gives them.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The percentile curve of `h` in the panel's coordinates: x = 1/(1-q) (capped at the
+/// 99.999th percentile), y = the value in microseconds.
+pub fn percentile_points(h: &crate::stats::Hist) -> Vec<(f64, f64)> {
+    h.curve()
+        .into_iter()
+        .map(|(q, v)| ((1.0 / (1.0 - q)).min(X_MAX), (v as f64 / 1000.0).max(0.01)))
+        .collect()
 }
 
 fn curves(cases: &[Measured], load: usize, pick: &dyn Fn(&crate::case::Case) -> bool) -> Vec<Curve> {
@@ -38,11 +50,7 @@ fn curves(cases: &[Measured], load: usize, pick: &dyn Fn(&crate::case::Case) -> 
         .filter(|m| m.case.load_robots == load && pick(&m.case))
         .filter_map(|m| {
             let h = m.hist.as_ref()?;
-            let pts: Vec<(f64, f64)> = h
-                .curve()
-                .into_iter()
-                .map(|(q, v)| ((1.0 / (1.0 - q)).min(X_MAX), (v as f64 / 1000.0).max(0.01)))
-                .collect();
+            let pts = percentile_points(h);
             let c = &m.case;
             let rate = c.rate_hz.map(|r| format!(" {r} Hz")).unwrap_or_default();
             let label = format!("{} {}{rate}", c.transport.label(), c.wake.label());
@@ -52,9 +60,14 @@ fn curves(cases: &[Measured], load: usize, pick: &dyn Fn(&crate::case::Case) -> 
         .collect()
 }
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+/// A part of a bitmap figure.
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 
-fn panel(area: &Area<'_>, title: &str, curves: &[Curve]) -> Result<(), String> {
+/// Draws one panel of percentile curves (log-log, legend upper left) into `area`.
+///
+/// # Errors
+/// plotters failed to draw (the message says why).
+pub fn panel(area: &Area<'_>, title: &str, curves: &[Curve]) -> Result<(), String> {
     let (lo, hi) = curves
         .iter()
         .flat_map(|c| c.points.iter().map(|p| p.1))

@@ -321,7 +321,9 @@ impl Runner<'_> {
     }
 }
 
-fn machine() -> serde_json::Value {
+/// The machine a run measures: CPU count and model, kernel, load average, the real-time
+/// throttling budget (`sched_rt_runtime_us`), the time.
+pub fn machine() -> serde_json::Value {
     let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
     let cpuinfo = read("/proc/cpuinfo");
     let model = cpuinfo

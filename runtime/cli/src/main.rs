@@ -38,9 +38,15 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "covey-out/demo")]
         out: PathBuf,
-        /// Simulated seconds (default: the paper's 30 s).
+        /// Simulated seconds of the lockstep phase (default: the paper's 30 s).
         #[arg(long, allow_negative_numbers = true)]
         duration: Option<f64>,
+        /// Seconds of the realtime phase (the swarm at 100 Hz beside the machine's floor).
+        #[arg(long, default_value_t = demo::REALTIME_SECONDS, allow_negative_numbers = true)]
+        realtime_seconds: f64,
+        /// Skip the realtime phase (the lockstep result and the bit-for-bit check only).
+        #[arg(long, conflicts_with = "realtime_seconds")]
+        no_realtime: bool,
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
@@ -333,18 +339,26 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn demo_command(out: PathBuf, duration: Option<f64>, quiet: bool) -> Result<(), Failure> {
+fn demo_command(
+    out: PathBuf,
+    duration: Option<f64>,
+    realtime: Option<f64>,
+    quiet: bool,
+) -> Result<(), Failure> {
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(Failure::BadInput(format!("--duration must be positive and finite, got {d}")));
         }
     }
-    let report = demo::run(&demo::DemoOptions { out, duration, quiet }).map_err(Failure::Run)?;
-    println!(
-        "{}",
-        std::fs::read_to_string(&report).unwrap_or_default().lines().take(17).collect::<Vec<_>>().join("\n")
-    );
-    println!("\nreport: {}", report.display());
+    if let Some(s) = realtime {
+        // Below a second the realtime swarm is still starting up: there is nothing to measure.
+        if !(s.is_finite() && (1.0..=3600.0).contains(&s)) {
+            return Err(Failure::BadInput(format!("--realtime-seconds must be between 1 and 3600, got {s}")));
+        }
+    }
+    let outcome = demo::run(&demo::DemoOptions { out, duration, realtime, quiet }).map_err(Failure::Run)?;
+    println!("{}", outcome.headline.trim_end());
+    println!("\nreport: {}", outcome.report.display());
     Ok(())
 }
 
@@ -417,7 +431,9 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate(a),
         Command::Paper(a) => paper(a),
         Command::Presets { name } => presets(name),
-        Command::Demo { out, duration, quiet } => demo_command(out, duration, quiet),
+        Command::Demo { out, duration, realtime_seconds, no_realtime, quiet } => {
+            demo_command(out, duration, (!no_realtime).then_some(realtime_seconds), quiet)
+        }
         Command::Run(a) => run(a),
         Command::Soak(a) => soak::run(a),
         Command::Rehearse(a) => rehearse::run(a),

@@ -1,0 +1,259 @@
+//! What the realtime phase's measurements say, each beside its baseline: the figures of the
+//! report's "What it costs" section and of `cost.json`.
+
+use super::realtime::Realtime;
+use covey_bench::case::{Transport, WakeMode};
+use covey_bench::stats::{Hist, Summary};
+use covey_runtime::record::MetricsRow;
+use covey_runtime::swarm::counters::ProcessCounters;
+use covey_runtime::swarm::rt::RtApplied;
+use serde_json::json;
+
+/// A distribution beside its baseline.
+#[derive(Clone, Debug)]
+pub struct Comparison {
+    pub what: String,
+    pub measured_label: String,
+    pub measured: Summary,
+    pub baseline_label: String,
+    pub baseline: Summary,
+}
+
+/// The percentiles compared, with their names.
+pub const PERCENTILES: [(&str, fn(&Summary) -> u64); 4] =
+    [("p50", |s| s.p50_ns), ("p99", |s| s.p99_ns), ("p99.9", |s| s.p999_ns), ("max", |s| s.max_ns)];
+
+impl Comparison {
+    /// measured / baseline at each of [`PERCENTILES`] (`None` where the baseline is 0 or empty).
+    pub fn ratios(&self) -> Vec<Option<f64>> {
+        PERCENTILES
+            .iter()
+            .map(|(_, f)| {
+                let (m, b) = (f(&self.measured), f(&self.baseline));
+                (b > 0 && self.measured.count > 0).then(|| m as f64 / b as f64)
+            })
+            .collect()
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let ratios: serde_json::Map<String, serde_json::Value> = PERCENTILES
+            .iter()
+            .zip(self.ratios())
+            .map(|((name, _), r)| (name.to_string(), json!(r)))
+            .collect();
+        json!({
+            "what": self.what,
+            "measured": {"label": self.measured_label, "percentiles": self.measured},
+            "baseline": {"label": self.baseline_label, "percentiles": self.baseline},
+            "ratio": ratios,
+        })
+    }
+}
+
+/// How many of `h`'s values are above `limit`.
+pub fn count_above(h: &Hist, limit: u64) -> u64 {
+    h.to_counts().iter().filter(|(v, _)| *v > limit).map(|(_, n)| n).sum()
+}
+
+/// Every comparison of the phase: lateness, data age, one-way latency polled and woken.
+pub fn comparisons(rt: &Realtime) -> Vec<Comparison> {
+    let mut out = vec![
+        Comparison {
+            what: "wake-up lateness".into(),
+            measured_label: format!("robots ({} wake-ups)", thousands(rt.lateness.len())),
+            measured: rt.lateness.summary(),
+            baseline_label: format!("floor: bare thread ({})", thousands(rt.floor.lateness.len())),
+            baseline: rt.floor.lateness.summary(),
+        },
+        Comparison {
+            what: "data age of neighbour states".into(),
+            measured_label: format!("robots ({} reads)", thousands(rt.data_age.len())),
+            measured: rt.data_age.summary(),
+            baseline_label: "perfect schedule".into(),
+            baseline: rt.schedule_age.summary(),
+        },
+    ];
+    for wake in [WakeMode::Poll, WakeMode::Event] {
+        let find = |t: Transport| rt.latency.iter().find(|l| l.transport == t && l.wake == wake);
+        if let (Some(c), Some(raw)) = (find(Transport::Covey), find(Transport::Iceoryx2Raw)) {
+            let mode = if wake == WakeMode::Poll { "polled" } else { "woken by an event" };
+            out.push(Comparison {
+                what: format!("one-way latency, {mode}"),
+                measured_label: format!("covey ({} samples)", thousands(c.result.oneway.len())),
+                measured: c.result.oneway.summary(),
+                baseline_label: format!("bare iceoryx2 ({})", thousands(raw.result.oneway.len())),
+                baseline: raw.result.oneway.summary(),
+            });
+        }
+    }
+    out
+}
+
+/// The robots' counters of the run.
+pub fn robots(rt: &Realtime) -> Vec<&ProcessCounters> {
+    rt.outcome.counters.iter().filter(|c| c.role == "robot").collect()
+}
+
+/// The sum of one counter over the robots.
+pub fn total(rt: &Realtime, f: fn(&ProcessCounters) -> u64) -> u64 {
+    robots(rt).iter().map(|c| f(c)).sum()
+}
+
+/// What took effect, by role: distinct descriptions with how many processes had each.
+pub fn applied(rt: &Realtime) -> Vec<(String, Vec<(String, usize)>)> {
+    let group = |items: Vec<Option<&RtApplied>>| -> Vec<(String, usize)> {
+        let mut out: Vec<(String, usize)> = Vec::new();
+        for a in items {
+            let d = a.map_or_else(|| "not reported".to_string(), RtApplied::describe);
+            match out.iter_mut().find(|(k, _)| *k == d) {
+                Some((_, n)) => *n += 1,
+                None => out.push((d, 1)),
+            }
+        }
+        out
+    };
+    let role =
+        |r: &str| group(rt.outcome.counters.iter().filter(|c| c.role == r).map(|c| c.rt.as_ref()).collect());
+    let mut roles = vec![
+        ("robots".to_string(), role("robot")),
+        ("oracle".to_string(), role("oracle")),
+        ("discovery".to_string(), role("discovery")),
+        ("floor thread".to_string(), group(vec![rt.floor.settings.as_ref()])),
+    ];
+    let ends: Vec<Option<&RtApplied>> =
+        rt.latency.iter().flat_map(|l| l.result.settings.iter().map(Some)).collect();
+    if !ends.is_empty() {
+        roles.push(("ping-pong ends".to_string(), group(ends)));
+    }
+    roles
+}
+
+/// The value of `f` in the row of `rows` nearest to time `t`.
+pub fn at_time(rows: &[MetricsRow], t: f64, f: fn(&MetricsRow) -> f64) -> Option<f64> {
+    rows.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs())).map(f)
+}
+
+/// `cost.json`: everything the section shows, as numbers.
+pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
+    let rows = &rt.outcome.report.rows;
+    let end_t = rows.last().map_or(0.0, |r| r.t);
+    let period_ns = (1e9 / rt.rate_hz).round() as u64;
+    let applied: serde_json::Map<String, serde_json::Value> = applied(rt)
+        .into_iter()
+        .map(|(role, list)| {
+            (
+                role,
+                json!(list
+                    .into_iter()
+                    .map(|(d, n)| json!({"settings": d, "processes": n}))
+                    .collect::<Vec<_>>()),
+            )
+        })
+        .collect();
+    json!({
+        "machine": rt.machine,
+        "rate_hz": rt.rate_hz,
+        "robots": robots(rt).len(),
+        "wall_seconds": rt.outcome.facts.wall_s,
+        "settings": {"requested": rt.requested, "applied": applied},
+        "comparisons": comparisons(rt).iter().map(Comparison::json).collect::<Vec<_>>(),
+        "late_by_more_than_a_period": {
+            "robots": count_above(&rt.lateness, period_ns),
+            "robot_wake_ups": rt.lateness.len(),
+            "floor": count_above(&rt.floor.lateness, period_ns),
+            "floor_wake_ups": rt.floor.lateness.len(),
+            "robot_deadline_misses_counted": total(rt, |c| c.deadline_misses),
+            "robot_ticks_skipped": total(rt, |c| c.ticks_skipped),
+        },
+        "samples": {
+            "sent": total(rt, |c| c.samples_sent),
+            "received": total(rt, |c| c.samples_received),
+            "lost": total(rt, |c| c.samples_missed),
+            "rejected": total(rt, ProcessCounters::rejected_total),
+        },
+        "steps_without_measurement": total(rt, |c| c.measurements_missing),
+        "steps_held": total(rt, |c| c.steps_held),
+        "convergence": {
+            "t_end": end_t,
+            "param_err_start": rows.first().map(|r| r.metrics.parameter_error),
+            "param_err_end": rows.last().map(|r| r.metrics.parameter_error),
+            "disagreement_end": rows.last().map(|r| r.metrics.disagreement),
+            "lockstep_param_err_at_t_end": at_time(lockstep, end_t, |r| r.metrics.parameter_error),
+            "lockstep_t_nearest": at_time(lockstep, end_t, |r| r.t),
+        },
+        "robots_without_histograms": rt.missing,
+        "failures": rt.failures,
+    })
+}
+
+/// `12345` -> `12,345`.
+pub fn thousands(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// A duration in the unit that suits it: `850 ns`, `42.1 µs`, `3.20 ms`, `1.05 s`.
+pub fn duration(ns: u64) -> String {
+    let v = ns as f64;
+    if v < 1e3 {
+        format!("{ns} ns")
+    } else if v < 1e4 {
+        format!("{:.2} µs", v / 1e3)
+    } else if v < 1e5 {
+        format!("{:.1} µs", v / 1e3)
+    } else if v < 1e6 {
+        format!("{:.0} µs", v / 1e3)
+    } else if v < 1e9 {
+        format!("{:.2} ms", v / 1e6)
+    } else {
+        format!("{:.2} s", v / 1e9)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_read_well() {
+        assert_eq!(thousands(0), "0");
+        assert_eq!(thousands(999), "999");
+        assert_eq!(thousands(1000), "1,000");
+        assert_eq!(thousands(1_234_567), "1,234,567");
+        assert_eq!(duration(850), "850 ns");
+        assert_eq!(duration(1_250), "1.25 µs");
+        assert_eq!(duration(42_100), "42.1 µs");
+        assert_eq!(duration(420_000), "420 µs");
+        assert_eq!(duration(3_200_000), "3.20 ms");
+    }
+
+    #[test]
+    fn ratios_are_per_percentile_and_absent_without_a_baseline() {
+        let s = |v: u64| Summary {
+            count: 10,
+            p50_ns: v,
+            p90_ns: v,
+            p99_ns: 2 * v,
+            p999_ns: 3 * v,
+            p9999_ns: 3 * v,
+            max_ns: 4 * v,
+        };
+        let c = Comparison {
+            what: "x".into(),
+            measured_label: "a".into(),
+            measured: s(30),
+            baseline_label: "b".into(),
+            baseline: s(10),
+        };
+        assert_eq!(c.ratios(), vec![Some(3.0); 4]);
+        let none = Comparison { baseline: Summary::default(), ..c };
+        assert_eq!(none.ratios(), vec![None; 4]);
+    }
+}

@@ -1,0 +1,226 @@
+//! The demo's realtime phase: the same swarm on absolute deadlines with real-time settings where
+//! permitted, the bench's bare periodic thread beside it (the machine's floor), then a short
+//! ping-pong of covey's state sample against bare iceoryx2.
+
+use covey_bench::case::{Transport, WakeMode};
+use covey_bench::env::{Env, FIFO_LEVEL};
+use covey_bench::jitter::{self, LoopResult};
+use covey_bench::latency::{self, Budget, PingPong};
+use covey_bench::stats::Hist;
+use covey_core::{NeighbourGraph, Point};
+use covey_runtime::scenario::Scenario;
+use covey_runtime::swarm::clock::Periodic;
+use covey_runtime::swarm::counters::LoopHistograms;
+use covey_runtime::swarm::gather::RunOutcome;
+use covey_runtime::swarm::launcher::{self, LaunchSettings, RunOptions};
+use covey_runtime::swarm::rt::{Priority, RtSettings};
+use covey_runtime::swarm::spec::RoleSettings;
+use covey_runtime::swarm::supervisor::{Supervisor, SupervisorOptions};
+use covey_runtime::swarm::Mode;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The loop rate of the realtime phase: the paper's dt of 0.01 s.
+pub const RATE_HZ: f64 = 100.0;
+
+/// Each ping-pong: this many round trips or this long, whichever ends first, after a warm-up.
+const PING_BUDGET: Budget = Budget { samples: 50_000, max_seconds: 1.0, warmup: 500 };
+
+/// One ping-pong case of the phase.
+#[derive(Debug)]
+pub struct Latency {
+    pub transport: Transport,
+    pub wake: WakeMode,
+    pub result: PingPong,
+}
+
+/// What the realtime phase measured.
+#[derive(Debug)]
+pub struct Realtime {
+    pub outcome: RunOutcome,
+    pub rate_hz: f64,
+    /// The settings asked for, per role (the floor thread asks for the robots').
+    pub requested: RoleSettings,
+    /// The robots' wake-up lateness, merged over robots and corrected for coordinated omission
+    /// as the floor's is.
+    pub lateness: Hist,
+    pub floor: LoopResult,
+    /// The age of the neighbour data the robots' steps used, merged over robots.
+    pub data_age: Hist,
+    /// The age that data would have if every robot woke on time and messaging took no time.
+    pub schedule_age: Hist,
+    /// Robots whose histograms are missing (they did not finish).
+    pub missing: Vec<u32>,
+    pub latency: Vec<Latency>,
+    /// Cases that could not be measured, each with why.
+    pub failures: Vec<String>,
+    /// The bench's description of the machine (CPUs, kernel, load, RT budget), at the start.
+    pub machine: serde_json::Value,
+}
+
+/// SCHED_FIFO at the bench's level with locked memory, any CPU: what the floor thread gets.
+fn periodic_settings() -> RtSettings {
+    RtSettings { cpus: Vec::new(), priority: Priority::Fifo(FIFO_LEVEL), lock_memory: true }
+}
+
+/// Runs `scenario` in realtime into `out`, the floor beside it, then the ping-pongs.
+///
+/// # Errors
+/// The swarm could not be started or gathered, or the run was interrupted.
+pub fn run(
+    scenario: &Scenario,
+    out: &Path,
+    exe: &Path,
+    quiet: bool,
+    before_latency: &dyn Fn(),
+) -> Result<Realtime, String> {
+    let machine = covey_bench::suite::machine();
+    // Every role at the floor's priority: the robots are compared with a thread scheduled
+    // exactly as they are, and the oracle and discovery they wait on are not starved by them.
+    let requested = RoleSettings {
+        robot: periodic_settings(),
+        oracle: periodic_settings(),
+        discovery: periodic_settings(),
+    };
+    let opts = RunOptions {
+        mode: Mode::Realtime,
+        rate_hz: Some(RATE_HZ),
+        out: out.to_path_buf(),
+        figures: false,
+        quiet,
+        exe: exe.to_path_buf(),
+        external_robots: Vec::new(),
+    };
+    let launch = LaunchSettings { settings: requested.clone(), ..Default::default() };
+    let mut swarm = launcher::launch(scenario, &opts, &launch).map_err(|e| e.to_string())?;
+    let dir = swarm.spec.dir.clone();
+    let env = Env::new(exe.to_path_buf(), true, Arc::clone(&swarm.stop)).map_err(|e| e.to_string())?;
+    let started = Instant::now();
+    // The floor wakes half a slot after robot 0, a phase no robot uses (robot i wakes at i/n of
+    // the period): a 21st loop in its own slot, not one queued behind a robot waking with it.
+    let period_ns = (1e9 / RATE_HZ).round() as u64;
+    let slot = period_ns / scenario.robots().max(1) as u64;
+    let floor_clock = Periodic { start_ns: swarm.start_ns + slot / 2, period_ns };
+    let end_ns = swarm.end_ns();
+    let sup_opts = SupervisorOptions { label: "covey demo, realtime".into(), ..Default::default() };
+    let mut supervisor = Supervisor::new(sup_opts, &swarm);
+    let floor = std::thread::scope(|s| {
+        let floor = s.spawn(|| jitter::bare_thread_on(&env, floor_clock, end_ns));
+        supervisor.supervise(&mut swarm, &mut ());
+        floor.join().unwrap_or_default()
+    });
+    let outcome = swarm.finish(started.elapsed().as_secs_f64(), out, false).map_err(|e| e.to_string())?;
+    if outcome.facts.interrupted {
+        return Err("the realtime run was interrupted; its outputs hold what was recorded".into());
+    }
+    let (lateness, data_age, missing) = merge_robots(&dir, scenario.robots(), period_ns);
+    let schedule_age = schedule_age(&outcome.report.paths, period_ns);
+
+    before_latency();
+    let (mut latency, mut failures) = (Vec::new(), Vec::new());
+    for wake in [WakeMode::Poll, WakeMode::Event] {
+        for transport in [Transport::Covey, Transport::Iceoryx2Raw] {
+            match latency::ping_pong(&env, transport, wake, PING_BUDGET) {
+                Ok(result) => latency.push(Latency { transport, wake, result }),
+                Err(covey_bench::error::BenchError::Interrupted) => {
+                    return Err("interrupted during the latency measurement".into())
+                }
+                Err(e) => {
+                    failures.push(format!("ping-pong over {} ({}): {e}", transport.label(), wake.label()))
+                }
+            }
+        }
+    }
+    env.cleanup();
+    Ok(Realtime {
+        outcome,
+        rate_hz: RATE_HZ,
+        requested,
+        lateness,
+        floor,
+        data_age,
+        schedule_age,
+        missing,
+        latency,
+        failures,
+        machine,
+    })
+}
+
+/// The robots' histograms merged: lateness (corrected for coordinated omission: a wake-up late
+/// by more than a period also counts the wake-ups it delayed, as the floor's does) and data age.
+fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (Hist, Hist, Vec<u32>) {
+    let (mut lateness, mut age, mut missing) = (Hist::default(), Hist::default(), Vec::new());
+    for id in 0..robots as u32 {
+        let path: PathBuf = LoopHistograms::path(dir, &format!("robot-{id}"));
+        let Some(h) = LoopHistograms::load(&path) else {
+            missing.push(id);
+            continue;
+        };
+        for &(ns, n) in &h.wake_lateness {
+            if ns > period_ns {
+                (0..n).for_each(|_| lateness.record_correct(ns, period_ns));
+            } else {
+                lateness.record_n(ns, n);
+            }
+        }
+        age.add(&Hist::from_counts(&h.data_age));
+    }
+    (lateness, age, missing)
+}
+
+/// The data age of a perfect schedule: robot i wakes at phase i/n of the period (the robots'
+/// phase spread) and reads neighbour j's sample of its latest wake-up, published instantly, so
+/// the age is ((i - j) mod n) / n periods; taken over the Delaunay neighbours of every recorded
+/// step of the run.
+fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> Hist {
+    let n = paths.len();
+    let steps = paths.iter().map(Vec::len).min().unwrap_or(0);
+    let mut hist = Hist::default();
+    let mut positions = Vec::with_capacity(n);
+    for k in 0..steps {
+        positions.clear();
+        positions.extend(paths.iter().map(|p| p[k]));
+        let Ok(graph) = NeighbourGraph::delaunay(&positions) else { continue };
+        for i in 0..n {
+            for &j in graph.neighbours(i) {
+                let gap = (i + n - j as usize) % n;
+                hist.record(period_ns * gap as u64 / n as u64);
+            }
+        }
+    }
+    hist
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_schedule_age_is_the_phase_gap() {
+        // Three robots in a triangle: everyone neighbours everyone.
+        let pts = [Point::new(0.1, 0.1), Point::new(0.9, 0.1), Point::new(0.5, 0.9)];
+        let paths: Vec<Vec<Point>> = pts.iter().map(|p| vec![*p, *p]).collect();
+        let h = schedule_age(&paths, 9_000_000);
+        // Each of the 6 ordered pairs twice; gaps of 1/3 and 2/3 of the period, equally often.
+        assert_eq!(h.len(), 12);
+        assert!((h.quantile(0.25) as f64 - 3e6).abs() < 3e6 * 1e-3, "{}", h.quantile(0.25));
+        assert!((h.quantile(1.0) as f64 - 6e6).abs() < 6e6 * 1e-3, "{}", h.quantile(1.0));
+    }
+
+    #[test]
+    fn merged_lateness_is_corrected_like_the_floor() {
+        let dir = std::env::temp_dir().join(format!("covey-demo-merge-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let h =
+            LoopHistograms { wake_lateness: vec![(50_000, 9), (25_000_000, 1)], data_age: vec![(1000, 3)] };
+        h.save(&LoopHistograms::path(&dir, "robot-0")).unwrap();
+        let (late, age, missing) = merge_robots(&dir, 2, 10_000_000);
+        // 25 ms late at a 10 ms period also counts the 15 ms wake-up it delayed.
+        assert_eq!(late.len(), 11);
+        assert_eq!(age.len(), 3);
+        assert_eq!(missing, vec![1]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
