@@ -4,11 +4,13 @@
 //! two halves on their own.
 //!
 //! The measurement phi(p) is computed once outside the timed loop (in the runtime it comes from the
-//! sensor oracle). The robot's integrators keep accumulating across iterations; the step's cost does
-//! not depend on their values (the m x m system is solved by a fixed-size Cholesky factorisation).
+//! sensor oracle). The robot's integrators keep accumulating across iterations. `advance` is timed
+//! with the projected step (the box-constrained solve: one Cholesky pass when no entry binds, a
+//! few when some do) and beside it with the old clamp (one Cholesky pass always), at the initial
+//! state (every estimate at a_min: entries bind) and the converged one.
 
 use covey_bench::{controller, method_label, neighbourhoods, typical_interior, Configuration};
-use covey_core::{Adaptation, IntegrationMethod};
+use covey_core::{Adaptation, Controller, IntegrationMethod, Projection};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use std::time::Duration;
 
@@ -50,17 +52,23 @@ fn steps(c: &mut Criterion) {
                 });
             });
         }
+        let mut ctl = controller(&sc, IntegrationMethod::Exact);
         if config == Configuration::Converged {
-            let mut ctl = controller(&sc, IntegrationMethod::Exact);
             group.bench_function("evaluate/exact/converged-interior", |b| {
                 b.iter(|| {
                     ctl.evaluate(hood.id, black_box(&hood.own), black_box(&hood.neighbours))
                         .expect("inside Q")
                 });
             });
-            let eval = ctl.evaluate(hood.id, &hood.own, &hood.neighbours).expect("inside Q");
+        }
+        let eval = ctl.evaluate(hood.id, &hood.own, &hood.neighbours).expect("inside Q");
+        for (projection, suffix) in [(Projection::BoxConstrained, ""), (Projection::Clamp, "-clamp")] {
+            let mut params = sc.params;
+            params.projection = projection;
+            let ctl = Controller::new(sc.region.clone(), sc.basis.clone(), params, IntegrationMethod::Exact)
+                .expect("valid parameters");
             let mut adaptation = Adaptation::new(sc.basis.len());
-            group.bench_function("advance/converged-interior", |b| {
+            group.bench_function(format!("advance/{}-interior{suffix}", config.label()), |b| {
                 b.iter(|| {
                     ctl.advance(
                         hood.id,

@@ -1,5 +1,6 @@
 //! covey-runtime: scenarios, the in-process simulator, its outputs, figures and reports.
 
+pub mod convergence;
 pub mod measure;
 pub mod output;
 pub mod plot;

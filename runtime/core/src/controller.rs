@@ -8,11 +8,12 @@
 //!    `Lambda += dt w K K^T`, `lambda += dt w K phi` (eq. 13), or for the forgetting factor
 //!    `Lambda = e^{-r dt} Lambda + (1 - e^{-r dt}) / r  K K^T` (likewise lambda), the exact
 //!    solution of `Lambda' = -r Lambda + K K^T` over the step with K K^T held.
-//! 4. The adaptation (eq. 24, with zeta = 0 for eq. 15), implicit in every term that acts on a^_i
-//!    itself and explicit in the neighbours' a^_j of step k. With
-//!    `S = Gamma^-1 + dt (F + gamma Lambda + zeta d I)` and
-//!    `rhs = Gamma^-1 a^(k) + dt (gamma lambda + zeta sum_j a^_j(k))`
-//!    (F = B B^T / M^ of eq. 14, B the m x 2 moment, M^ from a^(k); d the neighbour count),
+//! 4. The adaptation (eq. 24, with zeta = 0 for eq. 15), implicit in the data terms that act on
+//!    a^_i itself, with the neighbours' a^_j of step k. With
+//!    `S = Gamma^-1 + dt (F + gamma Lambda) + (dt zeta d - c) I` and
+//!    `rhs = (Gamma^-1 - c) a^(k) + dt (gamma lambda + zeta sum_j a^_j(k))`
+//!    (F = B B^T / M^ of eq. 14, B the m x 2 moment, M^ from a^(k); d the neighbour count;
+//!    `c_j = min(dt zeta d, Gamma_j^-1)` the explicit part of the own-degree consensus term, below),
 //!    a^(k+1) is the solution of the box-constrained problem
 //!    `a >= a_min,  S a - rhs = mu,  mu >= 0,  mu_j (a_j - a_min) = 0`,
 //!    i.e. the minimiser of `1/2 a^T S a - rhs^T a` over the box (`crate::projection`).
@@ -24,30 +25,39 @@
 //! Dividing the KKT conditions of step 4 by dt, with `nu = mu / dt`:
 //!
 //! ```text
-//!     Gamma^-1 (a^(k+1) - a^(k)) / dt = -g(a^(k+1)) + nu,   nu >= 0,   nu_j (a_j - a_min) = 0.
+//!     Gamma^-1 (a^(k+1) - a^(k)) / dt = -g~ + nu,   nu >= 0,   nu_j (a^(k+1)_j - a_min) = 0,
 //! ```
 //!
-//! On an entry above a_min, nu_j = 0 and the entry follows `a' = Gamma a'_pre` (I_proj = 0). On an
-//! entry at a_min, nu_j = g_j >= 0 cancels the push below the bound exactly: the entry stays put
-//! because its pre-projection rate is negative (I_proj = 1); an entry at a_min whose rate is
-//! positive is released (I_proj = 0). This is backward Euler for the projected law, in the form of
-//! a differential inclusion with the normal cone of the box (Moreau's sweeping process), with F
-//! frozen at step k and the neighbours' estimates explicit. Its fixed points are exactly those of
-//! (16)-(17): a = a(k+1) = a(k) gives g_j = 0 on free entries and g_j >= 0 on bound ones, whatever
-//! dt. The step is first order in dt: the frozen F and the explicit neighbour term are each
-//! O(dt) per unit time, like backward Euler itself.
+//! where g~ is g with the data terms at a^(k+1) and the consensus terms at a^(k) (the part `c` of
+//! the own-degree term and the neighbours) or a^(k+1) (the rest). On an entry above a_min,
+//! nu_j = 0 and the entry follows `a' = Gamma a'_pre` (I_proj = 0). On an entry at a_min,
+//! nu_j = g~_j >= 0 cancels the push below the bound exactly: the entry stays put because its
+//! pre-projection rate is negative (I_proj = 1); an entry at a_min whose rate is positive is
+//! released (I_proj = 0). This is the projected law as a differential inclusion with the normal cone
+//! of the box (Moreau's sweeping process), stepped by backward Euler in the data terms. Its fixed
+//! points are exactly those of (16)-(17): a = a^(k+1) = a^(k) gives g_j = 0 on free entries and
+//! g_j >= 0 on bound ones, whatever dt and c. The step is first order in dt: F frozen at step k and
+//! the consensus terms at step k are each O(dt) per unit time, like backward Euler itself.
 //!
-//! Stability: the minimiser of a strictly convex quadratic over a convex set exists, is unique
-//! and is a non-expansive function of rhs in the S-norm, so the step is well defined for any dt.
-//! S is symmetric positive definite (Gamma^-1 > 0 plus PSD terms), and backward Euler damps the
-//! stiff modes of gamma Lambda + F (eigenvalues up to ~1e3 with gamma = 1000, so explicit Euler
-//! with dt = 0.01 diverges); the Laplacian split (own degree implicit, neighbours explicit) is a
-//! Jacobi sweep, stable for any dt. Every a^ stays >= a_min, as Assumption 2 requires.
+//! # Stability, and the consensus term
+//! The minimiser of a strictly convex quadratic over a box exists, is unique and depends
+//! continuously on rhs, so the step is defined for any dt. S is symmetric positive definite
+//! (Gamma^-1 > 0 plus PSD terms), and backward Euler damps the stiff data modes of
+//! gamma Lambda + F (eigenvalues up to ~1e3 with gamma = 1000, so explicit Euler with dt = 0.01
+//! diverges) for any dt. The consensus term is the part a robot cannot take implicitly: its
+//! neighbours' a^_j(k+1) are not known at step k. Its own-degree part `zeta d a^_i` could be, and
+//! taking all of it implicitly is stable for any dt, but it then acts as a mass `1 + dt zeta d` on
+//! the slow modes that consensus carries between robots: at the paper's dt zeta d ~ 0.3 they decay
+//! about 20% too slowly, and the parameter error at t = 15 s came out 12 times the law's
+//! (`covey convergence`, docs/REPRODUCTION.md). So the step takes as much of it at step k as keeps
+//! the weight `Gamma_j^-1 - c_j` of a^_i(k) in rhs non-negative: with that, the consensus part of
+//! the step is a convex combination of a^_i(k) and the a^_j(k) (a discrete maximum principle, no
+//! overshoot for any dt), and at the paper's gains all of it is explicit (c = dt zeta d).
 //!
-//! Clamping the unconstrained solution `S^-1 rhs` at a_min, covey's step before this one, is not
-//! this step when S is not diagonal (it is only consistent as dt -> 0) and has other fixed points
-//! when a multiplier is positive at equilibrium (noisy measurements); [`Projection::Clamp`] keeps
-//! it for comparison.
+//! Clamping the unconstrained solution `S^-1 rhs` at a_min, with the own-degree term implicit,
+//! was covey's step before this one. The clamp is not the projected step when S is not diagonal
+//! (it is only consistent as dt -> 0) and has other fixed points when a multiplier is positive at
+//! equilibrium (noisy measurements); [`Projection::Clamp`] keeps that step for comparison.
 //!
 //! The presets' w = 1 and dt = 0.01 are covey's choices: the paper gives neither (it names a
 //! fixed-step solver and w(t) >= 0 in L^1, section III-A).
@@ -377,7 +387,8 @@ impl Controller {
                 let f = f_scale * first[r].dot(first[c]);
                 system.set(r, c, dt * gains.gamma * lam[r * m + c] + f);
             }
-            let diag = system.get(r, r) + self.inverse_gain.as_slice()[r] + dt * zeta * degree;
+            let own_coupling = dt * zeta * degree - self.explicit_own_coupling(r, dt * zeta * degree);
+            let diag = system.get(r, r) + self.inverse_gain.as_slice()[r] + own_coupling;
             system.set(r, r, diag);
         }
         let mut rhs = ParamVector::zeros(m);
@@ -387,7 +398,8 @@ impl Controller {
             let lv = adaptation.lambda_vector.as_slice();
             for (j, x) in rhs.as_mut_slice().iter_mut().enumerate() {
                 let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[j]).sum();
-                *x = inv[j] * est[j] + dt * (gains.gamma * lv[j] + zeta * coupling);
+                let keep = inv[j] - self.explicit_own_coupling(j, dt * zeta * degree);
+                *x = keep * est[j] + dt * (gains.gamma * lv[j] + zeta * coupling);
             }
         }
         let estimate = match self.params.projection {
@@ -412,6 +424,17 @@ impl Controller {
         };
         let next = RobotState { position: own.position + control * dt, estimate };
         Ok(StepOutput { next, control })
+    }
+
+    /// How much of the own-degree consensus term `dt zeta d a^_i(j)` is taken at step k (explicit)
+    /// rather than k+1: all of it while the explicit weight of a^_i(k) in the right-hand side,
+    /// `Gamma_j^-1 - dt zeta d`, stays non-negative, else the part that keeps it at zero (module
+    /// docs, "the consensus term"). The old clamp step takes none of it.
+    fn explicit_own_coupling(&self, j: usize, own_coupling: f64) -> f64 {
+        match self.params.projection {
+            Projection::BoxConstrained => own_coupling.min(self.inverse_gain.as_slice()[j]),
+            Projection::Clamp => 0.0,
+        }
     }
 
     /// The metric terms of one robot at the state `eval` was computed for (needs the true

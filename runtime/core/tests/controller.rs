@@ -104,9 +104,12 @@ fn expected_step(
             s[r][c] = dt * (f + g.gamma * lam[r * m + c]);
         }
         let inv = 1.0 / g.adaptation_gain.as_slice()[r];
-        s[r][r] += inv + dt * zeta * neighbours.len() as f64;
+        // The own-degree consensus term: explicit as far as a^(k)'s weight stays >= 0.
+        let own_coupling = dt * zeta * neighbours.len() as f64;
+        let explicit = own_coupling.min(inv);
+        s[r][r] += inv + own_coupling - explicit;
         let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
-        rhs[r] = inv * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
+        rhs[r] = (inv - explicit) * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
     }
     (own.position + u * dt, s, rhs, lam, lv)
 }

@@ -20,15 +20,15 @@ const MARKER_LIMIT: usize = 40;
 const NOTE_COLOUR: RGBColor = RGBColor(100, 100, 100);
 
 /// What one metric figure shows.
-struct MetricSpec {
-    file: &'static str,
-    title: &'static str,
-    y_desc: &'static str,
+struct MetricSpec<'a> {
+    file: &'a str,
+    title: &'a str,
+    y_desc: &'a str,
     value: fn(&SwarmMetrics) -> f64,
     log_y: bool,
 }
 
-const SPECS: [MetricSpec; 6] = [
+const SPECS: [MetricSpec<'static>; 6] = [
     MetricSpec {
         file: "fig4a_true_position_error.png",
         title: "Fig. 4(a): true position error, mean over robots",
@@ -95,7 +95,7 @@ pub fn metric_figures(dir: &Path, runs: &[RunSeries]) -> Result<Vec<PathBuf>, Pl
 }
 
 /// The drawable `(t, value)` points of one run: t > 0, both finite, value > 0 on a log y axis.
-fn run_points(run: &RunSeries, spec: &MetricSpec) -> Vec<(f64, f64)> {
+fn run_points(run: &RunSeries, spec: &MetricSpec<'_>) -> Vec<(f64, f64)> {
     let points: Vec<(f64, f64)> = run
         .metrics
         .iter()
@@ -105,22 +105,9 @@ fn run_points(run: &RunSeries, spec: &MetricSpec) -> Vec<(f64, f64)> {
     decimate(&points, MAX_POINTS_PER_SERIES)
 }
 
-fn draw_metric(path: &Path, spec: &MetricSpec, runs: &[RunSeries]) -> Result<(), PlotError> {
+fn draw_metric(path: &Path, spec: &MetricSpec<'_>, runs: &[RunSeries]) -> Result<(), PlotError> {
     let series: Vec<Vec<(f64, f64)>> = runs.iter().map(|run| run_points(run, spec)).collect();
-    let labels: Vec<String> = runs
-        .iter()
-        .zip(&series)
-        .enumerate()
-        .map(|(i, (run, points))| {
-            let label =
-                if run.label.trim().is_empty() { format!("run {}", i + 1) } else { run.label.to_string() };
-            if points.is_empty() {
-                format!("{label} (no data)")
-            } else {
-                label
-            }
-        })
-        .collect();
+    let labels = legend_labels(runs, &series);
     let x = Axis::log(series.iter().flatten().map(|p| p.0), (0.1, 10.0));
     let values = series.iter().flatten().map(|p| p.1);
     let y = if spec.log_y { Axis::log(values, (0.1, 10.0)) } else { Axis::linear(values) };
@@ -144,9 +131,65 @@ fn draw_metric(path: &Path, spec: &MetricSpec, runs: &[RunSeries]) -> Result<(),
     root.present().map_err(|e| PlotError::draw(path, e))
 }
 
+/// Legend entries: the run's label ("run N" if blank), marked "(no data)" when nothing is drawable.
+fn legend_labels(runs: &[RunSeries], series: &[Vec<(f64, f64)>]) -> Vec<String> {
+    runs.iter()
+        .zip(series)
+        .enumerate()
+        .map(|(i, (run, points))| {
+            let label =
+                if run.label.trim().is_empty() { format!("run {}", i + 1) } else { run.label.to_string() };
+            if points.is_empty() {
+                format!("{label} (no data)")
+            } else {
+                label
+            }
+        })
+        .collect()
+}
+
+/// Mean parameter error (log scale) against log time in panels side by side, one per
+/// `(panel title, runs)`, on shared axes so that the panels compare at a glance: the figure of
+/// `covey convergence` (one panel per projection, one curve per time step).
+///
+/// # Errors
+/// The PNG cannot be drawn or written.
+pub fn parameter_error_panels(
+    path: &Path,
+    title: &str,
+    panels: &[(&str, &[RunSeries])],
+) -> Result<(), PlotError> {
+    ensure_font(path)?;
+    let spec = |title| MetricSpec {
+        file: "",
+        title,
+        y_desc: "mean ||a~_i||, log scale",
+        value: |m: &SwarmMetrics| m.parameter_error,
+        log_y: true,
+    };
+    let series: Vec<Vec<Vec<(f64, f64)>>> =
+        panels.iter().map(|(t, runs)| runs.iter().map(|run| run_points(run, &spec(t))).collect()).collect();
+    let all = || series.iter().flatten().flatten();
+    let (x, sx) = Axis::log(all().map(|p| p.0), (0.1, 10.0)).rescaled();
+    let (y, sy) = Axis::log(all().map(|p| p.1), (0.1, 10.0)).rescaled();
+    let width = METRIC_SIZE.0 * 3 / 4 * panels.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (width, METRIC_SIZE.1)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| PlotError::draw(path, e))?;
+    let titled = root.titled(title, (FONT, 28)).map_err(|e| PlotError::draw(path, e))?;
+    let areas = titled.split_evenly((1, panels.len().max(1)));
+    for ((area, (panel_title, runs)), panel_series) in areas.iter().zip(panels).zip(&series) {
+        let labels = legend_labels(runs, panel_series);
+        let scaled: Vec<Vec<(f64, f64)>> =
+            panel_series.iter().map(|s| s.iter().map(|&(t, v)| (t * sx, v * sy)).collect()).collect();
+        draw_chart(area, &spec(panel_title), &labels, &scaled, (x, y), (sx, sy), y.plot_range().log_scale())
+            .map_err(|e| PlotError::draw(path, e))?;
+    }
+    root.present().map_err(|e| PlotError::draw(path, e))
+}
+
 fn draw_chart<DB, YS>(
     root: &DrawingArea<DB, Shift>,
-    spec: &MetricSpec,
+    spec: &MetricSpec<'_>,
     labels: &[String],
     series: &[Vec<(f64, f64)>],
     (x, y): (Axis, Axis),

@@ -20,7 +20,7 @@ mod trajectory;
 #[cfg(test)]
 mod tests;
 
-pub use metrics::metric_figures;
+pub use metrics::{metric_figures, parameter_error_panels};
 pub use timeline::{timeline_figure, Marker, Panel, Series};
 pub use trajectory::trajectory_figure;
 

@@ -1,0 +1,283 @@
+//! `covey convergence`: the same scenario at several time steps, with the projected step and with
+//! the old clamp, to show whether the curves of Figs. 4-7 are the law's or the step's. Halving dt
+//! must leave a converged scheme's curves where they are.
+//!
+//! Writes `convergence.csv` (`projection,dt,step,t,param_err,disagreement,true_pos_err`, one row
+//! per 0.01 s of simulated time), `convergence.md` (the mean parameter error at a few times, and
+//! each run's distance from the finest step) and `fig_dt_convergence.png`.
+
+use crate::plot::{self, PlotError, RunSeries};
+use crate::record::MetricsRow;
+use crate::scenario::{Overrides, ProjectionName, Scenario, ScenarioError, ScenarioFile};
+use crate::simulate::{SimulationError, Simulator};
+use std::fmt::{self, Write as _};
+use std::path::{Path, PathBuf};
+
+/// Times (s) at which the table compares runs.
+pub const TABLE_TIMES: [f64; 8] = [1.0, 2.0, 3.0, 5.0, 8.0, 10.0, 15.0, 30.0];
+
+/// Rows are kept every this many seconds of simulated time (whatever dt).
+const ROW_INTERVAL: f64 = 0.01;
+
+/// What to sweep.
+#[derive(Clone, Debug)]
+pub struct ConvergenceOptions {
+    /// Time steps, e.g. 0.02, 0.01, 0.005, 0.001.
+    pub steps: Vec<f64>,
+    /// Which projections to run each step with.
+    pub projections: Vec<ProjectionName>,
+    pub duration: Option<f64>,
+    pub out: PathBuf,
+    pub figures: bool,
+}
+
+/// One run of the sweep: its step, projection and metric history.
+#[derive(Clone, Debug)]
+pub struct Curve {
+    pub dt: f64,
+    pub projection: ProjectionName,
+    pub rows: Vec<MetricsRow>,
+}
+
+impl Curve {
+    /// The mean parameter error at the kept row nearest to `t`, if the run reached it.
+    pub fn parameter_error_at(&self, t: f64) -> Option<f64> {
+        let last = self.rows.last()?;
+        if t > last.t + 0.5 * self.dt {
+            return None;
+        }
+        let nearest = self.rows.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))?;
+        Some(nearest.metrics.parameter_error)
+    }
+
+    /// `box dt=0.01` and the like.
+    pub fn label(&self) -> String {
+        format!("{} dt={}", projection_name(self.projection), self.dt)
+    }
+}
+
+/// What a sweep wrote.
+#[derive(Clone, Debug)]
+pub struct ConvergenceReport {
+    pub curves: Vec<Curve>,
+    pub table: PathBuf,
+    pub figure: Option<PathBuf>,
+}
+
+/// Why a sweep failed.
+#[derive(Debug)]
+pub enum ConvergenceError {
+    /// A step or duration made the scenario invalid.
+    Scenario {
+        dt: f64,
+        source: ScenarioError,
+    },
+    Simulation {
+        dt: f64,
+        projection: ProjectionName,
+        source: SimulationError,
+    },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    Plot(PlotError),
+    /// No step or no projection was asked for.
+    Empty,
+}
+
+impl fmt::Display for ConvergenceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConvergenceError::Scenario { dt, source } => write!(f, "with dt = {dt}: {source}"),
+            ConvergenceError::Simulation { dt, projection, source } => {
+                write!(f, "the {} run at dt = {dt} stopped {source}", projection_name(*projection))
+            }
+            ConvergenceError::Write { path, source } => {
+                write!(f, "cannot write {}: {source}", path.display())
+            }
+            ConvergenceError::Plot(e) => e.fmt(f),
+            ConvergenceError::Empty => {
+                write!(f, "a convergence sweep needs at least one step and one projection")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ConvergenceError {}
+
+fn projection_name(p: ProjectionName) -> &'static str {
+    match p {
+        ProjectionName::Box => "box",
+        ProjectionName::Clamp => "clamp",
+    }
+}
+
+/// The scenario `file` at step `dt` with `projection`, simulated in process.
+///
+/// # Errors
+/// The step makes the scenario invalid (e.g. k dt > 1), or the simulation stops.
+pub fn run_at(
+    file: &ScenarioFile,
+    dt: f64,
+    projection: ProjectionName,
+    duration: Option<f64>,
+) -> Result<Curve, ConvergenceError> {
+    let mut file = file.clone();
+    file.time.dt = dt;
+    file.integration.projection = projection;
+    let overrides = Overrides { duration, ..Overrides::default() };
+    let scenario =
+        Scenario::new(file, overrides).map_err(|source| ConvergenceError::Scenario { dt, source })?;
+    let every = ((ROW_INTERVAL / dt).round() as u64).max(1);
+    let mut rows = Vec::with_capacity((scenario.steps / every + 2) as usize);
+    let last = scenario.steps;
+    Simulator::new(&scenario, 1)
+        .run(|snap| {
+            if snap.step % every == 0 || snap.step == last {
+                rows.push(MetricsRow { step: snap.step, t: snap.t, metrics: snap.metrics });
+            }
+        })
+        .map_err(|source| ConvergenceError::Simulation { dt, projection, source })?;
+    Ok(Curve { dt, projection, rows })
+}
+
+/// Every (projection, step) of `opts`, run on all cores, written to `opts.out`.
+///
+/// # Errors
+/// As [`run_at`]; or an output cannot be written.
+pub fn sweep(file: &ScenarioFile, opts: &ConvergenceOptions) -> Result<ConvergenceReport, ConvergenceError> {
+    if opts.steps.is_empty() || opts.projections.is_empty() {
+        return Err(ConvergenceError::Empty);
+    }
+    let jobs: Vec<(ProjectionName, f64)> =
+        opts.projections.iter().flat_map(|&p| opts.steps.iter().map(move |&dt| (p, dt))).collect();
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<(usize, Result<Curve, ConvergenceError>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(&(projection, dt)) = jobs.get(i) else { return done };
+                        done.push((i, run_at(file, dt, projection, opts.duration)));
+                    }
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("a convergence worker panicked")).collect()
+    });
+    let mut ordered: Vec<Option<Curve>> = vec![None; jobs.len()];
+    for (i, result) in results {
+        ordered[i] = Some(result?);
+    }
+    let curves: Vec<Curve> = ordered.into_iter().map(|c| c.expect("every job ran")).collect();
+
+    std::fs::create_dir_all(&opts.out)
+        .map_err(|source| ConvergenceError::Write { path: opts.out.clone(), source })?;
+    write_csv(&opts.out.join("convergence.csv"), &curves)?;
+    let table = opts.out.join("convergence.md");
+    write_file(&table, &table_text(&curves))?;
+    let figure = if opts.figures {
+        let path = opts.out.join("fig_dt_convergence.png");
+        draw(&path, &curves)?;
+        Some(path)
+    } else {
+        None
+    };
+    Ok(ConvergenceReport { curves, table, figure })
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), ConvergenceError> {
+    std::fs::write(path, text).map_err(|source| ConvergenceError::Write { path: path.to_path_buf(), source })
+}
+
+fn write_csv(path: &Path, curves: &[Curve]) -> Result<(), ConvergenceError> {
+    let mut text = String::from("projection,dt,step,t,param_err,disagreement,true_pos_err\n");
+    for c in curves {
+        for r in &c.rows {
+            let m = &r.metrics;
+            let _ = writeln!(
+                text,
+                "{},{},{},{},{:e},{:e},{:e}",
+                projection_name(c.projection),
+                c.dt,
+                r.step,
+                r.t,
+                m.parameter_error,
+                m.disagreement,
+                m.true_position_error
+            );
+        }
+    }
+    write_file(path, &text)
+}
+
+/// The markdown table: mean parameter error at [`TABLE_TIMES`] for every run, and for each
+/// projection the largest relative distance of its runs from its finest step.
+pub fn table_text(curves: &[Curve]) -> String {
+    let times: Vec<f64> = TABLE_TIMES
+        .iter()
+        .copied()
+        .filter(|&t| curves.iter().any(|c| c.parameter_error_at(t).is_some()))
+        .collect();
+    let mut text = String::from("| run |");
+    for t in &times {
+        let _ = write!(text, " t = {t} s |");
+    }
+    text.push_str(" worst distance from the finest step |\n|---|");
+    text.push_str(&"---|".repeat(times.len() + 1));
+    text.push('\n');
+    for c in curves {
+        let finest = curves
+            .iter()
+            .filter(|o| o.projection == c.projection)
+            .min_by(|a, b| a.dt.total_cmp(&b.dt))
+            .expect("c itself");
+        let _ = write!(text, "| {} |", c.label());
+        let mut worst = 0.0f64;
+        for &t in &times {
+            match (c.parameter_error_at(t), finest.parameter_error_at(t)) {
+                (Some(e), Some(f)) => {
+                    worst = worst.max((e - f).abs() / f.abs().max(f64::MIN_POSITIVE));
+                    let _ = write!(text, " {e:.3e} |");
+                }
+                (Some(e), None) => {
+                    let _ = write!(text, " {e:.3e} |");
+                }
+                _ => text.push_str(" - |"),
+            }
+        }
+        if std::ptr::eq(c, finest) {
+            text.push_str(" (finest) |\n");
+        } else {
+            let _ = writeln!(text, " {:.0}% |", 100.0 * worst);
+        }
+    }
+    text
+}
+
+fn draw(path: &Path, curves: &[Curve]) -> Result<(), ConvergenceError> {
+    let labels: Vec<String> = curves.iter().map(|c| format!("dt = {}", c.dt)).collect();
+    let mut panels: Vec<(String, Vec<RunSeries>)> = Vec::new();
+    for projection in [ProjectionName::Box, ProjectionName::Clamp] {
+        let runs: Vec<RunSeries> = curves
+            .iter()
+            .zip(&labels)
+            .filter(|(c, _)| c.projection == projection)
+            .map(|(c, label)| RunSeries { label, metrics: &c.rows })
+            .collect();
+        if !runs.is_empty() {
+            let title = match projection {
+                ProjectionName::Box => "box-constrained step (the projected law)",
+                ProjectionName::Clamp => "clamp at a_min (the old step)",
+            };
+            panels.push((title.to_string(), runs));
+        }
+    }
+    let panels: Vec<(&str, &[RunSeries])> = panels.iter().map(|(t, r)| (t.as_str(), r.as_slice())).collect();
+    plot::parameter_error_panels(path, "Mean parameter error against time, by time step", &panels)
+        .map_err(ConvergenceError::Plot)
+}
