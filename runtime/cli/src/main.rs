@@ -4,6 +4,7 @@
 //! (command line, scenario file).
 
 mod bench;
+mod convergence;
 mod demo;
 mod rehearse;
 mod soak;
@@ -56,6 +57,9 @@ enum Command {
     /// Reproduce the paper's section VI: both presets, each with its figures, and the
     /// consensus-versus-basic comparison of Figs. 4-7 on the same axes.
     Paper(PaperArgs),
+    /// Convergence in the time step: a scenario at several dt, with the projected step and the
+    /// old clamp; the mean parameter error of each, a table and a figure.
+    Convergence(convergence::ConvergenceArgs),
     /// Run the swarm as processes: the sensor oracle, the discovery service and one process per
     /// robot over iceoryx2 shared memory; writes the same outputs as `simulate` plus per-process
     /// counters.
@@ -424,12 +428,16 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    if matches!(cli.command, Command::Simulate(_) | Command::Paper(_) | Command::Presets { .. }) {
+    if matches!(
+        cli.command,
+        Command::Simulate(_) | Command::Paper(_) | Command::Convergence(_) | Command::Presets { .. }
+    ) {
         default_sigpipe();
     }
     let result = match cli.command {
         Command::Simulate(a) => simulate(a),
         Command::Paper(a) => paper(a),
+        Command::Convergence(a) => convergence::run(a),
         Command::Presets { name } => presets(name),
         Command::Demo { out, duration, realtime_seconds, no_realtime, quiet } => {
             demo_command(out, duration, (!no_realtime).then_some(realtime_seconds), quiet)
