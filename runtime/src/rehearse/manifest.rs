@@ -1,6 +1,7 @@
 //! The deployment manifest (TOML): the robots, each process's CPU affinity, priority and memory
 //! locking, the loop rate, the start-up order and timeouts, the restart policy, an optional fault
-//! schedule, and the budgets the rehearsal is judged by. See `manifests/` for examples.
+//! schedule, and the budgets the rehearsal is judged by; and, in `[mcu]`, the robot's step on a
+//! microcontroller (run in QEMU) with its own budgets. See `manifests/` for examples.
 
 use crate::scenario::{self, Overrides, Placement, Scenario};
 use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
@@ -17,8 +18,9 @@ use std::time::Duration;
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
     pub name: String,
-    /// Seconds the rehearsal runs (after start-up).
-    pub duration_s: f64,
+    /// Seconds the swarm runs (after start-up); needed with `[budgets]`.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
     /// The robots' control loop rate, Hz.
     pub rate_hz: f64,
     pub swarm: SwarmEntry,
@@ -26,12 +28,17 @@ pub struct Manifest {
     pub startup: StartupEntry,
     #[serde(default)]
     pub process: ProcessEntries,
-    pub budgets: Budgets,
+    /// The swarm's budgets: with them the swarm of processes is rehearsed.
+    #[serde(default)]
+    pub budgets: Option<Budgets>,
     #[serde(default)]
     pub restart: Option<Restart>,
     /// An optional fault schedule (the `[kill_robots]` and `[[fault]]` of a fault plan).
     #[serde(default)]
     pub faults: Option<FaultPlan>,
+    /// The robot's step on a microcontroller, with its budgets.
+    #[serde(default)]
+    pub mcu: Option<McuEntry>,
 }
 
 /// `[swarm]`: the scenario and the robots.
@@ -132,6 +139,64 @@ pub struct Budgets {
     pub leave_s: Option<f64>,
 }
 
+/// `[mcu]`: the robot's control step as firmware for a microcontroller, run in QEMU on steps of the
+/// scenario exported from a host run.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct McuEntry {
+    /// The firmware's Cargo project, relative to the manifest.
+    pub firmware: PathBuf,
+    /// Its Rust target.
+    #[serde(default = "default_target")]
+    pub target: String,
+    /// The QEMU machine (`qemu-system-arm -M`).
+    #[serde(default = "default_machine")]
+    pub machine: String,
+    /// The core clock the step time is estimated at, MHz.
+    pub clock_mhz: f64,
+    /// Cycles per instruction assumed for that estimate (QEMU counts instructions, not cycles).
+    pub cycles_per_instruction: f64,
+    /// The robot whose steps are exported.
+    pub robot: u32,
+    /// The steps of the host run exported (each before the scenario's last).
+    pub steps: Vec<u64>,
+    /// Seconds QEMU may run.
+    #[serde(default = "default_qemu_timeout")]
+    pub timeout_s: f64,
+    #[serde(default)]
+    pub budgets: McuBudgets,
+}
+
+fn default_target() -> String {
+    "thumbv7em-none-eabihf".into()
+}
+
+fn default_machine() -> String {
+    "netduinoplus2".into()
+}
+
+fn default_qemu_timeout() -> f64 {
+    120.0
+}
+
+/// `[mcu.budgets]`. Every budget is optional; the results' bits are always checked.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct McuBudgets {
+    /// Flash: the vector table, code, read-only data and the initial values of .data, KiB.
+    pub flash_kb: Option<f64>,
+    /// RAM: .data, .bss (the heap is a static there) and the deepest stack, KiB.
+    pub ram_kb: Option<f64>,
+    /// The deepest stack of the firmware, from the top, KiB.
+    pub stack_kb: Option<f64>,
+    /// The most heap in use at once, KiB.
+    pub heap_kb: Option<f64>,
+    /// The slowest step (evaluate + advance) at `clock_mhz` and `cycles_per_instruction`, us.
+    pub step_us: Option<f64>,
+    /// Heap allocations in the steps (after `Controller::new`).
+    pub loop_allocations: Option<u64>,
+}
+
 /// Why a manifest was refused; Display names the field.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ManifestError {
@@ -201,7 +266,18 @@ impl Manifest {
         if m.name.trim().is_empty() {
             return Err(field("name", "must not be empty"));
         }
-        positive("duration_s", m.duration_s)?;
+        if let Some(d) = m.duration_s {
+            positive("duration_s", d)?;
+        }
+        if m.budgets.is_some() && m.duration_s.is_none() {
+            return Err(field("duration_s", "is needed with [budgets] (how long the swarm runs)"));
+        }
+        if m.budgets.is_none() && m.mcu.is_none() {
+            return Err(field(
+                "budgets",
+                "is missing: a manifest needs [budgets] (the swarm), [mcu] (a microcontroller), or both",
+            ));
+        }
         positive("rate_hz", m.rate_hz)?;
         if m.rate_hz > 10_000.0 {
             return Err(field("rate_hz", format!("must be at most 10000 Hz, got {}", m.rate_hz)));
@@ -244,7 +320,7 @@ impl Manifest {
                 positive(&format!("process.{name}.ready_timeout_s"), t)?;
             }
         }
-        let b = &m.budgets;
+        let b = m.budgets.clone().unwrap_or_default();
         for (name, v) in [
             ("budgets.robot_rss_mb", b.robot_rss_mb),
             ("budgets.service_rss_mb", b.service_rss_mb),
@@ -264,18 +340,27 @@ impl Manifest {
             }
         }
         let scenario = self.scenario(path)?;
+        if let Some(mcu) = &m.mcu {
+            check_mcu(mcu, &scenario)?;
+        }
         let restart = m.restart.clone().unwrap_or_default();
         let mut plan = m.faults.clone().unwrap_or_default();
         if plan.restart.is_some() {
             return Err(field("faults.restart", "belongs in the manifest's own [restart] table"));
         }
         plan.restart = Some(restart.clone());
-        let faults = plan.schedule(scenario.robots(), m.duration_s).map_err(|e| match e {
-            crate::swarm::faults::PlanError::Field { field: f, message } => {
-                field(format!("faults.{f}"), message)
+        let faults = match m.duration_s {
+            Some(duration_s) => plan.schedule(scenario.robots(), duration_s).map_err(|e| match e {
+                crate::swarm::faults::PlanError::Field { field: f, message } => {
+                    field(format!("faults.{f}"), message)
+                }
+                other => field("faults", other.to_string()),
+            })?,
+            None if m.faults.is_some() => {
+                return Err(field("faults", "needs a swarm to act on ([budgets] and duration_s)"))
             }
-            other => field("faults", other.to_string()),
-        })?;
+            None => Vec::new(),
+        };
         let rt = |p: &ProcessEntry| RtSettings {
             cpus: p.cpus.clone(),
             priority: p.priority,
@@ -328,9 +413,47 @@ impl Manifest {
         }
         file.name = Some(self.name.clone());
         let robots = if s.positions.is_some() { None } else { s.robots };
-        Scenario::new(file, Overrides { duration: Some(self.duration_s), robots, seed: None })
+        Scenario::new(file, Overrides { duration: self.duration_s, robots, seed: None })
             .map_err(|e| field("swarm", e.to_string()))
     }
+}
+
+fn check_mcu(mcu: &McuEntry, scenario: &Scenario) -> Result<(), ManifestError> {
+    positive("mcu.clock_mhz", mcu.clock_mhz)?;
+    positive("mcu.cycles_per_instruction", mcu.cycles_per_instruction)?;
+    positive("mcu.timeout_s", mcu.timeout_s)?;
+    super::mcu_export::check_paper_controller(scenario).map_err(|e| field("mcu", e))?;
+    if mcu.robot as usize >= scenario.robots() {
+        return Err(field(
+            "mcu.robot",
+            format!("is {}, but the swarm has robots 0..{}", mcu.robot, scenario.robots()),
+        ));
+    }
+    if mcu.steps.is_empty() {
+        return Err(field("mcu.steps", "must name at least one step"));
+    }
+    if let Some(&bad) = mcu.steps.iter().find(|&&k| k >= scenario.steps) {
+        return Err(field(
+            "mcu.steps",
+            format!("names step {bad}, but the run's last step is {}", scenario.steps),
+        ));
+    }
+    if mcu.steps.windows(2).any(|w| w[0] >= w[1]) {
+        return Err(field("mcu.steps", "must be in increasing order"));
+    }
+    let b = &mcu.budgets;
+    for (name, v) in [
+        ("mcu.budgets.flash_kb", b.flash_kb),
+        ("mcu.budgets.ram_kb", b.ram_kb),
+        ("mcu.budgets.stack_kb", b.stack_kb),
+        ("mcu.budgets.heap_kb", b.heap_kb),
+        ("mcu.budgets.step_us", b.step_us),
+    ] {
+        if let Some(v) = v {
+            positive(name, v)?;
+        }
+    }
+    Ok(())
 }
 
 fn positive(name: &str, v: f64) -> Result<(), ManifestError> {

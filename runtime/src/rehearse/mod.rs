@@ -2,11 +2,15 @@
 //! order (each part ready within its timeout), runs it for the manifest's duration with its
 //! real-time settings and fault schedule, measures every budget, tears everything down and gives
 //! a verdict: go or no-go, in `rehearsal.json` and `rehearsal.md` (beside the soak's accounts).
+//! A manifest's `[mcu]` adds the robot's step on a microcontroller, run in QEMU ([`mcu`]).
 
 mod manifest;
+pub mod mcu;
+pub mod mcu_export;
+pub mod mcu_target;
 mod probe;
 
-pub use manifest::{Budgets, Deployment, Manifest, ManifestError};
+pub use manifest::{Budgets, Deployment, Manifest, ManifestError, McuBudgets, McuEntry};
 pub use probe::{MachineProbe, MachineReport, ProbeThread};
 
 use crate::soak::{self, Invariant, SoakError, SoakLimits, SoakOptions, SoakOutcome};
@@ -42,8 +46,10 @@ pub struct Rehearsal {
     pub budgets: Vec<Budget>,
     /// The soak's invariants (nothing lost, nothing leaked, everything reaped), also needed for go.
     pub checks: Vec<Invariant>,
-    /// What bare threads at the robots' priority saw of the machine meanwhile.
-    pub machine: MachineReport,
+    /// What bare threads at the robots' priority saw of the machine meanwhile (with a swarm).
+    pub machine: Option<MachineReport>,
+    /// The microcontroller's part (with `[mcu]`), for rehearsal.json.
+    pub mcu: Option<serde_json::Value>,
     pub files: Vec<PathBuf>,
 }
 
@@ -75,9 +81,32 @@ fn budget(name: &str, limit: impl Serialize, measured: impl Serialize, ok: bool,
 /// The output cannot be written, or the swarm failed for a reason that is not a budget.
 pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, RehearseError> {
     let m = &d.manifest;
-    let b = &m.budgets;
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| RehearseError(format!("cannot create {}: {e}", opts.out.display())))?;
+    let mcu = match &m.mcu {
+        Some(entry) => Some(mcu::rehearse(d, entry, &opts.out, opts.quiet)?),
+        None => None,
+    };
+    let (mut budgets, checks, machine, outcome) = match &m.budgets {
+        Some(b) => rehearse_swarm(d, b, opts)?,
+        None => (Vec::new(), Vec::new(), None, None),
+    };
+    let mcu_report = mcu.map(|o| {
+        budgets.extend(o.budgets);
+        o.report
+    });
+    let go = budgets.iter().all(|b| b.ok) && checks.iter().all(|c| c.ok);
+    let mut r = Rehearsal { go, budgets, checks, machine, mcu: mcu_report, files: Vec::new() };
+    r.files = write(d, &r, outcome.as_ref(), &opts.out)?;
+    Ok(r)
+}
+
+type SwarmResult = (Vec<Budget>, Vec<Invariant>, Option<MachineReport>, Option<SoakOutcome>);
+
+/// The swarm of processes: a soak with the manifest's settings, its budgets and invariants.
+fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result<SwarmResult, RehearseError> {
+    let m = &d.manifest;
+    let duration_s = m.duration_s.unwrap_or(0.0);
     let soak_opts = SoakOptions {
         rate_hz: m.rate_hz,
         out: opts.out.clone(),
@@ -86,7 +115,7 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
         restart: d.restart.clone(),
         faults: d.faults.clone(),
         limits: SoakLimits {
-            warmup_s: (0.2 * m.duration_s).min(10.0),
+            warmup_s: (0.2 * duration_s).min(10.0),
             leave_s: b.leave_s.unwrap_or(1.0),
             deadline_miss_ratio: b.deadline_miss_ratio.unwrap_or(1.0),
             ..Default::default()
@@ -98,18 +127,14 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
     let probe = MachineProbe::start(&d.launch.settings.robot, m.rate_hz);
     let soaked = soak::soak(&d.scenario, &soak_opts);
     let machine = probe.stop();
-    let (budgets, checks, outcome) = match soaked {
-        Ok(o) => (measure(d, &o, &machine), o.invariants.clone(), Some(o)),
+    match soaked {
+        Ok(o) => Ok((measure(b, &o, &machine), o.invariants.clone(), Some(machine), Some(o))),
         Err(SoakError::Launch(LaunchError::Startup(why))) => {
             let failed = budget("startup", "every part ready within its timeout", why.clone(), false, why);
-            (vec![failed], Vec::new(), None)
+            Ok((vec![failed], Vec::new(), Some(machine), None))
         }
-        Err(e) => return Err(RehearseError(e.to_string())),
-    };
-    let go = budgets.iter().all(|b| b.ok) && checks.iter().all(|c| c.ok);
-    let mut r = Rehearsal { go, budgets, checks, machine, files: Vec::new() };
-    r.files = write(d, &r, outcome.as_ref(), &opts.out)?;
-    Ok(r)
+        Err(e) => Err(RehearseError(e.to_string())),
+    }
 }
 
 /// Reads a field the robot processes report in their counters (kept loose: a missing field is
@@ -123,8 +148,7 @@ fn counter_values(o: &SoakOutcome, field: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn measure(d: &Deployment, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget> {
-    let b = &d.manifest.budgets;
+fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget> {
     let robots: Vec<_> = o.run.counters.iter().filter(|c| c.role == "robot").collect();
     let services: Vec<_> = o.run.counters.iter().filter(|c| c.role != "robot").collect();
     let mut out = Vec::new();
@@ -303,6 +327,7 @@ fn write(
         "startup": o.map(|o| o.ready_after.iter().map(|(p, s)| serde_json::json!({"part": p.name(), "ready_after_s": s})).collect::<Vec<_>>()),
         "settings_requested": d.launch.settings,
         "machine": r.machine,
+        "mcu": r.mcu,
         "settings_applied": {
             "oracle": settings("oracle"),
             "discovery": settings("discovery"),
@@ -318,12 +343,21 @@ fn write(
     if !failing.is_empty() {
         let _ = writeln!(md, "Failing: {}.\n", failing.join(", "));
     }
+    if let Some(duration_s) = m.duration_s.filter(|_| m.budgets.is_some()) {
+        let _ =
+            writeln!(md, "{} robot processes at {} Hz for {duration_s} s.", d.scenario.robots(), m.rate_hz);
+    }
+    if let Some(mcu) = &m.mcu {
+        let _ = writeln!(
+            md,
+            "The robot's step on a microcontroller: `{}` on QEMU's {}.",
+            mcu.firmware.display(),
+            mcu.machine
+        );
+    }
     let _ = writeln!(
         md,
-        "{} robot processes at {} Hz for {} s, from `{}`.\n\n## Budgets\n\n| budget | limit | measured | verdict |\n|---|---|---|---|",
-        d.scenario.robots(),
-        m.rate_hz,
-        m.duration_s,
+        "From `{}`.\n\n## Budgets\n\n| budget | limit | measured | verdict |\n|---|---|---|---|",
         d.path.display()
     );
     for b in &r.budgets {
@@ -336,6 +370,33 @@ fn write(
             if b.ok { "ok" } else { "**NO-GO**" }
         );
     }
+    if let Some(report) = &r.mcu {
+        md.push_str(&mcu::markdown(report));
+    }
+    if let Some(machine) = &r.machine {
+        swarm_markdown(&mut md, r, machine, &settings);
+    }
+    let _ = writeln!(md, "\nHow each budget was measured:\n");
+    for b in &r.budgets {
+        let _ = writeln!(md, "- `{}`: {}", b.name, b.detail);
+    }
+    if o.is_some() {
+        let _ =
+            writeln!(md, "\nThe swarm's accounts over time are in [soak.md](soak.md) and soak_timeline.png.");
+    }
+    let md_path = out.join("rehearsal.md");
+    std::fs::write(&md_path, md)
+        .map_err(|e| RehearseError(format!("cannot write {}: {e}", md_path.display())))?;
+    Ok(vec![json_path, md_path])
+}
+
+/// The swarm's checks, settings and the machine, in rehearsal.md.
+fn swarm_markdown(
+    md: &mut String,
+    r: &Rehearsal,
+    machine: &MachineReport,
+    settings: &dyn Fn(&str) -> serde_json::Value,
+) {
     let _ = writeln!(md, "\n## Checks (nothing lost, nothing leaked, everything reaped)\n\n| check | limit | measured | verdict |\n|---|---|---|---|");
     for c in &r.checks {
         let _ = writeln!(
@@ -354,18 +415,6 @@ fn write(
     let _ = writeln!(
         md,
         "\n## The machine meanwhile\n\n{}. A robot stall that the bare threads saw at the same moment is the machine's (a descheduled vCPU, an interrupt storm), not covey's.",
-        machine_line(&r.machine)
+        machine_line(machine)
     );
-    let _ = writeln!(md, "\nHow each budget was measured:\n");
-    for b in &r.budgets {
-        let _ = writeln!(md, "- `{}`: {}", b.name, b.detail);
-    }
-    if o.is_some() {
-        let _ =
-            writeln!(md, "\nThe swarm's accounts over time are in [soak.md](soak.md) and soak_timeline.png.");
-    }
-    let md_path = out.join("rehearsal.md");
-    std::fs::write(&md_path, md)
-        .map_err(|e| RehearseError(format!("cannot write {}: {e}", md_path.display())))?;
-    Ok(vec![json_path, md_path])
 }

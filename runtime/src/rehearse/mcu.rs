@@ -1,0 +1,363 @@
+//! `[mcu]` of a manifest: the robot's control step on a microcontroller. One robot's steps are
+//! exported from a host run of the scenario ([`mcu_export`](super::mcu_export)), the firmware is
+//! built with them and run in QEMU ([`mcu_target`](super::mcu_target)); its results must have the
+//! host's bits, and its flash, RAM, stack, heap, allocations and step time are judged against the
+//! manifest's `[mcu.budgets]`.
+//!
+//! QEMU counts instructions, not cycles: the step time is instructions x the manifest's
+//! `cycles_per_instruction` / `clock_mhz`, an estimate whose assumption is the manifest's.
+
+use super::manifest::McuEntry;
+use super::mcu_export::{self, Export};
+use super::mcu_target::{self, FirmwareReport, Sections};
+use super::{budget, Budget, Deployment, RehearseError};
+use std::path::Path;
+use std::time::Duration;
+
+/// RAM of the STM32F4 family (and every Cortex-M) starts here; below is flash.
+const RAM_START: u64 = 0x2000_0000;
+
+/// What the MCU part of a rehearsal found.
+#[derive(Debug)]
+pub struct McuOutcome {
+    pub budgets: Vec<Budget>,
+    /// For rehearsal.json's `mcu`.
+    pub report: serde_json::Value,
+}
+
+fn err(e: impl std::fmt::Display) -> RehearseError {
+    RehearseError(format!("mcu: {e}"))
+}
+
+/// Exports, builds, runs and judges; writes `mcu/` (inputs.bin, firmware.elf, firmware.txt) in `out`.
+///
+/// # Errors
+/// Something needed is missing (cargo, the Rust target, qemu-system-arm) or the host run failed:
+/// the check could not be made at all (a failed check is a no-go, not an error).
+pub fn rehearse(
+    d: &Deployment,
+    mcu: &McuEntry,
+    out: &Path,
+    quiet: bool,
+) -> Result<McuOutcome, RehearseError> {
+    let dir = out.join("mcu");
+    std::fs::create_dir_all(&dir).map_err(|e| err(format!("cannot create {}: {e}", dir.display())))?;
+    let dir = dir.canonicalize().map_err(|e| err(format!("{}: {e}", dir.display())))?;
+    let say = |s: &str| {
+        if !quiet {
+            eprintln!("covey rehearse: mcu: {s}");
+        }
+    };
+    say(&format!("exporting robot {}'s steps {:?} from a host run", mcu.robot, mcu.steps));
+    let export = mcu_export::export(&d.scenario, mcu.robot, &mcu.steps).map_err(err)?;
+    let inputs = export.to_bytes();
+    let inputs_path = dir.join("inputs.bin");
+    std::fs::write(&inputs_path, &inputs)
+        .map_err(|e| err(format!("cannot write {}: {e}", inputs_path.display())))?;
+    let named = d.path.parent().unwrap_or(Path::new(".")).join(&mcu.firmware);
+    let firmware = named
+        .canonicalize()
+        .map_err(|e| err(format!("the firmware's folder {} (mcu.firmware): {e}", named.display())))?;
+    say(&format!("building {} for {}", firmware.display(), mcu.target));
+    let built = mcu_target::build(&firmware, &mcu.target, &inputs_path).map_err(err)?;
+    // The run uses a copy, so that a concurrent build with other inputs cannot swap it.
+    let elf = dir.join("firmware.elf");
+    std::fs::copy(&built, &elf).map_err(|e| err(format!("cannot copy {}: {e}", built.display())))?;
+    let sections = mcu_target::sections(&elf, RAM_START).map_err(err)?;
+    say(&format!("running it on QEMU's {}", mcu.machine));
+    let run =
+        mcu_target::run_qemu(&elf, &mcu.machine, Duration::from_secs_f64(mcu.timeout_s)).map_err(err)?;
+    let text = format!("$ {}\n{}{}", run.command, run.stdout, run.stderr);
+    let _ = std::fs::write(dir.join("firmware.txt"), text);
+    let fw = mcu_target::parse(&run.stdout);
+    let mut problems = fw.errors.clone();
+    if run.timed_out {
+        problems.push(format!("QEMU did not finish in {} s", mcu.timeout_s));
+    }
+    if run.status != Some(0) {
+        problems.push(format!("the firmware exited with {:?}", run.status));
+    }
+    if !fw.finished {
+        problems.push("the firmware did not report `done`".into());
+    }
+    if fw.inputs_digest != mcu_export::digest(&inputs) {
+        problems.push(format!(
+            "the firmware ran other inputs (digest {:016x}, these {:016x})",
+            fw.inputs_digest,
+            mcu_export::digest(&inputs)
+        ));
+    }
+    let budgets = judge(d, mcu, &export, &fw, &sections, &problems);
+    let report = report(mcu, &export, &fw, &sections, &run.command, &problems);
+    Ok(McuOutcome { budgets, report })
+}
+
+/// The name of the i-th value of a step's result (the order of [`mcu_export::ExportedStep`]).
+fn value_name(i: usize, m: usize) -> String {
+    let names = |base: usize, what: &str| format!("{what}[{}]", i - base);
+    match i {
+        0 => "next x".into(),
+        1 => "next y".into(),
+        i if i < 2 + m => names(2, "next estimate"),
+        i if i == 2 + m => "control x".into(),
+        i if i == 3 + m => "control y".into(),
+        i if i == 4 + m => "estimated mass".into(),
+        i if i == 5 + m => "estimated offset x".into(),
+        i if i == 6 + m => "estimated offset y".into(),
+        i if i < 7 + m + m * m => names(7 + m, "Lambda (row-major)"),
+        _ => names(7 + m + m * m, "lambda"),
+    }
+}
+
+/// Steps whose bits equal the host's, and the first difference.
+fn compare(export: &Export, fw: &FirmwareReport) -> (usize, Option<String>) {
+    let mut same = 0;
+    let mut first = None;
+    for host in &export.steps {
+        let Some(mcu) = fw.steps.iter().find(|s| s.step == host.step) else {
+            first.get_or_insert_with(|| format!("step {}: no result from the firmware", host.step));
+            continue;
+        };
+        let expected: Vec<u64> = host.expected.iter().map(|v| v.to_bits()).collect();
+        if expected == mcu.bits {
+            same += 1;
+        } else if first.is_none() {
+            let i = expected
+                .iter()
+                .zip(&mcu.bits)
+                .position(|(a, b)| a != b)
+                .unwrap_or(expected.len().min(mcu.bits.len()));
+            first = Some(match (expected.get(i), mcu.bits.get(i)) {
+                (Some(h), Some(f)) => format!(
+                    "step {}: {} is {:e} ({h:016x}) on the host, {:e} ({f:016x}) on the MCU",
+                    host.step,
+                    value_name(i, export.m),
+                    f64::from_bits(*h),
+                    f64::from_bits(*f)
+                ),
+                _ => format!(
+                    "step {}: {} values on the host, {} on the MCU",
+                    host.step,
+                    expected.len(),
+                    mcu.bits.len()
+                ),
+            });
+        }
+    }
+    (same, first)
+}
+
+/// Instructions of a step (evaluate, advance), from the firmware's ticks.
+fn instructions(fw: &FirmwareReport, ticks: u64) -> Option<f64> {
+    fw.instructions_per_tick().map(|k| ticks as f64 * k)
+}
+
+fn step_us(mcu: &McuEntry, insns: f64) -> f64 {
+    insns * mcu.cycles_per_instruction / mcu.clock_mhz
+}
+
+fn judge(
+    d: &Deployment,
+    mcu: &McuEntry,
+    export: &Export,
+    fw: &FirmwareReport,
+    sections: &Sections,
+    problems: &[String],
+) -> Vec<Budget> {
+    let b = &mcu.budgets;
+    let ran = problems.is_empty();
+    let kib = |bytes: u64| bytes as f64 / 1024.0;
+    let mut out = Vec::new();
+    let (same, first) = compare(export, fw);
+    let n = export.steps.len();
+    let identical = ran && same == n;
+    let detail = if !ran {
+        problems.join("; ")
+    } else if let Some(f) = first {
+        format!("first difference: {f}")
+    } else {
+        format!(
+            "robot {}'s steps {:?} of the host run, evaluate + advance on the MCU: every f64 of the result (next state, control, mass and offset, the integrators) has the host's bits",
+            export.robot, mcu.steps
+        )
+    };
+    out.push(budget(
+        "mcu-bits-identical",
+        format!("{n} of {n} steps"),
+        format!("{same} of {n} steps"),
+        identical,
+        detail,
+    ));
+    if let Some(limit) = b.flash_kb {
+        let v = kib(sections.flash);
+        let parts: Vec<String> = sections.by_name.iter().map(|(k, v)| format!("{k} {v} B")).collect();
+        out.push(budget(
+            "mcu-flash-kb",
+            limit,
+            v,
+            v <= limit,
+            format!("allocated sections with contents, from the ELF: {}", parts.join(", ")),
+        ));
+    }
+    let stack = fw.stack_total.max(fw.stack_startup);
+    if let Some(limit) = b.ram_kb {
+        let v = ran.then(|| kib(sections.ram_static + stack));
+        out.push(budget(
+            "mcu-ram-kb",
+            limit,
+            v,
+            v.is_some_and(|v| v <= limit),
+            format!(
+                "static RAM {} B (.data, .bss with the {} B heap, .uninit) + the deepest stack {stack} B (painted)",
+                sections.ram_static, fw.heap_size
+            ),
+        ));
+    }
+    if let Some(limit) = b.stack_kb {
+        let v = ran.then(|| kib(stack));
+        let step_max = fw.steps.iter().map(|s| s.stack).max().unwrap_or(0);
+        out.push(budget(
+            "mcu-stack-kb",
+            limit,
+            v,
+            v.is_some_and(|v| v <= limit),
+            format!(
+                "deepest painted stack from the top: start-up {} B, during the steps {} B, of which the step itself (evaluate + advance, below its caller) {step_max} B",
+                fw.stack_startup, fw.stack_total
+            ),
+        ));
+    }
+    if let Some(limit) = b.heap_kb {
+        let v = ran.then(|| kib(fw.heap_peak));
+        out.push(budget(
+            "mcu-heap-kb",
+            limit,
+            v,
+            v.is_some_and(|v| v <= limit),
+            format!(
+                "most heap in use at once: Controller::new {} B, with the harness's neighbour buffer {} B ({} allocations at start-up, heap {} B)",
+                fw.heap_controller, fw.heap_startup, fw.allocations_startup, fw.heap_size
+            ),
+        ));
+    }
+    if let Some(limit) = b.step_us {
+        let per_step: Vec<(f64, f64)> = fw
+            .steps
+            .iter()
+            .filter_map(|s| Some((instructions(fw, s.ticks_evaluate)?, instructions(fw, s.ticks_advance)?)))
+            .collect();
+        let worst = per_step
+            .iter()
+            .map(|(e, a)| e + a)
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        let v = worst.filter(|_| ran && per_step.len() == n).map(|i| step_us(mcu, i));
+        let period_us = 1e6 / d.manifest.rate_hz;
+        let detail = match worst {
+            Some(w) => format!(
+                "the slowest of {n} steps: {:.0} instructions (QEMU -icount) x {} cycles per instruction at {} MHz, {:.0}% of the {:.0} us period at {} Hz; every step (evaluate + advance instructions): {}",
+                w,
+                mcu.cycles_per_instruction,
+                mcu.clock_mhz,
+                100.0 * v.unwrap_or(f64::NAN) / period_us,
+                period_us,
+                d.manifest.rate_hz,
+                per_step.iter().map(|(e, a)| format!("{:.0} + {:.0}", e, a)).collect::<Vec<_>>().join(", ")
+            ),
+            None => "not measured: the firmware reported no timed step or no calibration".into(),
+        };
+        out.push(budget("mcu-step-us", limit, v, v.is_some_and(|v| v <= limit), detail));
+    }
+    if let Some(limit) = b.loop_allocations {
+        let v = ran.then(|| fw.steps.iter().map(|s| s.allocations).sum::<u64>());
+        out.push(budget(
+            "mcu-loop-allocations",
+            limit,
+            v,
+            v.is_some_and(|v| v <= limit),
+            format!("heap allocations during the {n} steps, counted by the firmware's global allocator"),
+        ));
+    }
+    out
+}
+
+fn report(
+    mcu: &McuEntry,
+    export: &Export,
+    fw: &FirmwareReport,
+    sections: &Sections,
+    command: &str,
+    problems: &[String],
+) -> serde_json::Value {
+    let steps: Vec<serde_json::Value> = fw
+        .steps
+        .iter()
+        .map(|s| {
+            let e = instructions(fw, s.ticks_evaluate);
+            let a = instructions(fw, s.ticks_advance);
+            let host = export.steps.iter().find(|h| h.step == s.step);
+            let identical =
+                host.is_some_and(|h| h.expected.iter().map(|v| v.to_bits()).eq(s.bits.iter().copied()));
+            serde_json::json!({
+                "step": s.step,
+                "neighbours": s.neighbours,
+                "instructions_evaluate": e.map(f64::round),
+                "instructions_advance": a.map(f64::round),
+                "estimated_us": e.zip(a).map(|(e, a)| step_us(mcu, e + a)),
+                "allocations": s.allocations,
+                "stack_bytes": s.stack,
+                "identical": identical,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "firmware": mcu.firmware,
+        "target": mcu.target,
+        "machine": mcu.machine,
+        "qemu": command,
+        "robot": export.robot,
+        "clock_mhz": mcu.clock_mhz,
+        "cycles_per_instruction": mcu.cycles_per_instruction,
+        "instructions_per_tick": fw.instructions_per_tick(),
+        "sections": sections,
+        "heap": { "size": fw.heap_size, "controller": fw.heap_controller, "startup": fw.heap_startup, "peak": fw.heap_peak },
+        "stack": { "startup": fw.stack_startup, "steps": fw.stack_total },
+        "allocations_startup": fw.allocations_startup,
+        "steps": steps,
+        "problems": problems,
+    })
+}
+
+/// The MCU section of rehearsal.md: the steps, their instructions, time, stack and bits.
+pub fn markdown(report: &serde_json::Value) -> String {
+    use std::fmt::Write as _;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "\n## On the microcontroller\n\n`{}` for {} on QEMU's {}, robot {}; time at {} MHz and {} cycles per instruction (QEMU counts instructions).\n\n| step | neighbours | instructions (evaluate + advance) | estimated us | stack B | allocations | bits |\n|---|---|---|---|---|---|---|",
+        report["firmware"].as_str().unwrap_or(""),
+        report["target"].as_str().unwrap_or(""),
+        report["machine"].as_str().unwrap_or(""),
+        report["robot"],
+        report["clock_mhz"],
+        report["cycles_per_instruction"],
+    );
+    for s in report["steps"].as_array().into_iter().flatten() {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} + {} | {:.0} | {} | {} | {} |",
+            s["step"],
+            s["neighbours"],
+            s["instructions_evaluate"],
+            s["instructions_advance"],
+            s["estimated_us"].as_f64().unwrap_or(f64::NAN),
+            s["stack_bytes"],
+            s["allocations"],
+            if s["identical"] == true { "identical" } else { "**differ**" }
+        );
+    }
+    for p in report["problems"].as_array().into_iter().flatten() {
+        let _ = writeln!(md, "\nProblem: {}", p.as_str().unwrap_or(""));
+    }
+    let _ = writeln!(md, "\nThe firmware's output is in mcu/firmware.txt, its inputs in mcu/inputs.bin.");
+    md
+}
