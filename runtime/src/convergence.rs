@@ -4,7 +4,7 @@
 //!
 //! Writes `convergence.csv` (`projection,dt,step,t,param_err,disagreement,true_pos_err`, one row
 //! per 0.01 s of simulated time), `convergence.md` (the mean parameter error at a few times, and
-//! each run's distance from the finest step) and `fig_dt_convergence.png`.
+//! each run's distance from the finest step of the projected law) and `fig_dt_convergence.png`.
 
 use crate::plot::{self, PlotError, RunSeries};
 use crate::record::MetricsRow;
@@ -215,27 +215,30 @@ fn write_csv(path: &Path, curves: &[Curve]) -> Result<(), ConvergenceError> {
     write_file(path, &text)
 }
 
-/// The markdown table: mean parameter error at [`TABLE_TIMES`] for every run, and for each
-/// projection the largest relative distance of its runs from its finest step.
+/// The markdown table: mean parameter error at [`TABLE_TIMES`] for every run, and the largest
+/// relative distance of each run from the reference, the finest step of the projected law.
 pub fn table_text(curves: &[Curve]) -> String {
     let times: Vec<f64> = TABLE_TIMES
         .iter()
         .copied()
         .filter(|&t| curves.iter().any(|c| c.parameter_error_at(t).is_some()))
         .collect();
+    // The reference: the finest run of the projected step (the law), else the finest of any.
+    let finest_of = |p: Option<ProjectionName>| {
+        curves.iter().filter(|o| p.is_none_or(|p| o.projection == p)).min_by(|a, b| a.dt.total_cmp(&b.dt))
+    };
+    let Some(finest) = finest_of(Some(ProjectionName::Box)).or_else(|| finest_of(None)) else {
+        return String::new();
+    };
     let mut text = String::from("| run |");
     for t in &times {
         let _ = write!(text, " t = {t} s |");
     }
-    text.push_str(" worst distance from the finest step |\n|---|");
+    let _ = writeln!(text, " worst distance from {} |", finest.label());
+    text.push_str("|---|");
     text.push_str(&"---|".repeat(times.len() + 1));
     text.push('\n');
     for c in curves {
-        let finest = curves
-            .iter()
-            .filter(|o| o.projection == c.projection)
-            .min_by(|a, b| a.dt.total_cmp(&b.dt))
-            .expect("c itself");
         let _ = write!(text, "| {} |", c.label());
         let mut worst = 0.0f64;
         for &t in &times {
@@ -251,7 +254,7 @@ pub fn table_text(curves: &[Curve]) -> String {
             }
         }
         if std::ptr::eq(c, finest) {
-            text.push_str(" (finest) |\n");
+            text.push_str(" (the reference) |\n");
         } else {
             let _ = writeln!(text, " {:.0}% |", 100.0 * worst);
         }
