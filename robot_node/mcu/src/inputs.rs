@@ -39,14 +39,14 @@ impl core::fmt::Display for InputError {
     }
 }
 
-/// One exported step: what the robot had before stepping.
+/// One exported step: what the robot had before stepping (its integrators and neighbours are
+/// read into the caller's buffers).
 pub struct StepInput {
     pub step: u64,
     pub t: Real,
     pub robot: u32,
     pub measurement: Real,
     pub own: RobotState,
-    pub adaptation: Adaptation,
 }
 
 /// A cursor over the file.
@@ -108,10 +108,12 @@ impl<'a> Reader<'a> {
         Ok(RobotState { position, estimate })
     }
 
-    /// The next step; its neighbours go into `neighbours` (cleared first, never grown past the
-    /// header's maximum, so nothing allocates once it has that capacity).
+    /// The next step; its integrators go into `adaptation` (of dimension m) and its neighbours
+    /// into `neighbours` (cleared first, never grown past the header's maximum, so nothing
+    /// allocates once it has that capacity).
     pub fn step(
         &mut self,
+        adaptation: &mut Adaptation,
         neighbours: &mut alloc::vec::Vec<NeighbourState>,
     ) -> Result<StepInput, InputError> {
         let step = self.u64()?;
@@ -123,7 +125,6 @@ impl<'a> Reader<'a> {
         }
         let measurement = self.real()?;
         let own = self.state()?;
-        let mut adaptation = Adaptation::new(self.m);
         self.fill(adaptation.lambda_matrix.as_mut_slice())?;
         self.fill(adaptation.lambda_vector.as_mut_slice())?;
         neighbours.clear();
@@ -133,7 +134,7 @@ impl<'a> Reader<'a> {
             let state = self.state()?;
             neighbours.push(NeighbourState { id, state });
         }
-        Ok(StepInput { step, t, robot, measurement, own, adaptation })
+        Ok(StepInput { step, t, robot, measurement, own })
     }
 }
 

@@ -13,6 +13,7 @@ extern crate alloc;
 mod inputs;
 mod probes;
 
+use alloc::boxed::Box;
 use alloc::vec::Vec;
 use core::fmt::Write as _;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
@@ -123,6 +124,9 @@ fn main() -> ! {
     let controller_heap = HEAP.in_use();
     let startup_stack = probes::stack_top() - probes::deepest();
     let mut neighbours: Vec<NeighbourState> = Vec::with_capacity(reader.max_neighbours);
+    // A robot keeps its integrators (an m x m matrix at MAX_BASIS capacity: 8 KiB) for its whole
+    // life: here on the heap, allocated once, so that they are not counted as stack.
+    let mut adaptation = Box::new(Adaptation::new(m));
     let _ = writeln!(
         out.0,
         "start-up heap-controller {} heap-total {} allocations {} stack-total {}",
@@ -134,11 +138,10 @@ fn main() -> ! {
     let mut deepest_total = 0;
 
     for _ in 0..reader.steps {
-        let input = match reader.step(&mut neighbours) {
+        let input = match reader.step(&mut adaptation, &mut neighbours) {
             Ok(i) => i,
             Err(e) => fail(&mut out, format_args!("{e}")),
         };
-        let mut adaptation = input.adaptation;
         probes::paint_stack();
         let sp = probes::sp();
         let allocations = HEAP.allocations();
