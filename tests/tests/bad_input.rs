@@ -77,6 +77,11 @@ const CASES: &[(&str, (&str, &str), &str)] = &[
         ("method = \"exact\"", "method = \"exact\"\ngrid_points = 7"),
         "integration.grid_points",
     ),
+    (
+        "unknown projection",
+        ("method = \"exact\"", "method = \"exact\"\nprojection = \"squash\""),
+        "integration.projection",
+    ),
 ];
 
 fn assert_clean_failure(case: &str, o: &std::process::Output, expect: &str) {
