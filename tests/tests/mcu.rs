@@ -87,7 +87,7 @@ fn an_impossible_step_time_is_a_no_go_that_names_it() {
     let firmware = repo().join("robot_node/mcu");
     let edited = text
         .replacen("\"../robot_node/mcu\"", &format!("{:?}", firmware.to_str().unwrap()), 1)
-        .replacen("step_us = 20000.0", "step_us = 1.0", 1)
+        .replacen("step_us = 40000.0", "step_us = 1.0", 1)
         .replacen("steps = [0, 1, 10, 100, 1000, 2999]", "steps = [0, 50]", 1);
     assert_ne!(edited, text);
     let path = dir.join("impossible.toml");
@@ -104,7 +104,7 @@ fn an_impossible_step_time_is_a_no_go_that_names_it() {
 
 /// (case, edit of the shipped manifest (find, replace), text the one-line error must contain)
 const BAD: &[(&str, (&str, &str), &str)] = &[
-    ("robot out of range", ("robot = 7", "robot = 20"), "mcu.robot"),
+    ("robot out of range", ("robot = 2 ", "robot = 20 "), "mcu.robot"),
     ("step past the end", ("steps = [0, 1, 10, 100, 1000, 2999]", "steps = [0, 3000]"), "mcu.steps"),
     ("steps out of order", ("steps = [0, 1, 10, 100, 1000, 2999]", "steps = [10, 1]"), "mcu.steps"),
     ("no steps", ("steps = [0, 1, 10, 100, 1000, 2999]", "steps = []"), "mcu.steps"),

@@ -87,7 +87,7 @@ pub fn rehearse(
             mcu_export::digest(&inputs)
         ));
     }
-    let budgets = judge(d, mcu, &export, &fw, &sections, &problems);
+    let budgets = judge(d, mcu, &export, &fw, &sections, inputs.len(), &problems);
     let report = report(mcu, &export, &fw, &sections, &run.command, &problems);
     Ok(McuOutcome { budgets, report })
 }
@@ -162,6 +162,7 @@ fn judge(
     export: &Export,
     fw: &FirmwareReport,
     sections: &Sections,
+    inputs_len: usize,
     problems: &[String],
 ) -> Vec<Budget> {
     let b = &mcu.budgets;
@@ -196,7 +197,10 @@ fn judge(
             limit,
             v,
             v <= limit,
-            format!("allocated sections with contents, from the ELF: {}", parts.join(", ")),
+            format!(
+                "the ELF's allocated sections that are stored (all but .bss and .uninit), including the {inputs_len} B inputs file in .rodata; sections: {}",
+                parts.join(", ")
+            ),
         ));
     }
     let stack = fw.stack_total.max(fw.stack_startup);
@@ -235,7 +239,7 @@ fn judge(
             v,
             v.is_some_and(|v| v <= limit),
             format!(
-                "most heap in use at once: Controller::new {} B, with the harness's neighbour buffer {} B ({} allocations at start-up, heap {} B)",
+                "most heap in use at once: Controller::new {} B, with the robot's integrators and the harness's neighbour buffer {} B ({} allocations at start-up, heap {} B)",
                 fw.heap_controller, fw.heap_startup, fw.allocations_startup, fw.heap_size
             ),
         ));
@@ -344,11 +348,11 @@ pub fn markdown(report: &serde_json::Value) -> String {
     for s in report["steps"].as_array().into_iter().flatten() {
         let _ = writeln!(
             md,
-            "| {} | {} | {} + {} | {:.0} | {} | {} | {} |",
+            "| {} | {} | {:.0} + {:.0} | {:.0} | {} | {} | {} |",
             s["step"],
             s["neighbours"],
-            s["instructions_evaluate"],
-            s["instructions_advance"],
+            s["instructions_evaluate"].as_f64().unwrap_or(f64::NAN),
+            s["instructions_advance"].as_f64().unwrap_or(f64::NAN),
             s["estimated_us"].as_f64().unwrap_or(f64::NAN),
             s["stack_bytes"],
             s["allocations"],
