@@ -62,8 +62,8 @@ pub fn comparisons(rt: &Realtime) -> Vec<Comparison> {
             what: "wake-up lateness".into(),
             measured_label: format!("robots ({} wake-ups)", thousands(rt.lateness.len())),
             measured: rt.lateness.summary(),
-            baseline_label: format!("floor: bare thread ({})", thousands(rt.floor.lateness.len())),
-            baseline: rt.floor.lateness.summary(),
+            baseline_label: format!("floor: bare threads ({})", thousands(rt.floor.len())),
+            baseline: rt.floor.summary(),
         },
         Comparison {
             what: "data age of neighbour states".into(),
@@ -118,7 +118,7 @@ pub fn applied(rt: &Realtime) -> Vec<(String, Vec<(String, usize)>)> {
         ("robots".to_string(), role("robot")),
         ("oracle".to_string(), role("oracle")),
         ("discovery".to_string(), role("discovery")),
-        ("floor thread".to_string(), group(vec![rt.floor.settings.as_ref()])),
+        ("floor threads".to_string(), group(rt.floor_settings.iter().map(Some).collect())),
     ];
     let ends: Vec<Option<&RtApplied>> =
         rt.latency.iter().flat_map(|l| l.result.settings.iter().map(Some)).collect();
@@ -128,9 +128,16 @@ pub fn applied(rt: &Realtime) -> Vec<(String, Vec<(String, usize)>)> {
     roles
 }
 
-/// The value of `f` in the row of `rows` nearest to time `t`.
+/// How far from the asked time a row may be and still stand for it (rows are recorded every few
+/// steps of 0.01 s).
+const SAME_TIME_S: f64 = 0.06;
+
+/// The value of `f` in the row of `rows` at time `t` (the nearest, if within [`SAME_TIME_S`]).
 pub fn at_time(rows: &[MetricsRow], t: f64, f: fn(&MetricsRow) -> f64) -> Option<f64> {
-    rows.iter().min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs())).map(f)
+    rows.iter()
+        .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))
+        .filter(|r| (r.t - t).abs() <= SAME_TIME_S)
+        .map(f)
 }
 
 /// `cost.json`: everything the section shows, as numbers.
@@ -160,8 +167,8 @@ pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
         "late_by_more_than_a_period": {
             "robots": count_above(&rt.lateness, period_ns),
             "robot_wake_ups": rt.lateness.len(),
-            "floor": count_above(&rt.floor.lateness, period_ns),
-            "floor_wake_ups": rt.floor.lateness.len(),
+            "floor": count_above(&rt.floor, period_ns),
+            "floor_wake_ups": rt.floor.len(),
             "robot_deadline_misses_counted": total(rt, |c| c.deadline_misses),
             "robot_ticks_skipped": total(rt, |c| c.ticks_skipped),
         },
@@ -179,7 +186,7 @@ pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
             "param_err_end": rows.last().map(|r| r.metrics.parameter_error),
             "disagreement_end": rows.last().map(|r| r.metrics.disagreement),
             "lockstep_param_err_at_t_end": at_time(lockstep, end_t, |r| r.metrics.parameter_error),
-            "lockstep_t_nearest": at_time(lockstep, end_t, |r| r.t),
+            "lockstep_disagreement_at_t_end": at_time(lockstep, end_t, |r| r.metrics.disagreement),
         },
         "robots_without_histograms": rt.missing,
         "failures": rt.failures,

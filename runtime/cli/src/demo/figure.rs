@@ -39,7 +39,7 @@ pub fn cost_figure(path: &Path, rt: &Realtime, lockstep: &[MetricsRow]) -> Resul
     let hz = rt.rate_hz;
     let lateness: Vec<Curve> = [
         curve("robots, merged", COVEY, false, &rt.lateness),
-        curve("floor: bare thread", FLOOR, false, &rt.floor.lateness),
+        curve("floor: bare threads, merged", FLOOR, false, &rt.floor),
     ]
     .into_iter()
     .flatten()

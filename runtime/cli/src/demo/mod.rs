@@ -94,7 +94,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoOutcome, String> {
             say(
                 4,
                 &format!(
-                    "the same swarm in realtime at {} Hz for {secs:.0} s, beside a bare periodic thread ...",
+                    "the same swarm in realtime at {} Hz for {secs:.0} s, beside bare periodic threads ...",
                     realtime::RATE_HZ
                 ),
             );
@@ -156,7 +156,7 @@ fn cost_outputs(
     std::fs::create_dir_all(&hgrm).map_err(|e| format!("cannot create {}: {e}", hgrm.display()))?;
     let mut hists = vec![
         ("lateness-robots", &rt.lateness),
-        ("lateness-floor", &rt.floor.lateness),
+        ("lateness-floor", &rt.floor),
         ("data-age-robots", &rt.data_age),
         ("data-age-schedule", &rt.schedule_age),
     ];

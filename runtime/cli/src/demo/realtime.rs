@@ -13,7 +13,7 @@ use covey_runtime::swarm::clock::Periodic;
 use covey_runtime::swarm::counters::LoopHistograms;
 use covey_runtime::swarm::gather::RunOutcome;
 use covey_runtime::swarm::launcher::{self, LaunchSettings, RunOptions};
-use covey_runtime::swarm::rt::{Priority, RtSettings};
+use covey_runtime::swarm::rt::{Priority, RtApplied, RtSettings};
 use covey_runtime::swarm::spec::RoleSettings;
 use covey_runtime::swarm::supervisor::{Supervisor, SupervisorOptions};
 use covey_runtime::swarm::Mode;
@@ -45,7 +45,10 @@ pub struct Realtime {
     /// The robots' wake-up lateness, merged over robots and corrected for coordinated omission
     /// as the floor's is.
     pub lateness: Hist,
-    pub floor: LoopResult,
+    /// The floor threads' wake-up lateness, merged.
+    pub floor: Hist,
+    /// What took effect in each floor thread.
+    pub floor_settings: Vec<RtApplied>,
     /// The age of the neighbour data the robots' steps used, merged over robots.
     pub data_age: Hist,
     /// The age that data would have if every robot woke on time and messaging took no time.
@@ -97,19 +100,29 @@ pub fn run(
     let dir = swarm.spec.dir.clone();
     let env = Env::new(exe.to_path_buf(), true, Arc::clone(&swarm.stop)).map_err(|e| e.to_string())?;
     let started = Instant::now();
-    // The floor wakes half a slot after robot 0, a phase no robot uses (robot i wakes at i/n of
-    // the period): a 21st loop in its own slot, not one queued behind a robot waking with it.
+    // The floor: one bare thread per robot, each half a slot after its robot (robot i wakes at
+    // i/n of the period), so it has as many wake-ups as the robots, each in a phase no robot
+    // uses, never queued behind a robot waking with it.
     let period_ns = (1e9 / RATE_HZ).round() as u64;
-    let slot = period_ns / scenario.robots().max(1) as u64;
-    let floor_clock = Periodic { start_ns: swarm.start_ns + slot / 2, period_ns };
+    let n = scenario.robots().max(1) as u64;
+    let clocks: Vec<Periodic> = (0..n)
+        .map(|i| Periodic { start_ns: swarm.start_ns + (2 * i + 1) * period_ns / (2 * n), period_ns })
+        .collect();
     let end_ns = swarm.end_ns();
     let sup_opts = SupervisorOptions { label: "covey demo, realtime".into(), ..Default::default() };
     let mut supervisor = Supervisor::new(sup_opts, &swarm);
-    let floor = std::thread::scope(|s| {
-        let floor = s.spawn(|| jitter::bare_thread_on(&env, floor_clock, end_ns));
+    let floors: Vec<LoopResult> = std::thread::scope(|s| {
+        let env = &env;
+        let threads: Vec<_> =
+            clocks.iter().map(|&clock| s.spawn(move || jitter::bare_thread_on(env, clock, end_ns))).collect();
         supervisor.supervise(&mut swarm, &mut ());
-        floor.join().unwrap_or_default()
+        threads.into_iter().map(|t| t.join().unwrap_or_default()).collect()
     });
+    let mut floor = Hist::default();
+    for f in &floors {
+        floor.add(&f.lateness);
+    }
+    let floor_settings = floors.into_iter().filter_map(|f| f.settings).collect();
     let outcome = swarm.finish(started.elapsed().as_secs_f64(), out, false).map_err(|e| e.to_string())?;
     if outcome.facts.interrupted {
         return Err("the realtime run was interrupted; its outputs hold what was recorded".into());
@@ -139,6 +152,7 @@ pub fn run(
         requested,
         lateness,
         floor,
+        floor_settings,
         data_age,
         schedule_age,
         missing,

@@ -132,7 +132,7 @@ fn settings_text(rt: &Realtime) -> String {
     let _ = writeln!(
         t,
         "**Real-time settings** asked for: {asked} and locked memory (mlockall) for the robots, the oracle, \
-         discovery and the floor thread, on any CPU; the ping-pong ends pinned one to each CPU with locked memory \
+         discovery and the floor threads, on any CPU; the ping-pong ends pinned one to each CPU with locked memory \
          and normal scheduling (they spin). What took effect, read back from the kernel:\n"
     );
     for (role, list) in cost::applied(rt) {
@@ -180,8 +180,9 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
         t,
         "The same {robots} robots, now in realtime: each process woke on absolute deadlines at {} Hz for {t_end:.0} s \
          (spread over the period by robot id) and stepped with the newest states of its neighbours, not in lockstep. \
-         Beside it a bare periodic thread woke at the same rate and priority and did nothing else: the floor any \
-         periodic loop on this machine can reach. Then covey's state sample (336 bytes) went back and forth between \
+         Beside them {robots} bare threads, one in each gap between two robots' phases, woke at the same rate and \
+         priority and did nothing else: the floor any periodic loop on this machine can reach, with as many \
+         wake-ups as the robots. Then covey's state sample (336 bytes) went back and forth between \
          two processes, over covey's layers and over bare iceoryx2, for up to 1 s per case.\n",
         rt.rate_hz
     );
@@ -193,7 +194,7 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
         comparison_rows(&mut t, &c);
     }
     let late = cost::count_above(&rt.lateness, period_ns);
-    let floor_late = cost::count_above(&rt.floor.lateness, period_ns);
+    let floor_late = cost::count_above(&rt.floor, period_ns);
     let received = cost::total(rt, |c| c.samples_received);
     let lost = cost::total(rt, |c| c.samples_missed);
     let steps = cost::total(rt, |c| c.steps);
@@ -210,8 +211,8 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
         cost::thousands(rt.lateness.len()),
         percent(late, rt.lateness.len()),
         cost::thousands(floor_late),
-        cost::thousands(rt.floor.lateness.len()),
-        percent(floor_late, rt.floor.lateness.len())
+        cost::thousands(rt.floor.len()),
+        percent(floor_late, rt.floor.len())
     );
     let _ = writeln!(
         t,
@@ -292,28 +293,27 @@ fn convergence_text(rt: &Realtime, lockstep: &SimulationReport) -> String {
         return "**Convergence in realtime:** the run recorded no step.\n".into();
     };
     let ls_err = cost::at_time(&lockstep.rows, last.t, |r| r.metrics.parameter_error);
-    let ls_t = cost::at_time(&lockstep.rows, last.t, |r| r.t).unwrap_or(0.0);
+    let ls_end = lockstep.rows.last().map_or(0.0, |r| r.t);
     let ls_dis = cost::at_time(&lockstep.rows, last.t, |r| r.metrics.disagreement);
     let show = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3e}"));
     let versus = match ls_err {
         Some(ls) if ls > 0.0 => format!(
-            "; realtime / lockstep = {:.2} at that time ({})",
+            ", against {ls:.3e} in lockstep at the same time (realtime / lockstep = {:.2}: realtime is {})",
             last.metrics.parameter_error / ls,
-            if last.metrics.parameter_error <= ls { "realtime ahead" } else { "realtime behind" }
+            if last.metrics.parameter_error <= ls { "ahead" } else { "behind" }
         ),
-        _ => String::new(),
+        _ => format!(" (the lockstep run ended at t = {ls_end:.2} s, before that time)"),
     };
     format!(
-        "**Convergence in realtime:** the mean parameter error fell from {:.3e} to {:.3e} at t = {:.2} s \
-         (lockstep at t = {ls_t:.2} s: {}{versus}); the disagreement is {:.3e} (lockstep: {}). A realtime robot \
-         steps with the newest states it has: neighbours that wake earlier in the period have already taken \
-         their step, fresher data than lockstep's, which speeds consensus up; a late oracle answer leaves a step \
-         without a measurement, and the first steps wait for discovery's graph. The lockstep run is the law's \
-         reference (byte-identical to the simulator).\n",
+        "**Convergence in realtime:** the mean parameter error fell from {:.3e} to {:.3e} at t = {:.2} s{versus}; \
+         the disagreement is {:.3e} (lockstep: {}). A realtime robot steps with the newest states it has: \
+         neighbours that wake earlier in the period have already taken their step, data fresher than lockstep's, \
+         which can speed consensus up; a late oracle answer leaves a step without a measurement, and the first \
+         steps wait for discovery's graph. The lockstep run is the law's reference (byte-identical to the \
+         simulator).\n",
         first.metrics.parameter_error,
         last.metrics.parameter_error,
         last.t,
-        show(ls_err),
         last.metrics.disagreement,
         show(ls_dis)
     )
