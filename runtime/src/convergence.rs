@@ -113,6 +113,34 @@ fn projection_name(p: ProjectionName) -> &'static str {
     }
 }
 
+/// The scenario `file` at step `dt` with `projection` and the duration override.
+fn scenario_at(
+    file: &ScenarioFile,
+    dt: f64,
+    projection: ProjectionName,
+    duration: Option<f64>,
+) -> Result<Scenario, ConvergenceError> {
+    let mut file = file.clone();
+    file.time.dt = dt;
+    file.integration.projection = projection;
+    let overrides = Overrides { duration, ..Overrides::default() };
+    Scenario::new(file, overrides).map_err(|source| ConvergenceError::Scenario { dt, source })
+}
+
+/// Checks that every step of `opts` gives a valid scenario, before anything runs.
+///
+/// # Errors
+/// The first step that does not (e.g. k dt > 1), or an empty sweep.
+pub fn validate(file: &ScenarioFile, opts: &ConvergenceOptions) -> Result<(), ConvergenceError> {
+    if opts.steps.is_empty() || opts.projections.is_empty() {
+        return Err(ConvergenceError::Empty);
+    }
+    for &dt in &opts.steps {
+        scenario_at(file, dt, ProjectionName::Box, opts.duration)?;
+    }
+    Ok(())
+}
+
 /// The scenario `file` at step `dt` with `projection`, simulated in process.
 ///
 /// # Errors
@@ -123,12 +151,7 @@ pub fn run_at(
     projection: ProjectionName,
     duration: Option<f64>,
 ) -> Result<Curve, ConvergenceError> {
-    let mut file = file.clone();
-    file.time.dt = dt;
-    file.integration.projection = projection;
-    let overrides = Overrides { duration, ..Overrides::default() };
-    let scenario =
-        Scenario::new(file, overrides).map_err(|source| ConvergenceError::Scenario { dt, source })?;
+    let scenario = scenario_at(file, dt, projection, duration)?;
     let every = ((ROW_INTERVAL / dt).round() as u64).max(1);
     let mut rows = Vec::with_capacity((scenario.steps / every + 2) as usize);
     let last = scenario.steps;
@@ -147,9 +170,7 @@ pub fn run_at(
 /// # Errors
 /// As [`run_at`]; or an output cannot be written.
 pub fn sweep(file: &ScenarioFile, opts: &ConvergenceOptions) -> Result<ConvergenceReport, ConvergenceError> {
-    if opts.steps.is_empty() || opts.projections.is_empty() {
-        return Err(ConvergenceError::Empty);
-    }
+    validate(file, opts)?;
     let jobs: Vec<(ProjectionName, f64)> =
         opts.projections.iter().flat_map(|&p| opts.steps.iter().map(move |&dt| (p, dt))).collect();
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len());

@@ -126,4 +126,8 @@ fn missing_file_unknown_preset_and_bad_flags() {
     assert_clean_failure("NaN duration flag", &o, "time.duration");
     let o = covey(&["simulate"], dir.path());
     assert_eq!(o.status.code(), Some(2), "no scenario at all: {}", stderr(&o));
+    let o = covey(&["convergence", "--preset", "paper-basic", "--dt", "0.01,-1"], dir.path());
+    assert_clean_failure("negative step", &o, "--dt");
+    let o = covey(&["convergence", "--preset", "paper-basic", "--dt", "0.5"], dir.path());
+    assert_clean_failure("step too long for k", &o, "controller.k");
 }

@@ -62,6 +62,7 @@ pub fn run(args: ConvergenceArgs) -> Result<(), Failure> {
         out: args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("convergence-{name}"))),
         figures: !args.no_figures,
     };
+    convergence::validate(&file, &opts).map_err(|e| Failure::BadInput(e.to_string()))?;
     eprintln!("running {} at dt = {:?} with {} projection(s) ...", name, opts.steps, opts.projections.len());
     let report = convergence::sweep(&file, &opts).map_err(|e| match e {
         convergence::ConvergenceError::Scenario { .. } | convergence::ConvergenceError::Empty => {
