@@ -19,8 +19,11 @@ pub struct Comparison {
     pub baseline: Summary,
 }
 
+/// Reads one percentile of a summary.
+pub type Pick = fn(&Summary) -> u64;
+
 /// The percentiles compared, with their names.
-pub const PERCENTILES: [(&str, fn(&Summary) -> u64); 4] =
+pub const PERCENTILES: [(&str, Pick); 4] =
     [("p50", |s| s.p50_ns), ("p99", |s| s.p99_ns), ("p99.9", |s| s.p999_ns), ("max", |s| s.max_ns)];
 
 impl Comparison {
