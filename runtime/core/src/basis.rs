@@ -2,11 +2,8 @@
 
 use crate::error::BasisError;
 use crate::geometry::Point;
-use crate::linalg::ParamVector;
+use crate::linalg::{ParamVector, MAX_BASIS};
 use alloc::vec::Vec;
-
-/// The largest number of basis functions m a robot can carry.
-pub const MAX_BASIS: usize = 32;
 
 /// One basis function `K(q) = exp(-|q - centre|^2 / (2 sigma^2)) / (sigma sqrt(2 pi))`.
 ///

@@ -33,17 +33,18 @@ pub mod integrals;
 mod linalg;
 mod math;
 mod metrics;
+mod params;
 mod projection;
+mod state;
 mod weighting;
 
-pub use basis::{Gaussian, GaussianBasis, MAX_BASIS};
-pub use controller::{
-    Adaptation, CellEvaluation, Controller, ControllerParams, Gains, Law, NeighbourState, Projection,
-    RobotState, StepOutput, Weighting,
-};
+pub use basis::{Gaussian, GaussianBasis};
+pub use controller::Controller;
 pub use error::{BasisError, GraphError, ParamsError, RegionError, StepError};
 pub use geometry::{NeighbourGraph, Point, Region};
 pub use integrals::{CellMoments, IntegrationMethod, Integrator};
-pub use linalg::{ParamVector, SquareMatrix};
+pub use linalg::{ParamVector, SquareMatrix, MAX_BASIS};
 pub use metrics::{RobotMetrics, SwarmMetrics};
+pub use params::{ControllerParams, Gains, Law, Projection, Weighting};
 pub use projection::{solve_lower_bounded, BoundSet, BoxSolution, BoxSolveError};
+pub use state::{Adaptation, CellEvaluation, NeighbourState, RobotState, StepOutput};

@@ -2,7 +2,8 @@
 //! the Cholesky solve of the implicit adaptation step. Hand-written because the dimension is
 //! chosen at run time inside a fixed capacity and nothing here may allocate.
 
-use crate::basis::MAX_BASIS;
+/// The largest number of basis functions m a robot can carry.
+pub const MAX_BASIS: usize = 32;
 
 /// A vector of the parameter space: the first `len` entries are used, the rest are zero.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,8 +1,8 @@
 //! The quantities of the paper's figures 4-7, per robot and over the swarm.
 
-use crate::controller::{CellEvaluation, NeighbourState, RobotState};
 use crate::geometry::Point;
 use crate::linalg::ParamVector;
+use crate::state::{CellEvaluation, NeighbourState, RobotState};
 
 /// One robot's terms of the swarm metrics at one state.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -21,8 +21,7 @@
 //! falls strictly with every move, so no set of bound entries comes back and the loop ends; in the
 //! paper's runs it takes one to three passes. Nothing allocates.
 
-use crate::basis::MAX_BASIS;
-use crate::linalg::{ParamVector, SquareMatrix};
+use crate::linalg::{ParamVector, SquareMatrix, MAX_BASIS};
 use core::fmt;
 
 /// The entries held at the bound, one bit per entry.

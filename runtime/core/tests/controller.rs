@@ -63,8 +63,17 @@ fn random_adaptation(rng: &mut Rng, basis: &GaussianBasis, region: &Region) -> A
     a
 }
 
-/// The documented discrete step (controller module docs, steps 2-5), written out independently:
-/// the next position, the system S and right-hand side of step 4 (dense), and the integrators.
+/// What [`expected_step`] gives: the next position, the system S and right-hand side of step 4
+/// (dense), and the integrators Lambda (row-major) and lambda.
+struct ExpectedStep {
+    position: Point,
+    system: Vec<Vec<f64>>,
+    rhs: Vec<f64>,
+    lambda_matrix: Vec<f64>,
+    lambda_vector: Vec<f64>,
+}
+
+/// The documented discrete step (controller module docs, steps 2-5), written out independently.
 #[allow(clippy::too_many_arguments)]
 fn expected_step(
     params: &ControllerParams,
@@ -75,7 +84,7 @@ fn expected_step(
     adaptation: &Adaptation,
     neighbours: &[NeighbourState],
     phi: f64,
-) -> (Point, Vec<Vec<f64>>, Vec<f64>, Vec<f64>, Vec<f64>) {
+) -> ExpectedStep {
     let m = basis.len();
     let (dt, g) = (params.dt, &params.gains);
     let u = eval.estimated_offset * g.k;
@@ -111,7 +120,7 @@ fn expected_step(
         let coupling: f64 = neighbours.iter().map(|n| n.state.estimate.as_slice()[r]).sum();
         rhs[r] = (inv - explicit) * own.estimate.as_slice()[r] + dt * (g.gamma * lv[r] + zeta * coupling);
     }
-    (own.position + u * dt, s, rhs, lam, lv)
+    ExpectedStep { position: own.position + u * dt, system: s, rhs, lambda_matrix: lam, lambda_vector: lv }
 }
 
 proptest! {
@@ -162,7 +171,8 @@ proptest! {
         for (j, &a) in step.next.estimate.as_slice().iter().enumerate() {
             prop_assert!(a >= a_min, "entry {j} = {a} < a_min = {a_min}");
         }
-        let (position, system, rhs, lam, lv) = expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
+        let ExpectedStep { position, system, rhs, lambda_matrix: lam, lambda_vector: lv } =
+            expected_step(&params, &basis, t, &own, &eval, &before, &neighbours, phi);
         prop_assert_eq!(step.control, eval.estimated_offset * params.gains.k);
         prop_assert!((step.next.position - position).norm() <= 1e-15 * region.diameter());
         prop_assert!(region.contains(step.next.position), "k dt <= 1 keeps the robot in Q");

@@ -50,10 +50,9 @@ proptest! {
         let solution = solve_lower_bounded(&system, &b, lower).unwrap();
         let x = solution.x.as_slice();
         prop_assert!(x.iter().all(|&v| v >= lower), "{x:?} below {lower}");
-        for j in 0..m {
-            prop_assert_eq!(solution.bound.contains(j), x[j] == lower && solution.bound.contains(j));
+        for (j, &v) in x.iter().enumerate() {
             if solution.bound.contains(j) {
-                prop_assert_eq!(x[j], lower, "a bound entry sits exactly at the bound");
+                prop_assert_eq!(v, lower, "a bound entry sits exactly at the bound");
             }
         }
         let violation = kkt_violation(&s, &rhs, lower, x);

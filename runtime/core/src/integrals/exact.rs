@@ -44,8 +44,9 @@
 
 use super::quadrature::Rule;
 use super::CellMoments;
-use crate::basis::{GaussianBasis, MAX_BASIS};
+use crate::basis::GaussianBasis;
 use crate::geometry::Point;
+use crate::linalg::MAX_BASIS;
 use crate::math;
 
 const SQRT_HALF_PI: f64 = 1.253_314_137_315_500_3;

@@ -15,9 +15,10 @@ mod grid;
 mod quadrature;
 pub mod reference;
 
-use crate::basis::{GaussianBasis, MAX_BASIS};
+use crate::basis::GaussianBasis;
 use crate::geometry::Point;
 use crate::linalg::ParamVector;
+use crate::linalg::MAX_BASIS;
 
 pub use quadrature::gauss_legendre;
 
