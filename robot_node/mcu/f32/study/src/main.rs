@@ -139,12 +139,12 @@ fn main() {
         .fold(0.0, f64::max);
     println!("f64 loop reproduces the simulator's final step bit for bit: {same}");
     println!(
-        "final parameter error |a_i - a|, mean over robots: f64 {:.6}, f32 {:.6}",
+        "final parameter error |a_i - a|, mean over robots: f64 {:.3e}, f32 {:.3e}",
         mean(&err64),
         mean(&err32)
     );
     println!(
-        "final parameter error, worst robot: f64 {:.6}, f32 {:.6}",
+        "final parameter error, worst robot: f64 {:.3e}, f32 {:.3e}",
         err64.iter().fold(0.0f64, |m, v| m.max(*v)),
         err32.iter().fold(0.0f64, |m, v| m.max(*v))
     );
