@@ -10,11 +10,11 @@ const REALTIME_SECONDS: &str = "15";
 /// The realtime run must end with its mean parameter error below this fraction of its start.
 ///
 /// Why 1e-4: the consensus law brings the parameter error down exponentially, by about an order
-/// of magnitude every 1.7-2 s at the paper's gains (measured with the demo: 141 at the start, 2.5e-4
-/// in lockstep and 8e-5 in realtime at t = 15 s, six orders of magnitude). Four orders, about
-/// 0.014, are reached near t = 10-11 s, so the bound holds with some 4 s of slack (a loaded machine
-/// whose robots skip a quarter of their ticks still passes) and fails for a law that does not
-/// converge (the basic law stays near 93) or a consensus that stalls.
+/// of magnitude every 2 s at the paper's gains (measured with the demo on 2026-12-16: 141 at the
+/// start; at t = 15 s 1.3e-5 in lockstep and 2.3e-6 in realtime, seven orders of magnitude). Four
+/// orders, about 0.014, are reached near t = 9 s, so the bound holds with some 6 s of slack (a
+/// loaded machine whose robots skip a third of their ticks still passes) and fails for a law that
+/// does not converge (the basic law stays near 93) or a consensus that stalls.
 const CONVERGED_FRACTION: f64 = 1e-4;
 
 fn is_png(path: &std::path::Path) {

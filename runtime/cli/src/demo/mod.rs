@@ -171,7 +171,7 @@ fn cost_outputs(
 
 /// The section's tables, for the terminal.
 fn section_table(section: &str) -> String {
-    let mut out = String::from("\n");
+    let mut out = format!("{} (realtime; the whole section is in the report)\n\n", report::COST_HEADING);
     let mut in_table = false;
     for line in section.lines() {
         if line.starts_with('|') {
