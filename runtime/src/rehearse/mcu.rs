@@ -59,10 +59,22 @@ pub fn rehearse(
         .canonicalize()
         .map_err(|e| err(format!("the firmware's folder {} (mcu.firmware): {e}", named.display())))?;
     say(&format!("building {} for {}", firmware.display(), mcu.target));
-    let built = mcu_target::build(&firmware, &mcu.target, &inputs_path).map_err(err)?;
-    // The run uses a copy, so that a concurrent build with other inputs cannot swap it.
+    // The run uses a copy holding these inputs: another rehearsal sharing the firmware's target
+    // folder may rebuild it with its own between the build and the copy (then build again).
     let elf = dir.join("firmware.elf");
-    std::fs::copy(&built, &elf).map_err(|e| err(format!("cannot copy {}: {e}", built.display())))?;
+    let mut attempts = 0;
+    loop {
+        let built = mcu_target::build(&firmware, &mcu.target, &inputs_path).map_err(err)?;
+        std::fs::copy(&built, &elf).map_err(|e| err(format!("cannot copy {}: {e}", built.display())))?;
+        let image = std::fs::read(&elf).map_err(|e| err(format!("cannot read {}: {e}", elf.display())))?;
+        attempts += 1;
+        if contains(&image, &inputs) {
+            break;
+        }
+        if attempts == 5 {
+            return Err(err(format!("{} does not hold the inputs after 5 builds", built.display())));
+        }
+    }
     let sections = mcu_target::sections(&elf, RAM_START).map_err(err)?;
     say(&format!("running it on QEMU's {}", mcu.machine));
     let run =
@@ -90,6 +102,12 @@ pub fn rehearse(
     let budgets = judge(d, mcu, &export, &fw, &sections, inputs.len(), &problems);
     let report = report(mcu, &export, &fw, &sections, &run.command, &problems);
     Ok(McuOutcome { budgets, report })
+}
+
+/// Whether `needle` (an inputs file, starting with its magic) occurs in `hay`.
+fn contains(hay: &[u8], needle: &[u8]) -> bool {
+    let magic = &needle[..mcu_export::MAGIC.len().min(needle.len())];
+    hay.windows(magic.len()).enumerate().any(|(i, w)| w == magic && hay[i..].starts_with(needle))
 }
 
 /// The name of the i-th value of a step's result (the order of [`mcu_export::ExportedStep`]).
