@@ -2,8 +2,8 @@
 //! stop flag (SIGINT/SIGTERM), the real-time policy and the iceoryx2 prefixes to remove at the end.
 
 use crate::error::BenchError;
-use covey_runtime::swarm::rt::{Priority, RtSettings};
-use covey_runtime::transport::RunPrefix;
+use covey_node::rt::{Priority, RtSettings};
+use covey_node::transport::RunPrefix;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -30,7 +30,7 @@ impl Env {
     pub fn new(exe: PathBuf, rt: bool, stop: Arc<AtomicBool>) -> Result<Env, BenchError> {
         let sock_dir = std::env::temp_dir().join(format!("covey-bench-{}", std::process::id()));
         std::fs::create_dir_all(&sock_dir).map_err(BenchError::output(&sock_dir))?;
-        let cpus = covey_runtime::swarm::rt::current_cpus();
+        let cpus = covey_node::rt::current_cpus();
         Ok(Env { exe, sock_dir, stop, rt, cpus, prefixes: Mutex::new(Vec::new()) })
     }
 

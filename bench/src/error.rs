@@ -60,8 +60,8 @@ impl fmt::Display for BenchError {
 
 impl std::error::Error for BenchError {}
 
-impl From<covey_runtime::swarm::links::LinkError> for BenchError {
-    fn from(e: covey_runtime::swarm::links::LinkError) -> Self {
+impl From<covey_node::links::LinkError> for BenchError {
+    fn from(e: covey_node::links::LinkError) -> Self {
         BenchError::Transport { what: e.what, detail: e.detail }
     }
 }

@@ -19,9 +19,9 @@ use crate::env::{Env, FIFO_LEVEL};
 use crate::error::BenchError;
 use crate::peer::{LoopSpec, PeerReport, PeerSpec, Role};
 use crate::stats::Hist;
-use covey_runtime::swarm::clock::{monotonic_ns, Periodic};
-use covey_runtime::swarm::rt::{self, Priority, RtApplied};
-use covey_runtime::transport::RunPrefix;
+use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::rt::{self, Priority, RtApplied};
+use covey_node::transport::RunPrefix;
 use std::process::Command;
 use std::time::Duration;
 

@@ -16,8 +16,8 @@ use crate::payload;
 use crate::peer::{PeerSpec, Role};
 use crate::stats::Hist;
 use crate::transport::{Place, Rx, RxSpec, Tx, TxSpec};
-use covey_runtime::swarm::clock::{monotonic_ns, Periodic};
-use covey_runtime::swarm::rt::{self, RtApplied};
+use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::rt::{self, RtApplied};
 use covey_wire::RobotStateSample;
 use std::time::Duration;
 

@@ -34,7 +34,7 @@ use covey_core::{
     CellMoments, Controller, GaussianBasis, IntegrationMethod, Integrator, NeighbourGraph, NeighbourState,
     Point, Region, RobotState,
 };
-use covey_runtime::scenario::{self, Overrides, Scenario};
+use covey_node::scenario::{self, Overrides, Scenario};
 use covey_runtime::simulate::Simulator;
 
 /// The preset every benchmark starts from: the paper's 20 robots in the unit square, 9 Gaussians

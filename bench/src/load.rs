@@ -5,8 +5,8 @@ use crate::children::end_child;
 use crate::env::Env;
 use crate::error::BenchError;
 use crate::stats::Hist;
-use covey_runtime::swarm::counters::ProcessCounters;
-use covey_runtime::transport::RunPrefix;
+use covey_node::counters::ProcessCounters;
+use covey_node::transport::RunPrefix;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -95,7 +95,7 @@ impl Load {
         let dir = load.out.join("processes");
         let prefix = loop {
             env.check()?;
-            if let Ok(spec) = covey_runtime::swarm::RunSpec::load(&dir.join("run.json")) {
+            if let Ok(spec) = covey_node::RunSpec::load(&dir.join("run.json")) {
                 break RunPrefix::parse(&spec.prefix).map_err(BenchError::Load)?;
             }
             load.wait_step(started, limit, &log)?;

@@ -3,7 +3,7 @@
 //! endian, as a user of a socket would write it).
 
 use covey_core::{ParamVector, Point, Region, RobotState};
-use covey_runtime::swarm::clock::monotonic_ns;
+use covey_node::clock::monotonic_ns;
 use covey_wire::{RobotStateSample, MAX_BASIS};
 
 /// Parameter entries of the paper preset (9 Gaussians).

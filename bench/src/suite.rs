@@ -8,8 +8,8 @@ use crate::latency::{self, Budget};
 use crate::load::{self, Load, LoadFacts};
 use crate::report::{self, Measured, Verdict};
 use crate::stats::Hist;
+use covey_node::rt::{self, RtApplied};
 use covey_runtime::progress::Progress;
-use covey_runtime::swarm::rt::{self, RtApplied};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -355,7 +355,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
         signal_hook::flag::register(sig, Arc::clone(&stop))
             .map_err(|e| BenchError::Spawn { what: "the signal handlers".into(), source: e })?;
     }
-    let swept = covey_runtime::transport::sweep_stale_runs();
+    let swept = covey_node::transport::sweep_stale_runs();
     let header_machine = machine();
     let env = Env::new(opts.exe.clone(), opts.rt, stop)?;
     let plan = Plan::of(opts);
@@ -371,8 +371,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
         done: 0,
         quiet: opts.quiet,
     };
-    let main_applied =
-        rt::apply(&covey_runtime::swarm::rt::RtSettings { lock_memory: opts.rt, ..Default::default() });
+    let main_applied = rt::apply(&covey_node::rt::RtSettings { lock_memory: opts.rt, ..Default::default() });
     runner.note("bench process".into(), Some(main_applied.clone()));
     let mut loads = Vec::new();
     for &load in &plan.loads {

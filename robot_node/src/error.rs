@@ -1,7 +1,7 @@
 //! Why a robot process stops with an error.
 
 use covey_core::StepError;
-use covey_runtime::swarm::links::LinkError;
+use covey_node::links::LinkError;
 use std::fmt;
 
 /// Why a robot process stopped with an error.

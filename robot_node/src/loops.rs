@@ -6,7 +6,7 @@ use crate::error::RobotError;
 use crate::process::Robot;
 use crate::watch::{Part, Watch};
 use covey_core::{Point, RobotState};
-use covey_runtime::swarm::clock::{monotonic_ns, Periodic};
+use covey_node::clock::{monotonic_ns, Periodic};
 use covey_wire::{STATE_FINISHED, STATE_NO_MEASUREMENT};
 use iceoryx2::prelude::EventId;
 use std::time::Duration;

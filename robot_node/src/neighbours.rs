@@ -5,9 +5,9 @@
 
 use crate::bounded::Bounded;
 use covey_core::{Region, RobotState};
-use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
-use covey_runtime::swarm::links::{LinkError, Links, StateSubscriber};
+use covey_node::clock::monotonic_ns;
+use covey_node::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
+use covey_node::links::{LinkError, Links, StateSubscriber};
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 

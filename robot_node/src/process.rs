@@ -13,14 +13,14 @@ use crate::record::{self, Record};
 use crate::startup::{self, Deadline};
 use crate::watch::{AllocMeter, Beats, Part, Watchdog};
 use covey_core::{Adaptation, Controller, NeighbourState, Point, RobotState};
-use covey_runtime::scenario::Scenario;
-use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
-use covey_runtime::swarm::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
-use covey_runtime::swarm::links::{
+use covey_node::clock::monotonic_ns;
+use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
+use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
+use covey_node::links::{
     robot_node_name, GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier,
 };
-use covey_runtime::swarm::{rt, Mode, RunSpec};
+use covey_node::scenario::Scenario;
+use covey_node::{rt, Mode, RunSpec};
 use covey_wire::{GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;

@@ -8,7 +8,7 @@
 //! every 30 s (the dirty-page expiry).
 
 use covey_core::{ParamVector, Point, RobotState, MAX_BASIS};
-use covey_runtime::swarm::heartbeat::{Heartbeat, HeartbeatWriter};
+use covey_node::heartbeat::{Heartbeat, HeartbeatWriter};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;

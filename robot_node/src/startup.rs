@@ -2,9 +2,9 @@
 //! the oracle and discovery, then gives up with an error that names what it could not reach.
 
 use crate::error::RobotError;
-use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::links::{Ipc, Links, PublisherRefusal, StatePublisher};
-use covey_runtime::transport::RunPrefix;
+use covey_node::clock::monotonic_ns;
+use covey_node::links::{Ipc, Links, PublisherRefusal, StatePublisher};
+use covey_node::transport::RunPrefix;
 use iceoryx2::node::{Node, NodeState};
 use iceoryx2::prelude::CallbackProgression;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -2,8 +2,8 @@
 //! its heartbeat file, and where its control thread allocates (it should not, anywhere).
 
 use crate::alloc_count::thread_allocations;
-use covey_runtime::swarm::counters::ProcessCounters;
-use covey_runtime::swarm::heartbeat::Heartbeat;
+use covey_node::counters::ProcessCounters;
+use covey_node::heartbeat::Heartbeat;
 use std::collections::BTreeMap;
 
 /// Counts deadline overruns in a row; a streak that reaches the limit flags the process.

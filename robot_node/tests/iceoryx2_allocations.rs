@@ -4,9 +4,9 @@
 //! accounts loans apart (`iceoryx2 loan` in its counters). If an iceoryx2 upgrade stops
 //! allocating per loan, this test says so.
 
+use covey_node::links::Links;
+use covey_node::transport::RunPrefix;
 use covey_robot::{thread_allocations, CountingAllocator};
-use covey_runtime::swarm::links::Links;
-use covey_runtime::transport::RunPrefix;
 use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::port::update_connections::UpdateConnections;
 

@@ -8,8 +8,8 @@
 
 use crate::plot::{self, PlotError, RunSeries};
 use crate::record::MetricsRow;
-use crate::scenario::{Overrides, ProjectionName, Scenario, ScenarioError, ScenarioFile};
 use crate::simulate::{SimulationError, Simulator};
+use covey_node::scenario::{Overrides, ProjectionName, Scenario, ScenarioError, ScenarioFile};
 use std::fmt::{self, Write as _};
 use std::path::{Path, PathBuf};
 

@@ -1,15 +1,12 @@
 //! covey-runtime: scenarios, the in-process simulator, its outputs, figures and reports.
 
 pub mod convergence;
-pub mod measure;
 pub mod output;
 pub mod plot;
 pub mod progress;
 pub mod record;
 pub mod rehearse;
 pub mod report;
-pub mod scenario;
 pub mod simulate;
 pub mod soak;
 pub mod swarm;
-pub mod transport;

@@ -10,12 +10,12 @@
 //!    step k+1, which is why a lockstep swarm of processes computes the same bits.
 //! 4. All robots switch to step k+1 together.
 
-use crate::measure::SensorModel;
-use crate::scenario::Scenario;
 use covey_core::{
     Adaptation, CellEvaluation, Controller, GraphError, NeighbourGraph, NeighbourState, Point, RobotMetrics,
     RobotState, StepError, SwarmMetrics,
 };
+use covey_node::measure::SensorModel;
+use covey_node::scenario::Scenario;
 use std::fmt;
 
 /// Why a simulation stopped.
@@ -205,7 +205,7 @@ impl<'s> Simulator<'s> {
             let mut inline = None;
             let work = self
                 .workers
-                .iter()
+                .iter_mut()
                 .zip(
                     self.next
                         .chunks_mut(chunk)

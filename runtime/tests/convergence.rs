@@ -4,8 +4,8 @@
 //! (`integration.projection = "clamp"`) the consensus curves are not (asserted too, so the test
 //! keeps telling the two apart); the basic law's are off by only a few percent up to 15 s.
 
+use covey_node::scenario::{load_preset, ProjectionName};
 use covey_runtime::convergence::{run_at, Curve};
-use covey_runtime::scenario::{load_preset, ProjectionName};
 
 const TIMES: [f64; 7] = [1.0, 2.0, 3.0, 5.0, 8.0, 10.0, 15.0];
 

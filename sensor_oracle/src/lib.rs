@@ -10,12 +10,12 @@
 //! rewrites its heartbeat file `oracle.beat` about once a second (`steps`: requests answered).
 
 use covey_core::Point;
-use covey_runtime::measure::SensorModel;
-use covey_runtime::swarm::clock::monotonic_ns;
-use covey_runtime::swarm::counters::ProcessCounters;
-use covey_runtime::swarm::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
-use covey_runtime::swarm::links::{LinkError, Links, WakeNotifier};
-use covey_runtime::swarm::{rt, RunSpec};
+use covey_node::clock::monotonic_ns;
+use covey_node::counters::ProcessCounters;
+use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
+use covey_node::links::{LinkError, Links, WakeNotifier};
+use covey_node::measure::SensorModel;
+use covey_node::{rt, RunSpec};
 use covey_wire::{MeasurementResponse, MeasurementStatus};
 use std::collections::HashMap;
 use std::fmt;
@@ -94,7 +94,7 @@ pub fn run(spec_path: &Path) -> Result<(), OracleError> {
 
     // Lockstep robots wake the oracle per request and are woken back; realtime robots poll, so the
     // oracle polls too (every millisecond) rather than pay two system calls per measurement.
-    let lockstep = spec.mode == covey_runtime::swarm::Mode::Lockstep;
+    let lockstep = spec.mode == covey_node::Mode::Lockstep;
     let poll = if lockstep { Duration::from_millis(50) } else { Duration::from_millis(1) };
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();

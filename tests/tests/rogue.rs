@@ -4,8 +4,8 @@
 //! the oracle answers errors and keeps serving.
 
 use covey_core::{GaussianBasis, ParamVector, RobotState};
-use covey_runtime::swarm::links::Links;
-use covey_runtime::swarm::RunSpec;
+use covey_node::links::Links;
+use covey_node::RunSpec;
 use covey_tests::*;
 use covey_wire::{MeasurementRequest, MeasurementStatus, RobotStateSample, STATE_FINISHED};
 use std::collections::BTreeMap;

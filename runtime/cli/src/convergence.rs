@@ -3,8 +3,8 @@
 
 use crate::Failure;
 use clap::Args;
+use covey_node::scenario::{self, ProjectionName, ScenarioFile};
 use covey_runtime::convergence::{self, ConvergenceOptions};
-use covey_runtime::scenario::{self, ProjectionName, ScenarioFile};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]

@@ -15,8 +15,8 @@ mod soak;
 static ALLOCATOR: covey_robot::CountingAllocator = covey_robot::CountingAllocator::new();
 
 use clap::{Args, Parser, Subcommand};
+use covey_node::scenario::{self, Overrides, Scenario, ScenarioError, ScenarioFile, PRESETS};
 use covey_runtime::report::{self, SimulateOptions, SimulationReport};
-use covey_runtime::scenario::{self, Overrides, Scenario, ScenarioError, ScenarioFile, PRESETS};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -276,8 +276,8 @@ fn paper(args: PaperArgs) -> Result<(), Failure> {
 }
 
 fn run(args: RunArgs) -> Result<(), Failure> {
+    use covey_node::Mode;
     use covey_runtime::swarm::launcher::{self, RunOptions};
-    use covey_runtime::swarm::Mode;
     let sc = load(&args.scenario)?;
     if let Some(r) = args.rate_hz {
         if !(r.is_finite() && r > 0.0) {

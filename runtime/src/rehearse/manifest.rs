@@ -3,11 +3,11 @@
 //! schedule, and the budgets the rehearsal is judged by; and, in `[mcu]`, the robot's step on a
 //! microcontroller (run in QEMU) with its own budgets. See `manifests/` for examples.
 
-use crate::scenario::{self, Overrides, Placement, Scenario};
 use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
 use crate::swarm::launcher::{LaunchSettings, Part, StartStep};
-use crate::swarm::rt::{current_cpus, Priority, RtSettings};
-use crate::swarm::spec::RoleSettings;
+use covey_node::rt::{current_cpus, Priority, RtSettings};
+use covey_node::scenario::{self, Overrides, Placement, Scenario};
+use covey_node::spec::RoleSettings;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};

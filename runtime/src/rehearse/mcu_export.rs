@@ -6,13 +6,13 @@
 //! every step's result must equal the simulator's next state bit for bit: what is exported is the
 //! simulator's run, and what is expected is what the simulator computes.
 
-use crate::measure::SensorModel;
-use crate::scenario::Scenario;
 use crate::simulate::Simulator;
 use covey_core::{
     Adaptation, Controller, ControllerParams, GaussianBasis, IntegrationMethod, NeighbourState, Region,
     RobotState,
 };
+use covey_node::measure::SensorModel;
+use covey_node::scenario::Scenario;
 
 /// The file's first bytes (the firmware's `inputs.rs` reads the same layout).
 pub const MAGIC: &[u8; 8] = b"CVYMCU01";

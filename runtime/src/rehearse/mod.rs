@@ -14,8 +14,8 @@ pub use manifest::{Budgets, Deployment, Manifest, ManifestError, McuBudgets, Mcu
 pub use probe::{MachineProbe, MachineReport, ProbeThread};
 
 use crate::soak::{self, Invariant, SoakError, SoakLimits, SoakOptions, SoakOutcome};
-use crate::swarm::counters::{LateWake, WORST_WAKES};
 use crate::swarm::launcher::LaunchError;
+use covey_node::counters::{LateWake, WORST_WAKES};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

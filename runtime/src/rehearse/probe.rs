@@ -3,9 +3,9 @@
 //! the CPUs (steal, from /proc/stat). When a robot loop is late, this tells whether the machine
 //! stalled every thread at that moment (a VM's vCPU descheduled, say) or only covey's.
 
-use crate::swarm::clock::{monotonic_ns, Periodic};
-use crate::swarm::counters::{LateWake, NanosHistogram};
-use crate::swarm::rt::{self, RtSettings};
+use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::counters::{LateWake, NanosHistogram};
+use covey_node::rt::{self, RtSettings};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -150,7 +150,7 @@ impl MachineReport {
     }
 
     /// Of the robots' latest wake-ups (for each robot, its
-    /// [`WORST_WAKES`](crate::swarm::counters::WORST_WAKES) latest, latest first, and whether it
+    /// [`WORST_WAKES`](covey_node::counters::WORST_WAKES) latest, latest first, and whether it
     /// kept as many as it could), the latest the machine did not share, as an upper bound: a robot whose kept wake-ups were all shared may have had an
     /// unshared one just below the least of them.
     pub fn own_lateness_ns(&self, robots: &[(Vec<LateWake>, bool)]) -> u64 {

@@ -14,12 +14,12 @@ mod sampler;
 pub use invariants::{Invariant, Recovery, SoakLimits};
 pub use sampler::{Sampler, SwarmPoint};
 
-use crate::scenario::Scenario;
 use crate::swarm::discovery::read_events;
 use crate::swarm::faults::{Restart, ScheduledFault};
 use crate::swarm::launcher::{self, LaunchError, LaunchSettings, RunOptions};
 use crate::swarm::supervisor::{Supervisor, SupervisorOptions};
-use crate::swarm::Mode;
+use covey_node::scenario::Scenario;
+use covey_node::Mode;
 use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

@@ -1,10 +1,10 @@
 //! The accounts of a long run, sampled over time: each process's memory, descriptors and open
 //! shared-memory files from /proc, each process's heartbeat, and the run's files in /dev/shm.
 
-use crate::swarm::clock::monotonic_ns;
-use crate::swarm::heartbeat::{beat_path, Heartbeat};
 use crate::swarm::launcher::Swarm;
 use crate::swarm::supervisor::{Observer, SupervisorEvent};
+use covey_node::clock::monotonic_ns;
+use covey_node::heartbeat::{beat_path, Heartbeat};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -233,7 +233,7 @@ fn resident_kb(pid: u32) -> Option<(u64, u64)> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/statm")).ok()?;
     let mut fields = text.split_whitespace().skip(1).map(|f| f.parse::<u64>().ok());
     let (resident, shared) = (fields.next()??, fields.next()??);
-    let kb = |pages: u64| pages * crate::swarm::rt::page_size() / 1024;
+    let kb = |pages: u64| pages * covey_node::rt::page_size() / 1024;
     Some((kb(resident), kb(resident.saturating_sub(shared))))
 }
 

@@ -6,14 +6,14 @@
 //! robot is woken. Realtime: the graph of the newest positions is republished at
 //! `discovery_rate_hz`.
 
-use super::clock::{monotonic_ns, Periodic};
-use super::counters::{ProcessCounters, SequenceTracker};
-use super::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
-use super::links::{GraphPublisher, Ipc, LinkError, Links, StateSubscriber, Wake, WakeNotifier};
-use super::rt;
-use super::{Mode, RunSpec};
-use crate::scenario::Scenario;
 use covey_core::{NeighbourGraph, Point};
+use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::counters::{ProcessCounters, SequenceTracker};
+use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
+use covey_node::links::{GraphPublisher, Ipc, LinkError, Links, StateSubscriber, Wake, WakeNotifier};
+use covey_node::rt;
+use covey_node::scenario::Scenario;
+use covey_node::{Mode, RunSpec};
 use covey_wire::{GraphSample, MAX_ROBOTS, STATE_FINISHED};
 use iceoryx2::node::{Node, NodeState};
 use iceoryx2::port::update_connections::UpdateConnections;

@@ -2,13 +2,13 @@
 //! runs, gathers the results and tears everything down — every child reaped, every iceoryx2
 //! resource of the run removed, also on Ctrl-C and SIGTERM.
 
-use super::clock::monotonic_ns;
 use super::gather::{self, GatherError, RunOutcome};
-use super::spec::RoleSettings;
 use super::supervisor::{Supervisor, SupervisorOptions};
-use super::{Mode, RunSpec};
-use crate::scenario::Scenario;
-use crate::transport::{sweep_stale_runs, RunPrefix};
+use covey_node::clock::monotonic_ns;
+use covey_node::scenario::Scenario;
+use covey_node::spec::RoleSettings;
+use covey_node::transport::{sweep_stale_runs, RunPrefix};
+use covey_node::{Mode, RunSpec};
 use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};

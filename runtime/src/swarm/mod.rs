@@ -1,16 +1,8 @@
-//! The swarm as processes: what the launcher tells every process ([`RunSpec`]), the periodic
-//! clock, per-process counters, the discovery service and the launcher itself.
+//! The swarm as processes, seen from the orchestrator: the launcher, the supervisor (restarts,
+//! the fault plan), the gathering of the records into outputs, and (until it moves) discovery.
 
-pub mod clock;
-pub mod counters;
 pub mod discovery;
 pub mod faults;
 pub mod gather;
-pub mod heartbeat;
 pub mod launcher;
-pub mod links;
-pub mod rt;
-pub mod spec;
 pub mod supervisor;
-
-pub use spec::{Mode, RunSpec};

@@ -4,10 +4,10 @@
 //! `covey rehearse` keep their accounts that way). Everything it does is logged, as it happens,
 //! to `supervisor-events.jsonl` in the run folder.
 
-use super::clock::monotonic_ns;
 use super::faults::{FaultAction, Restart, ScheduledFault};
 use super::launcher::Swarm;
-use super::Mode;
+use covey_node::clock::monotonic_ns;
+use covey_node::Mode;
 use nix::sys::signal::Signal;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -238,7 +238,7 @@ impl Supervisor {
                 // peer) needs it gone. This is the run's one cleaner (see `RunPrefix::config`);
                 // listing nodes is slow at hundreds of robots, so it runs off this loop.
                 let config = swarm.prefix.config(swarm.scenario.robots());
-                std::thread::spawn(move || crate::transport::remove_dead_nodes(&config));
+                std::thread::spawn(move || covey_node::transport::remove_dead_nodes(&config));
             }
             let restarts = swarm.procs.all[i].incarnation + 1;
             if swarm.stopped() || swarm.spec.mode == Mode::Lockstep || !self.opts.restart.wants(failed) {
@@ -273,8 +273,8 @@ impl Supervisor {
             if self.awaiting_go.contains(&i) || self.to_continue.iter().any(|(j, _)| *j == i) {
                 continue;
             }
-            let path = super::heartbeat::beat_path(&swarm.spec.dir, &p.name);
-            let Some(beat) = super::heartbeat::Heartbeat::read(&path) else { continue };
+            let path = covey_node::heartbeat::beat_path(&swarm.spec.dir, &p.name);
+            let Some(beat) = covey_node::heartbeat::Heartbeat::read(&path) else { continue };
             if beat.pid != pid {
                 continue; // not written by this incarnation yet
             }

@@ -4,9 +4,9 @@
 use super::realtime::Realtime;
 use covey_bench::case::{Transport, WakeMode};
 use covey_bench::stats::{Hist, Summary};
+use covey_node::counters::ProcessCounters;
+use covey_node::rt::RtApplied;
 use covey_runtime::record::MetricsRow;
-use covey_runtime::swarm::counters::ProcessCounters;
-use covey_runtime::swarm::rt::RtApplied;
 use serde_json::json;
 
 /// A distribution beside its baseline.

@@ -7,10 +7,10 @@ mod figure;
 mod realtime;
 mod report;
 
+use covey_node::scenario::{self, Overrides, Scenario};
+use covey_node::Mode;
 use covey_runtime::report::{self as sim_report, SimulateOptions};
-use covey_runtime::scenario::{self, Overrides, Scenario};
 use covey_runtime::swarm::launcher::{self, RunOptions};
-use covey_runtime::swarm::Mode;
 use std::path::{Path, PathBuf};
 
 /// Seconds of the realtime phase by default: long enough for the consensus law to bring the

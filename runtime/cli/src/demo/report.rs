@@ -2,9 +2,9 @@
 
 use super::cost::{self, Comparison, PERCENTILES};
 use super::realtime::Realtime;
+use covey_node::rt::Priority;
 use covey_runtime::report::SimulationReport;
 use covey_runtime::swarm::gather::RunOutcome;
-use covey_runtime::swarm::rt::Priority;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -226,7 +226,7 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
     let _ = writeln!(
         t,
         "| samples rejected by the receivers' checks | {} | 0 expected |",
-        cost::thousands(cost::total(rt, covey_runtime::swarm::counters::ProcessCounters::rejected_total))
+        cost::thousands(cost::total(rt, covey_node::counters::ProcessCounters::rejected_total))
     );
     let _ = writeln!(
         t,

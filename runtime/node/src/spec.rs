@@ -1,7 +1,7 @@
 //! The run specification the launcher writes for its children (`run.json` in the run's process
 //! folder): the scenario with every override applied, the timing mode and the iceoryx2 prefix.
 
-use super::rt::RtSettings;
+use crate::rt::RtSettings;
 use crate::scenario::{Overrides, Scenario, ScenarioError, ScenarioFile};
 use crate::transport::RunPrefix;
 use serde::{Deserialize, Serialize};

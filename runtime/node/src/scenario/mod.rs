@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 /// The presets shipped with covey (the files in `presets/`, compiled in).
 pub const PRESETS: &[(&str, &str)] = &[
-    ("paper-consensus", include_str!("../../../presets/paper-consensus.toml")),
-    ("paper-basic", include_str!("../../../presets/paper-basic.toml")),
+    ("paper-consensus", include_str!("../../../../presets/paper-consensus.toml")),
+    ("paper-basic", include_str!("../../../../presets/paper-basic.toml")),
 ];
 
 /// Why a scenario could not be loaded.

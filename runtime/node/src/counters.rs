@@ -1,7 +1,7 @@
 //! What every process counts, written as `<process>.json` into the run folder when it exits and
 //! gathered by the launcher.
 
-use super::rt::RtApplied;
+use crate::rt::RtApplied;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

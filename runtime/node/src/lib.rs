@@ -1,0 +1,26 @@
+//! covey-node: what every process of a swarm shares, whichever role it plays.
+//!
+//! - [`scenario`]: the TOML scenario, its validation into the core's types, the presets;
+//! - [`spec`]: the run spec the launcher writes for its children ([`RunSpec`], [`Mode`]),
+//!   with the real-time settings per role;
+//! - [`transport`]: the run's iceoryx2 prefix and config, and the sweep of what runs left;
+//! - [`links`]: every iceoryx2 port, opened one way everywhere;
+//! - [`clock`], [`rt`]: CLOCK_MONOTONIC, the periodic loop, affinity, priority, mlockall;
+//! - [`counters`], [`heartbeat`]: what a process counts and beats into the run folder;
+//! - [`measure`]: the sensor model the oracle and the simulator share.
+//!
+//! It may depend on covey-core, covey-wire, iceoryx2 and small system crates. It must not depend
+//! on any role (covey-robot, covey-oracle, covey-discovery) or on the orchestrator
+//! (covey-runtime): they all build on it.
+
+pub mod clock;
+pub mod counters;
+pub mod heartbeat;
+pub mod links;
+pub mod measure;
+pub mod rt;
+pub mod scenario;
+pub mod spec;
+pub mod transport;
+
+pub use spec::{Mode, RunSpec};
