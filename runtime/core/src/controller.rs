@@ -71,6 +71,7 @@ use crate::metrics::RobotMetrics;
 use crate::params::{ControllerParams, Law, Projection};
 use crate::projection::{self, BoxSolveError};
 use crate::state::{Adaptation, CellEvaluation, NeighbourState, RobotState, StepOutput};
+use core::cell::RefCell;
 
 /// One robot's controller: the region and basis it knows, its gains, and reusable buffers.
 #[derive(Clone, Debug)]
@@ -81,6 +82,16 @@ pub struct Controller {
     integrator: Integrator,
     cells: CellBuilder,
     inverse_gain: ParamVector,
+    /// The m x m system of step 4 and its factor, kept between steps: each is 8 KiB at
+    /// `MAX_BASIS`, and filling two fresh ones cost a third of a step. `advance` takes `&self`
+    /// (the simulator evaluates and advances through one controller per worker), hence the cell.
+    buffers: RefCell<StepBuffers>,
+}
+
+#[derive(Clone, Debug)]
+struct StepBuffers {
+    system: SquareMatrix,
+    factor: SquareMatrix,
 }
 
 impl Controller {
@@ -99,7 +110,10 @@ impl Controller {
         }
         let integrator = Integrator::new(method, &basis);
         let cells = CellBuilder::with_capacity(region.vertices().len() + 16);
-        Ok(Controller { region, basis, params, integrator, cells, inverse_gain })
+        let m = basis.len();
+        let buffers =
+            RefCell::new(StepBuffers { system: SquareMatrix::zeros(m), factor: SquareMatrix::zeros(m) });
+        Ok(Controller { region, basis, params, integrator, cells, inverse_gain, buffers })
     }
 
     pub fn region(&self) -> &Region {
@@ -223,7 +237,8 @@ impl Controller {
             Law::Basic => (0.0, 0.0),
             Law::Consensus { zeta } => (zeta, neighbours.len() as f64),
         };
-        let mut system = SquareMatrix::zeros(m);
+        let mut buffers = self.buffers.borrow_mut();
+        let StepBuffers { system, factor } = &mut *buffers;
         let lam = adaptation.lambda_matrix.as_slice();
         let first = eval.moments.first();
         let f_scale = if eval.estimated_mass > 0.0 { dt / eval.estimated_mass } else { 0.0 };
@@ -248,13 +263,15 @@ impl Controller {
             }
         }
         let estimate = match self.params.projection {
-            Projection::BoxConstrained => match projection::solve_lower_bounded(&system, &rhs, gains.a_min) {
-                Ok(solution) => solution.x,
-                Err(BoxSolveError::NotPositiveDefinite) => return Err(StepError::Singular { robot: id }),
-                Err(BoxSolveError::NoConvergence { passes }) => {
-                    return Err(StepError::ProjectionStalled { robot: id, passes })
+            Projection::BoxConstrained => {
+                match projection::solve_lower_bounded_in(system, &rhs, gains.a_min, factor) {
+                    Ok(solution) => solution.x,
+                    Err(BoxSolveError::NotPositiveDefinite) => return Err(StepError::Singular { robot: id }),
+                    Err(BoxSolveError::NoConvergence { passes }) => {
+                        return Err(StepError::ProjectionStalled { robot: id, passes })
+                    }
                 }
-            },
+            }
             Projection::Clamp => {
                 if !system.cholesky_solve_in_place(&mut rhs) || !rhs.is_finite() {
                     return Err(StepError::Singular { robot: id });

@@ -125,6 +125,22 @@ impl SquareMatrix {
         &mut self.data[..self.dim * self.dim]
     }
 
+    /// Makes `self` the principal block of `source` on `indices` (in that order), of dimension
+    /// `indices.len()`, reusing this matrix's storage (no 8 KiB copy or fill).
+    ///
+    /// # Panics
+    /// If an index is not below `source.dim()`.
+    pub fn load_block(&mut self, source: &SquareMatrix, indices: &[usize]) {
+        let n = indices.len();
+        self.dim = n;
+        for (a, &r) in indices.iter().enumerate() {
+            let row = &source.data[r * source.dim..(r + 1) * source.dim];
+            for (b, &c) in indices.iter().enumerate() {
+                self.data[a * n + b] = row[c];
+            }
+        }
+    }
+
     /// `self = decay * self + scale * v v^T`.
     pub fn decay_add_outer(&mut self, decay: f64, scale: f64, v: &ParamVector) {
         let m = self.dim;

@@ -15,11 +15,13 @@
 //!
 //! The solve is a primal active-set method (Nocedal & Wright, *Numerical Optimization*, Alg. 16.3,
 //! specialised to bounds). It starts from the clamp, which is feasible, with the clamped entries
-//! bound; each pass solves the free block by Cholesky with the bound entries held at `lower`; a
-//! free entry that the solve takes below `lower` stops the move at the bound and becomes bound; if
-//! the move is whole, the bound entry with the most negative multiplier is released. The objective
-//! falls strictly with every move, so no set of bound entries comes back and the loop ends; in the
-//! paper's runs it takes one to three passes. Nothing allocates.
+//! bound; each pass solves the free block alone by Cholesky, with the bound entries held at
+//! `lower` (the more entries bound, the smaller the factor); a free entry that the solve takes
+//! below `lower` stops the move at the bound and becomes bound; if the move is whole, every bound
+//! entry with a negative multiplier is released at once (the current point lies on the larger
+//! face, so the next move still lowers the objective). The objective falls strictly with every
+//! move and each whole move ends at a face's minimiser, so no set of bound entries comes back and
+//! the loop ends. Nothing allocates.
 
 use crate::linalg::{ParamVector, SquareMatrix, MAX_BASIS};
 use core::fmt;
@@ -52,11 +54,6 @@ impl BoundSet {
     #[inline]
     fn insert(&mut self, j: usize) {
         self.0 |= 1 << j;
-    }
-
-    #[inline]
-    fn remove(&mut self, j: usize) {
-        self.0 &= !(1 << j);
     }
 }
 
@@ -109,9 +106,26 @@ pub fn solve_lower_bounded(
     rhs: &ParamVector,
     lower: f64,
 ) -> Result<BoxSolution, BoxSolveError> {
+    solve_lower_bounded_in(system, rhs, lower, &mut SquareMatrix::zeros(system.dim()))
+}
+
+/// As [`solve_lower_bounded`], with the Cholesky factors built in `factor` (any dimension; its
+/// contents are overwritten), so that a caller stepping many times fills no fresh matrix.
+///
+/// # Errors
+/// As [`solve_lower_bounded`].
+///
+/// # Panics
+/// If `rhs.len() != system.dim()`.
+pub fn solve_lower_bounded_in(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    lower: f64,
+    factor: &mut SquareMatrix,
+) -> Result<BoxSolution, BoxSolveError> {
     let m = system.dim();
     assert_eq!(rhs.len(), m, "the right-hand side has {} entries for a {m} x {m} system", rhs.len());
-    let mut x = solve_face(system, rhs, lower, BoundSet::default())?;
+    let mut x = solve_face(system, rhs, lower, BoundSet::default(), factor)?;
     let mut passes = 1;
     // The clamp: a feasible start, with what it moved held at the bound.
     let mut bound = BoundSet::default();
@@ -129,7 +143,7 @@ pub fn solve_lower_bounded(
         if passes >= cap {
             return Err(BoxSolveError::NoConvergence { passes });
         }
-        let target = solve_face(system, rhs, lower, bound)?;
+        let target = solve_face(system, rhs, lower, bound, factor)?;
         passes += 1;
         // The longest part of the move from x to target that keeps every free entry feasible.
         let mut step = 1.0;
@@ -154,62 +168,64 @@ pub fn solve_lower_bounded(
             continue;
         }
         x = target;
-        match most_negative_multiplier(system, rhs, &x, bound) {
-            Some(j) => bound.remove(j),
-            None => return Ok(BoxSolution { x, bound, passes }),
+        let release = negative_multipliers(system, rhs, &x, bound);
+        if release.is_empty() {
+            return Ok(BoxSolution { x, bound, passes });
         }
+        bound.0 &= !release.0;
     }
 }
 
 /// The minimiser on the face where the `bound` entries equal `lower`: the free block of
-/// `S x = rhs` solved with the bound entries moved to the right-hand side. The bound rows and
-/// columns are replaced by the identity, so the factor keeps the dimension m and the bound entries
-/// come out exactly `lower`.
+/// `S x = rhs`, with the bound entries moved to the right-hand side, solved by Cholesky in
+/// `factor`; the bound entries come out exactly `lower`.
 fn solve_face(
     system: &SquareMatrix,
     rhs: &ParamVector,
     lower: f64,
     bound: BoundSet,
+    factor: &mut SquareMatrix,
 ) -> Result<ParamVector, BoxSolveError> {
     let m = system.dim();
-    let mut face = system.clone();
-    let mut x = *rhs;
-    if !bound.is_empty() {
-        for r in 0..m {
-            if bound.contains(r) {
-                x.as_mut_slice()[r] = lower;
-                continue;
-            }
-            let held: f64 = (0..m).filter(|&c| bound.contains(c)).map(|c| system.get(r, c) * lower).sum();
-            x.as_mut_slice()[r] -= held;
-        }
-        for r in 0..m {
-            for c in 0..m {
-                if bound.contains(r) || bound.contains(c) {
-                    face.set(r, c, f64::from(u8::from(r == c)));
-                }
-            }
+    let (mut free, mut held) = ([0usize; MAX_BASIS], [0usize; MAX_BASIS]);
+    let (mut n, mut h) = (0, 0);
+    for j in 0..m {
+        if bound.contains(j) {
+            held[h] = j;
+            h += 1;
+        } else {
+            free[n] = j;
+            n += 1;
         }
     }
-    if face.cholesky_solve_in_place(&mut x) && x.is_finite() {
-        Ok(x)
-    } else {
-        Err(BoxSolveError::NotPositiveDefinite)
+    let (free, held) = (&free[..n], &held[..h]);
+    factor.load_block(system, free);
+    let mut y = ParamVector::zeros(n);
+    for (v, &r) in y.as_mut_slice().iter_mut().zip(free) {
+        let row = &system.as_slice()[r * m..(r + 1) * m];
+        *v = rhs.as_slice()[r] - held.iter().map(|&c| row[c] * lower).sum::<f64>();
     }
+    if !(factor.cholesky_solve_in_place(&mut y) && y.is_finite()) {
+        return Err(BoxSolveError::NotPositiveDefinite);
+    }
+    let mut x = ParamVector::filled(m, lower);
+    for (&j, &v) in free.iter().zip(y.as_slice()) {
+        x.as_mut_slice()[j] = v;
+    }
+    Ok(x)
 }
 
-/// The bound entry whose multiplier `(S x - rhs)_j` is most negative beyond rounding, if any.
+/// The bound entries whose multiplier `(S x - rhs)_j` is negative beyond rounding.
 /// Rounding: a multiplier that is zero in exact arithmetic comes out at most a few ulps of the
 /// terms it is summed from; 64 ulps of their magnitude keeps the loop from chasing it.
-fn most_negative_multiplier(
+fn negative_multipliers(
     system: &SquareMatrix,
     rhs: &ParamVector,
     x: &ParamVector,
     bound: BoundSet,
-) -> Option<usize> {
+) -> BoundSet {
     let m = system.dim();
-    let mut worst = None;
-    let mut worst_value = 0.0;
+    let mut negative = BoundSet::default();
     for j in (0..m).filter(|&j| bound.contains(j)) {
         let row = &system.as_slice()[j * m..(j + 1) * m];
         let (mut mu, mut magnitude) = (-rhs.as_slice()[j], rhs.as_slice()[j].abs());
@@ -217,10 +233,9 @@ fn most_negative_multiplier(
             mu += s * v;
             magnitude += (s * v).abs();
         }
-        if mu < -64.0 * f64::EPSILON * magnitude && mu < worst_value {
-            worst = Some(j);
-            worst_value = mu;
+        if mu < -64.0 * f64::EPSILON * magnitude {
+            negative.insert(j);
         }
     }
-    worst
+    negative
 }
