@@ -449,9 +449,7 @@ fn main() -> ExitCode {
             role(covey_robot::run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
         }
         Command::Oracle { spec } => role(covey_oracle::run(&spec)),
-        Command::Discovery { spec, incarnation } => {
-            role(covey_runtime::swarm::discovery::run(&spec, incarnation))
-        }
+        Command::Discovery { spec, incarnation } => role(covey_discovery::run(&spec, incarnation)),
         Command::Bench(a) => bench::run(a),
         Command::BenchPeer { spec } => bench::peer(&spec),
     };

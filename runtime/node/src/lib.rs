@@ -6,7 +6,8 @@
 //! - [`transport`]: the run's iceoryx2 prefix and config, and the sweep of what runs left;
 //! - [`links`]: every iceoryx2 port, opened one way everywhere;
 //! - [`clock`], [`rt`]: CLOCK_MONOTONIC, the periodic loop, affinity, priority, mlockall;
-//! - [`counters`], [`heartbeat`]: what a process counts and beats into the run folder;
+//! - [`counters`], [`heartbeat`], [`membership`]: what a process counts, beats and logs into the
+//!   run folder (the roles write them, the orchestrator reads them);
 //! - [`measure`]: the sensor model the oracle and the simulator share.
 //!
 //! It may depend on covey-core, covey-wire, iceoryx2 and small system crates. It must not depend
@@ -18,6 +19,7 @@ pub mod counters;
 pub mod heartbeat;
 pub mod links;
 pub mod measure;
+pub mod membership;
 pub mod rt;
 pub mod scenario;
 pub mod spec;

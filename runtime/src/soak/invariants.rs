@@ -2,9 +2,9 @@
 //! limit and a verdict.
 
 use super::sampler::{ProcSeries, Sampler};
-use crate::swarm::discovery::MembershipEvent;
 use crate::swarm::launcher::ExitRecord;
 use crate::swarm::supervisor::SupervisorEvent;
+use covey_node::membership::MembershipEvent;
 use serde::Serialize;
 use std::collections::BTreeSet;
 

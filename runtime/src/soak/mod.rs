@@ -14,10 +14,10 @@ mod sampler;
 pub use invariants::{Invariant, Recovery, SoakLimits};
 pub use sampler::{Sampler, SwarmPoint};
 
-use crate::swarm::discovery::read_events;
 use crate::swarm::faults::{Restart, ScheduledFault};
 use crate::swarm::launcher::{self, LaunchError, LaunchSettings, RunOptions};
 use crate::swarm::supervisor::{Supervisor, SupervisorOptions};
+use covey_node::membership::read_events;
 use covey_node::scenario::Scenario;
 use covey_node::Mode;
 use std::fmt;

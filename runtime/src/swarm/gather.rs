@@ -2,7 +2,6 @@
 //! `covey simulate` (trajectory.csv, metrics.csv, summary.json, figures), plus every process's
 //! counters (processes.csv) and the membership events.
 
-use super::discovery::{read_events, MembershipEvent};
 use super::launcher::ExitRecord;
 use crate::output::{metrics_json, write_json, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries};
@@ -10,6 +9,7 @@ use crate::report::{trajectory_figure, SimulationReport};
 use crate::simulate::{cells_of, swarm_metrics};
 use covey_core::{Controller, ParamVector, Point, RobotState, SwarmMetrics};
 use covey_node::counters::ProcessCounters;
+use covey_node::membership::{read_events, MembershipEvent};
 use covey_node::scenario::Scenario;
 use covey_node::{Mode, RunSpec};
 use std::fmt;

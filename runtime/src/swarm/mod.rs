@@ -1,7 +1,6 @@
 //! The swarm as processes, seen from the orchestrator: the launcher, the supervisor (restarts,
-//! the fault plan), the gathering of the records into outputs, and (until it moves) discovery.
+//! the fault plan) and the gathering of the robots' records into the outputs.
 
-pub mod discovery;
 pub mod faults;
 pub mod gather;
 pub mod launcher;

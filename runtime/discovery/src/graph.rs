@@ -1,0 +1,82 @@
+//! The graph: the Delaunay graph of the members' positions, written into the graph sample and
+//! published with its epoch; the graph publisher's set-up; the heartbeat that reports the graph.
+
+use crate::error::{link, DiscoveryError};
+use crate::state::Discovery;
+use covey_core::{NeighbourGraph, Point};
+use covey_node::clock::monotonic_ns;
+use covey_node::heartbeat::Heartbeat;
+use covey_node::links::{GraphPublisher, Links};
+use covey_node::transport::remove_dead_nodes;
+use covey_node::RunSpec;
+use std::time::Duration;
+
+impl Discovery {
+    /// Builds and publishes the graph of `positions` (robot id, position), waking the robots.
+    pub(crate) fn publish(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
+        let points: Vec<Point> = positions.iter().map(|(_, p)| *p).collect();
+        let graph = NeighbourGraph::delaunay(&points).map_err(|e| DiscoveryError::Spec(e.to_string()))?;
+        let mut lists: Vec<Option<Vec<u32>>> = vec![None; self.members.len()];
+        for (a, &(id, _)) in positions.iter().enumerate() {
+            // Graph indices ascend with id, so the lists stay ascending.
+            lists[id] = Some(graph.neighbours(a).iter().map(|&b| positions[b as usize].0 as u32).collect());
+        }
+        let g = &mut self.graph;
+        g.epoch = epoch;
+        g.sequence = self.epoch_sequence;
+        self.counters.graph_overflows += g.set_lists(lists.iter().map(|l| l.as_deref())) as u64;
+        g.publish_time_ns = monotonic_ns();
+        let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
+        sample.write_payload(**g).send().map_err(|e| link("a graph sample", e))?;
+        self.epoch_sequence += 1;
+        self.counters.samples_sent += 1;
+        self.counters.steps += 1;
+        if self.notify_robots {
+            for &(id, _) in positions {
+                if let Some(w) = &self.members[id].waker {
+                    let _ = w.notify();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the heartbeat: graphs published, robots in the graph and its edges.
+    pub(crate) fn heartbeat(&mut self, now: u64) {
+        let members = self.members.iter().filter(|m| m.member).count() as u64;
+        let g = &self.graph;
+        let edges = (0..self.members.len()).map(|i| g.neighbours_of(i).len() as u64).sum::<u64>() / 2;
+        let beat = Heartbeat {
+            time_ns: now,
+            pid: self.counters.pid,
+            steps: self.counters.steps,
+            tick: self.epoch_sequence,
+            samples_sent: self.counters.samples_sent,
+            samples_received: self.counters.samples_received,
+            samples_missed: self.counters.samples_missed,
+            samples_rejected: self.counters.rejected_total(),
+            neighbours: members,
+            edges,
+            subscriptions: self.members.len() as u64,
+            ..Heartbeat::default()
+        };
+        let _ = self.beat.write(&beat);
+    }
+}
+
+/// The graph publisher. A killed predecessor may still hold the service's single publisher
+/// slot until its resources are cleaned up: then dead nodes are removed and it is tried again,
+/// until the spec's connect timeout.
+pub(crate) fn graph_publisher(links: &Links, spec: &RunSpec) -> Result<GraphPublisher, DiscoveryError> {
+    let until = monotonic_ns() + (spec.connect_timeout_s * 1e9) as u64;
+    loop {
+        match links.graph_publisher() {
+            Ok(p) => return Ok(p),
+            Err(e) if monotonic_ns() > until => return Err(DiscoveryError::Link(e)),
+            Err(_) => {
+                remove_dead_nodes(links.node.config());
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+    }
+}

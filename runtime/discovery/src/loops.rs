@@ -1,0 +1,157 @@
+//! The loops: lockstep publishes graph epoch k once every live robot's state of step k is in;
+//! realtime republishes the graph of the newest positions at its own rate, after gathering the
+//! robots for its first graph.
+
+use crate::error::DiscoveryError;
+use crate::state::Discovery;
+use covey_core::Point;
+use covey_node::clock::{monotonic_ns, Periodic};
+use iceoryx2::port::update_connections::UpdateConnections;
+use std::time::Duration;
+
+/// Realtime: a robot silent this long leaves the graph (it rejoins when it speaks again).
+const HEARTBEAT_TIMEOUT_NS: u64 = 500_000_000;
+/// How often discovery rewrites its heartbeat.
+const BEAT_PERIOD_NS: u64 = 1_000_000_000;
+/// Lockstep: how long a live robot may take to send its state of a step.
+const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
+/// Realtime: a starting (or restarted) discovery gathers robots before its first graph until
+/// every robot has spoken, or no new robot has for `GATHER_QUIET_NS` (and at least
+/// `GATHER_MIN_NS` passed), and at most `GATHER_MAX_NS`, from the first robot heard. Hundreds of
+/// robots connecting to a new discovery at once take seconds.
+const GATHER_MIN_NS: u64 = 2_000_000_000;
+const GATHER_QUIET_NS: u64 = 1_000_000_000;
+const GATHER_MAX_NS: u64 = 10_000_000_000;
+
+impl Discovery {
+    /// Sleeps until a robot announces a sample (or 2 ms pass), then takes the samples of the
+    /// robots that announced one; every 20 ms, of all robots (a robot may have published
+    /// without being able to notify).
+    fn wait_and_drain(&mut self) {
+        let mut woken = std::mem::take(&mut self.woken);
+        woken.clear();
+        let _ = self.wake.timed_wait(|a| woken.push(a.id.as_value()), Duration::from_millis(2));
+        let now = monotonic_ns();
+        if woken.is_empty() || now > self.last_full_drain_ns + 20_000_000 {
+            self.last_full_drain_ns = now;
+            self.drain();
+        } else {
+            for &id in &woken {
+                self.drain_one(id);
+            }
+        }
+        self.woken = woken;
+        let _ = self.publisher.update_connections();
+    }
+
+    pub(crate) fn lockstep(&mut self) -> Result<(), DiscoveryError> {
+        let steps = self.scenario.steps;
+        for k in 0..=steps {
+            let started = monotonic_ns();
+            loop {
+                self.check_liveness();
+                let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
+                match missing {
+                    None => break,
+                    Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
+                        return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
+                    }
+                    Some(_) => {}
+                }
+                if self.stopped() {
+                    return Ok(());
+                }
+                self.wait_and_drain();
+            }
+            if k == steps {
+                break; // every robot has sent its final state; nobody needs a graph of it
+            }
+            let positions: Vec<(usize, Point)> = self
+                .members
+                .iter()
+                .enumerate()
+                .filter(|(_, m)| !m.dead)
+                .filter_map(|(id, m)| m.at_step(k).map(|s| (id, s.position)))
+                .collect();
+            for &(id, _) in &positions {
+                self.join(id);
+            }
+            self.publish(k, &positions)?;
+        }
+        Ok(())
+    }
+
+    pub(crate) fn realtime(&mut self, rate_hz: f64) -> Result<(), DiscoveryError> {
+        let clock = Periodic { start_ns: monotonic_ns(), period_ns: (1e9 / rate_hz).round() as u64 };
+        let mut tick = 0u64;
+        while !self.stopped() {
+            clock.wait(tick);
+            tick += 1;
+            self.drain();
+            self.check_liveness();
+            let now = monotonic_ns();
+            if now > self.last_beat_ns + BEAT_PERIOD_NS {
+                self.last_beat_ns = now;
+                self.heartbeat(now);
+            }
+            if self.gathering(now) {
+                let _ = self.publisher.update_connections();
+                continue;
+            }
+            let mut positions = Vec::new();
+            for id in 0..self.members.len() {
+                let m = &self.members[id];
+                let fresh = m.newest().is_some() && now.saturating_sub(m.last_seen_ns) < HEARTBEAT_TIMEOUT_NS;
+                let (dead, was) = (m.dead, m.member);
+                if dead {
+                    continue;
+                }
+                if fresh && !was {
+                    self.join(id);
+                } else if !fresh && was {
+                    self.members[id].member = false;
+                    self.log(id, "silent");
+                }
+                if self.members[id].member {
+                    positions.push((id, self.members[id].newest().expect("a member has a state").position));
+                }
+            }
+            let all_done = self.members.iter().all(|m| m.dead || m.finished());
+            if all_done {
+                break;
+            }
+            if !positions.is_empty() {
+                let epoch = positions
+                    .iter()
+                    .map(|(id, _)| self.members[*id].newest().map_or(0, |s| s.step))
+                    .max()
+                    .unwrap_or(0);
+                self.publish(epoch, &positions)?;
+            }
+            let _ = self.publisher.update_connections();
+        }
+        Ok(())
+    }
+
+    /// Realtime: true while the first graph is held back. A graph of the few robots heard first
+    /// gives each of them far-away neighbours; as the rest are heard the graph would change at
+    /// every tick, and every robot would subscribe to (and later drop) dozens of transient
+    /// neighbours, hundreds of descriptors and megabytes each. Robots keep their last graph (or
+    /// hold position) meanwhile, so the first graph waits until every robot not known dead has
+    /// spoken, or until the robots stop coming (see [`GATHER_MIN_NS`]).
+    fn gathering(&mut self, now: u64) -> bool {
+        if self.epoch_sequence > 0 {
+            return false;
+        }
+        let heard = self.members.iter().filter(|m| m.dead || m.newest().is_some()).count();
+        if heard == 0 {
+            return true;
+        }
+        if heard > self.heard.0 {
+            self.heard = (heard, now);
+        }
+        let first = *self.first_heard_ns.get_or_insert(now);
+        let settled = now >= first + GATHER_MIN_NS && now >= self.heard.1 + GATHER_QUIET_NS;
+        heard < self.members.len() && !settled && now < first + GATHER_MAX_NS
+    }
+}

@@ -1,0 +1,90 @@
+//! The discovery process's start-up and end: the spec, the real-time settings, the ports (a
+//! subscriber, and in lockstep a waker, per robot), the handshake, the loop of the spec's mode,
+//! and the counters written at exit.
+
+use crate::error::DiscoveryError;
+use crate::graph::graph_publisher;
+use crate::state::{Discovery, Member};
+use covey_node::counters::{ProcessCounters, SequenceTracker};
+use covey_node::heartbeat::{beat_path, HeartbeatWriter};
+use covey_node::links::Links;
+use covey_node::membership::events_path;
+use covey_node::{clock::monotonic_ns, rt, Mode, RunSpec};
+use covey_wire::{GraphSample, MAX_ROBOTS};
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// Runs discovery for the run described by `spec_path`.
+///
+/// # Errors
+/// The spec cannot be read, a port cannot be opened, or a live robot stalls the lockstep.
+pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    let spec = RunSpec::load(spec_path).map_err(DiscoveryError::Spec)?;
+    let scenario = spec.scenario().map_err(|e| DiscoveryError::Spec(e.to_string()))?;
+    let n = scenario.robots();
+    if n > MAX_ROBOTS {
+        return Err(DiscoveryError::TooManyRobots { robots: n });
+    }
+    let applied = rt::apply(&spec.settings.discovery);
+    if !applied.complete() {
+        eprintln!("discovery: real-time settings: {}", applied.describe());
+    }
+    let links = Links::open(&spec.prefix(), n, "discovery")?;
+    let publisher = graph_publisher(&links, &spec)?;
+    let wake = links.discovery_wake()?;
+    let mut members = Vec::with_capacity(n);
+    for id in 0..n as u32 {
+        members.push(Member {
+            sub: links.state_subscriber(id)?,
+            waker: if spec.mode == Mode::Lockstep { Some(links.robot_waker(id)?) } else { None },
+            sequence: SequenceTracker::default(),
+            recent: [None; 3],
+            member: false,
+            // A restarted discovery logs every robot it finds, so the log shows the graph refill.
+            ever_member: incarnation > 0,
+            dead: false,
+            pid: 0,
+            last_seen_ns: 0,
+        });
+    }
+    let mut d = Discovery {
+        scenario,
+        links,
+        publisher,
+        wake,
+        members,
+        counters: ProcessCounters::new("discovery", None),
+        events: std::fs::OpenOptions::new().create(true).append(true).open(events_path(&spec))?,
+        beat: HeartbeatWriter::create(&beat_path(&spec.dir, "discovery"))?,
+        last_beat_ns: 0,
+        epoch_sequence: 0,
+        last_liveness_ns: 0,
+        stop,
+        notify_robots: spec.mode == Mode::Lockstep,
+        graph: Box::new(GraphSample::empty(n as u32)),
+        started_ns: 0,
+        woken: Vec::with_capacity(n),
+        last_full_drain_ns: 0,
+        first_heard_ns: None,
+        heard: (0, 0),
+    };
+    spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
+    d.started_ns = monotonic_ns();
+    let result = match spec.mode {
+        Mode::Lockstep => d.lockstep(),
+        Mode::Realtime => d.realtime(spec.discovery_rate_hz),
+    };
+    d.counters.rt = Some(applied);
+    d.counters.incarnation = u64::from(incarnation);
+    d.counters.sample_resources();
+    d.counters.save(&spec.counters_path("discovery"))?;
+    if incarnation > 0 {
+        eprintln!("discovery: incarnation {incarnation} stopped after {} graphs", d.counters.steps);
+    }
+    result
+}

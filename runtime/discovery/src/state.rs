@@ -1,0 +1,87 @@
+//! What discovery holds: per robot its latest states and where it stands in the graph, and the
+//! process's ports, graph buffer and accounts.
+
+use covey_core::Point;
+use covey_node::counters::{ProcessCounters, SequenceTracker};
+use covey_node::heartbeat::HeartbeatWriter;
+use covey_node::links::{GraphPublisher, Links, StateSubscriber, Wake, WakeNotifier};
+use covey_node::scenario::Scenario;
+use covey_wire::{GraphSample, STATE_FINISHED};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// One accepted state of a robot.
+#[derive(Clone, Copy)]
+pub(crate) struct Seen {
+    pub step: u64,
+    pub position: Point,
+    pub publish_ns: u64,
+    pub flags: u16,
+}
+
+/// One robot as discovery knows it.
+pub(crate) struct Member {
+    pub sub: StateSubscriber,
+    /// Lockstep only (realtime robots read the newest graph at their tick): opening a port costs
+    /// milliseconds, and a restarted discovery of hundreds of robots opens them all.
+    pub waker: Option<WakeNotifier>,
+    pub sequence: SequenceTracker,
+    pub recent: [Option<Seen>; 3],
+    /// In the graph.
+    pub member: bool,
+    /// Has been in the graph before (a later join is a rejoin and is logged).
+    pub ever_member: bool,
+    /// Its process is gone (until samples with another pid come: it was restarted).
+    pub dead: bool,
+    /// The process id its samples carry (0 until the first).
+    pub pid: u32,
+    pub last_seen_ns: u64,
+}
+
+impl Member {
+    pub fn at_step(&self, k: u64) -> Option<Seen> {
+        self.recent.iter().flatten().find(|s| s.step == k).copied()
+    }
+    pub fn newest(&self) -> Option<Seen> {
+        self.recent.iter().flatten().max_by_key(|s| s.step).copied()
+    }
+    pub fn finished(&self) -> bool {
+        self.newest().is_some_and(|s| s.flags & STATE_FINISHED != 0)
+    }
+}
+
+/// The discovery process.
+pub(crate) struct Discovery {
+    pub scenario: Scenario,
+    pub links: Links,
+    pub publisher: GraphPublisher,
+    pub wake: Wake,
+    pub members: Vec<Member>,
+    pub counters: ProcessCounters,
+    /// The membership log, appended to as events happen (so a crash loses none).
+    pub events: std::fs::File,
+    pub beat: HeartbeatWriter,
+    pub last_beat_ns: u64,
+    pub epoch_sequence: u64,
+    pub last_liveness_ns: u64,
+    pub stop: Arc<AtomicBool>,
+    /// Lockstep wakes the robots for each graph; realtime robots read the newest at their tick.
+    pub notify_robots: bool,
+    /// The graph being published (kept, not rebuilt, between epochs).
+    pub graph: Box<GraphSample>,
+    /// When the run started (robots that never spoke count as quiet from here).
+    pub started_ns: u64,
+    /// Robots that announced a sample since the last drain.
+    pub woken: Vec<usize>,
+    pub last_full_drain_ns: u64,
+    /// Realtime: when the first robot was heard (the gathering window runs from here), and how
+    /// many robots had been heard, and since when.
+    pub first_heard_ns: Option<u64>,
+    pub heard: (usize, u64),
+}
+
+impl Discovery {
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
