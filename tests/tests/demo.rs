@@ -49,10 +49,19 @@ fn the_demo_writes_its_report_with_a_passing_bit_for_bit_check_and_what_realtime
         "fig6_parameter_error.png",
         "fig7_disagreement.png",
         "cost.png",
+        "convergence/fig_dt_convergence.png",
     ] {
         is_png(&out.join(fig));
         assert!(report.contains(fig), "the report links {fig}");
     }
+    // The time-step section: both steps of both projections, in the table and the CSV.
+    let steps = report.split("## Convergence in the time step").nth(1).expect("the report has the section");
+    for run in ["| box dt=0.01 |", "| box dt=0.001 |", "| clamp dt=0.01 |", "| clamp dt=0.001 |"] {
+        assert!(steps.contains(run), "the time-step table has {run}");
+    }
+    let csv = std::fs::read_to_string(out.join("convergence/convergence.csv")).expect("convergence.csv");
+    assert!(csv.starts_with("projection,dt,step,t,param_err"), "{}", &csv[..80.min(csv.len())]);
+    assert!(csv.lines().any(|l| l.starts_with("clamp,0.001,")), "the CSV holds the clamp's fine run");
     let summary = read_json(&out.join("swarm").join("summary.json"));
     assert_eq!(summary["robots"], 20);
     assert_eq!(summary["mode"], "lockstep");

@@ -7,8 +7,9 @@ mod figure;
 mod realtime;
 mod report;
 
-use covey_node::scenario::{self, Overrides, Scenario};
+use covey_node::scenario::{self, Overrides, ProjectionName, Scenario};
 use covey_node::Mode;
+use covey_runtime::convergence::{self, ConvergenceOptions};
 use covey_runtime::report::{self as sim_report, SimulateOptions};
 use covey_runtime::swarm::launcher::{self, RunOptions};
 use std::path::{Path, PathBuf};
@@ -77,15 +78,25 @@ pub fn run(opts: &DemoOptions) -> Result<DemoOutcome, String> {
     let sim = sim_report::simulate(&consensus, &sim_opts).map_err(|e| e.to_string())?;
     let identical = files_equal(&swarm_dir.join("trajectory.csv"), &sim.out.join("trajectory.csv"));
 
-    say(3, "the basic controller, for the paper's comparison ...");
+    say(3, "the basic controller, and the consensus law at a tenth of the step (convergence in dt) ...");
     let basic_opts =
         SimulateOptions { out: opts.out.join("simulate-basic"), threads: 1, figures: true, quiet: true };
     let basic_report = sim_report::simulate(&basic, &basic_opts).map_err(|e| e.to_string())?;
     let figures = sim_report::comparison_figures(&opts.out, &[&outcome.report, &basic_report])
         .map_err(|e| e.to_string())?;
+    // Up to 15 s: the whole decay of the parameter error, at a tenth of the step.
+    let steps = ConvergenceOptions {
+        steps: vec![consensus.params.dt, consensus.params.dt / 10.0],
+        projections: vec![ProjectionName::Box, ProjectionName::Clamp],
+        duration: Some(consensus.time_of(consensus.steps).min(15.0)),
+        out: opts.out.join("convergence"),
+        figures: true,
+    };
+    let steps = convergence::sweep(&consensus.file, &steps).map_err(|e| e.to_string())?;
 
     let result = report::result_text(&outcome, &basic_report, identical);
     let mut text = result.clone();
+    text.push_str(&report::step_text(&steps, &opts.out));
     let mut headline = result;
     let mut failures = Vec::new();
     match &realtime_sc {

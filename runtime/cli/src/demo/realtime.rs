@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// The loop rate of the realtime phase: the paper's dt of 0.01 s.
+/// The loop rate of the realtime phase: one step of the presets' dt of 0.01 s per period.
 pub const RATE_HZ: f64 = 100.0;
 
 /// Each ping-pong: this many round trips or this long, whichever ends first, after a warm-up.

@@ -3,6 +3,7 @@
 use super::cost::{self, Comparison, PERCENTILES};
 use super::realtime::Realtime;
 use covey_node::rt::Priority;
+use covey_runtime::convergence::{self, ConvergenceReport};
 use covey_runtime::report::SimulationReport;
 use covey_runtime::swarm::gather::RunOutcome;
 use std::fmt::Write as _;
@@ -25,7 +26,8 @@ pub fn result_text(o: &RunOutcome, basic: &SimulationReport, identical: bool) ->
     let _ = writeln!(
         t,
         "{robots} robots, each its own process, plus the sensor oracle and the discovery service, ran the paper's \
-         consensus controller for {} steps (dt = 0.01 s) in lockstep over iceoryx2 shared memory.\n",
+         consensus controller for {} steps (dt = 0.01 s, covey's choice: the paper gives none) in lockstep over \
+         iceoryx2 shared memory.\n",
         o.report.steps
     );
     let _ = writeln!(t, "## Result\n");
@@ -102,6 +104,35 @@ pub fn processes_text(o: &RunOutcome, figures: &[PathBuf], base: &Path) -> Strin
         let r = rel(f, base);
         let _ = writeln!(t, "![{r}]({r})\n");
     }
+    t
+}
+
+/// The heading of the time-step section.
+pub const STEP_HEADING: &str = "## Convergence in the time step";
+
+/// Whether the lockstep curves are the law's: the consensus law at the run's step and at a tenth
+/// of it, with the projected step and with the old clamp (`covey convergence`).
+pub fn step_text(c: &ConvergenceReport, base: &Path) -> String {
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "{STEP_HEADING}
+"
+    );
+    let _ = writeln!(
+        t,
+        "The same consensus scenario in process at dt = 0.01 s and dt = 0.001 s, with the projected step \
+         (`box`: each adaptation step is the minimiser over the box a >= a_min, the projection of eq. (16)-(17) \
+         inside the implicit solve) and with covey's old step (`clamp`: the unconstrained solution clamped at \
+         a_min). Mean parameter error; the last column is each run's largest distance from `box dt=0.001`. \
+         A converged scheme keeps its curve when the step is cut tenfold.\n"
+    );
+    t.push_str(&convergence::table_text(&c.curves));
+    if let Some(f) = &c.figure {
+        let r = rel(f, base);
+        let _ = writeln!(t, "\n![mean parameter error by time step]({r})");
+    }
+    let _ = writeln!(t, "\nEvery run: `{}` (CSV).\n", rel(&base.join("convergence/convergence.csv"), base));
     t
 }
 
