@@ -15,6 +15,9 @@
 //! While it runs: no heap allocation in the loop (counted by [`CountingAllocator`] and
 //! reported as `loop_allocations`), a watchdog on deadline overruns in a row, and a heartbeat
 //! file (`robot-<id>.beat`) about once a second.
+//!
+//! It depends on covey-node (spec, ports, clock, counters, heartbeats), covey-core and covey-wire,
+//! never on the orchestrator (covey-runtime) or on another role (covey-oracle, covey-discovery).
 
 mod alloc_count;
 mod bounded;

@@ -1,4 +1,18 @@
-//! covey-runtime: scenarios, the in-process simulator, its outputs, figures and reports.
+//! covey-runtime: the orchestrator. It runs swarms, in process or as processes, and reports on
+//! them; it plays no role in a swarm itself.
+//!
+//! - [`simulate`]: the in-process simulator (the step every process reproduces);
+//! - [`convergence`]: `covey convergence`, the law's convergence in dt;
+//! - [`swarm`]: a swarm of processes: the launcher, the supervisor (restarts, the fault plan in
+//!   `swarm::faults`) and the gathering of the robots' records;
+//! - [`soak`]: `covey soak`, a long supervised run with faults, sampled and judged by invariants;
+//! - [`rehearse`]: `covey rehearse`, a deployment manifest's soak and budgets, and the MCU check;
+//! - reports and figures: [`report`] (`covey simulate` and `covey paper`), [`output`] and
+//!   [`record`] (the outputs' files), [`plot`] (the figures), [`progress`].
+//!
+//! It may depend on covey-node and covey-core (and plotting, TOML, terminal crates). The roles
+//! (covey-robot, covey-oracle, covey-discovery) are started as `covey` processes, never linked:
+//! the orchestrator reads what they write through covey-node's file formats.
 
 pub mod convergence;
 pub mod output;

@@ -8,6 +8,9 @@
 //! Start-up as the robots: the run's real-time settings for the oracle (recorded in its counters
 //! as `rt`), a ready file, then `go <start_ns>` on stdin. It serves until SIGTERM or SIGINT, and
 //! rewrites its heartbeat file `oracle.beat` about once a second (`steps`: requests answered).
+//!
+//! It depends on covey-node, covey-core and covey-wire, never on the orchestrator (covey-runtime)
+//! or on another role.
 
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
