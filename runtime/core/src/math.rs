@@ -18,6 +18,12 @@ pub fn exp(x: f64) -> f64 {
     libm::exp(x)
 }
 
+/// `e^x - 1`, accurate for small x (no cancellation).
+#[inline]
+pub fn expm1(x: f64) -> f64 {
+    libm::expm1(x)
+}
+
 /// The angle of `(x, y)` in `(-pi, pi]`.
 #[inline]
 pub fn atan2(y: f64, x: f64) -> f64 {

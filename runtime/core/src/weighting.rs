@@ -53,7 +53,7 @@ impl Weighting {
     /// the exact step of `Lambda' = -r Lambda + K K^T` with K held (and tends to dt as r -> 0).
     pub fn input_factor(&self, dt: f64) -> f64 {
         match *self {
-            Weighting::Forgetting { rate } if rate > 0.0 => -libm::expm1(-rate * dt) / rate,
+            Weighting::Forgetting { rate } if rate > 0.0 => -math::expm1(-rate * dt) / rate,
             _ => dt,
         }
     }
