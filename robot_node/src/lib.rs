@@ -21,6 +21,7 @@
 
 mod alloc_count;
 mod bounded;
+pub mod decide;
 mod error;
 mod loops;
 mod neighbours;

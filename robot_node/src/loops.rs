@@ -2,6 +2,7 @@
 //! (see `process`), and every part of a step is charged to the allocation meter so that a step
 //! that does allocate says where.
 
+use crate::decide::{hold_or_step, stale_after_ns, Decision, GraphSeen, View};
 use crate::error::RobotError;
 use crate::process::Robot;
 use crate::watch::{Part, Watch};
@@ -15,9 +16,6 @@ use std::time::Duration;
 const LOCKSTEP_WAIT: Duration = Duration::from_secs(20);
 /// A subscription to a robot that has not been a neighbour for this many steps is dropped.
 const KEEP_UNUSED_STEPS: u64 = 100;
-/// Realtime: a graph older than this (or three periods) is stale: discovery republishes at every
-/// one of its ticks, at the robots' rate.
-const GRAPH_STALE_NS: u64 = 1_000_000_000;
 /// How long to wait for one missing neighbour sample before stepping without it (it died).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
 
@@ -203,31 +201,26 @@ impl Robot {
             self.record.write(tick, &state)?;
             self.meter.charge(Part::Record, mark);
             let mark = self.meter.mark();
-            // A robot the graph leaves out (restarted and not yet readmitted, or back from a
-            // freeze) holds its position: with no neighbours its cell would be all of Q. So does
-            // one whose graph is stale (discovery down): as the robots move, the neighbours of
-            // an old graph are no longer all of a robot's Voronoi neighbours, its cell takes in
-            // parts of others', and over seconds the errors feed each other.
-            let stale_ns = GRAPH_STALE_NS.max(3 * period_ns);
-            let fresh = now.saturating_sub(self.graph_received_ns) < stale_ns;
-            let in_fresh_graph = self.have_graph && fresh && self.graph.member[self.id as usize] != 0;
-            if in_fresh_graph {
-                self.take_neighbour_states(None);
-            }
-            let (next, control) = if in_fresh_graph && self.nbs.len() == self.ids.len() {
-                let out = self.step(tick, &state, measurement)?;
-                (out.next, out.control)
-            } else if in_fresh_graph {
-                // A neighbour the graph names has no state here yet (its subscription is still
-                // being opened): the cell would take in part of that neighbour's and the step
-                // would pull the robot into it; the move changes the graph, which brings new
-                // neighbours, and the swarm can churn for seconds. Hold until all are heard.
-                self.counters.steps_held += 1;
-                (state, Point::ORIGIN)
-            } else {
-                // No graph yet, or not in it: hold position.
-                self.counters.steps_held += u64::from(self.have_graph);
-                (state, Point::ORIGIN)
+            // Hold rather than step on a partial view (see `decide`).
+            self.take_neighbour_states(None);
+            let view = View {
+                graph: self.have_graph.then(|| GraphSeen {
+                    age_ns: now.saturating_sub(self.graph_received_ns),
+                    names_me: self.graph.member[self.id as usize] != 0,
+                }),
+                stale_after_ns: stale_after_ns(period_ns),
+                named: self.ids.len(),
+                heard: self.nbs.len(),
+            };
+            let (next, control) = match hold_or_step(&view) {
+                Decision::Step => {
+                    let out = self.step(tick, &state, measurement)?;
+                    (out.next, out.control)
+                }
+                Decision::Hold(why) => {
+                    self.counters.steps_held += u64::from(why.counted());
+                    (state, Point::ORIGIN)
+                }
             };
             state = next;
             self.counters.steps += 1;
