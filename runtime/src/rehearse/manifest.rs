@@ -4,7 +4,8 @@
 //! microcontroller (run in QEMU) with its own budgets. See `manifests/` for examples.
 
 use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
-use crate::swarm::launcher::{LaunchSettings, Part, StartStep};
+use crate::swarm::launcher::{LaunchSettings, StartStep};
+use crate::swarm::processes::Part;
 use covey_node::rt::{current_cpus, Priority, RtSettings};
 use covey_node::scenario::{self, Overrides, Placement, Scenario};
 use covey_node::spec::RoleSettings;

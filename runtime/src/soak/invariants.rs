@@ -2,7 +2,7 @@
 //! limit and a verdict.
 
 use super::sampler::{ProcSeries, Sampler};
-use crate::swarm::launcher::ExitRecord;
+use crate::swarm::processes::ExitRecord;
 use crate::swarm::supervisor::SupervisorEvent;
 use covey_node::membership::MembershipEvent;
 use serde::Serialize;

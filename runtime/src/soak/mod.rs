@@ -68,7 +68,7 @@ pub struct SoakOutcome {
     pub ok: bool,
     pub robots: usize,
     /// Seconds from the first spawn until each start-up step was ready.
-    pub ready_after: Vec<(crate::swarm::launcher::Part, f64)>,
+    pub ready_after: Vec<(crate::swarm::processes::Part, f64)>,
     pub invariants: Vec<Invariant>,
     pub recoveries: Vec<Recovery>,
     pub sampler: Sampler,
@@ -107,7 +107,9 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
     let spec = swarm.spec.clone();
     let robots = swarm.scenario.robots();
     let ready_after = swarm.ready_after.clone();
-    let run = swarm.finish(wall_s, &opts.out, opts.figures).map_err(SoakError::Launch)?;
+    let run = swarm
+        .finish(wall_s, &opts.out, opts.figures)
+        .map_err(|e| SoakError::Launch(LaunchError::Gather(e)))?;
     let membership = read_events(&spec);
     let evidence = invariants::Evidence {
         start_ns,

@@ -1,7 +1,7 @@
 //! The accounts of a long run, sampled over time: each process's memory, descriptors and open
 //! shared-memory files from /proc, each process's heartbeat, and the run's files in /dev/shm.
 
-use crate::swarm::launcher::Swarm;
+use crate::swarm::running::Swarm;
 use crate::swarm::supervisor::{Observer, SupervisorEvent};
 use covey_node::clock::monotonic_ns;
 use covey_node::heartbeat::{beat_path, Heartbeat};

@@ -2,7 +2,7 @@
 //! `covey simulate` (trajectory.csv, metrics.csv, summary.json, figures), plus every process's
 //! counters (processes.csv) and the membership events.
 
-use super::launcher::ExitRecord;
+use super::processes::ExitRecord;
 use crate::output::{metrics_json, write_json, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries};
 use crate::report::{trajectory_figure, SimulationReport};

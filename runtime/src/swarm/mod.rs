@@ -1,7 +1,10 @@
-//! The swarm as processes, seen from the orchestrator: the launcher, the supervisor (restarts,
-//! the fault plan) and the gathering of the robots' records into the outputs.
+//! The swarm as processes, seen from the orchestrator: the launcher brings a swarm up
+//! ([`running::Swarm`], its [`processes`]), the supervisor keeps it (restarts, the fault plan of
+//! [`faults`]) and the gathering turns the robots' records into the outputs.
 
 pub mod faults;
 pub mod gather;
 pub mod launcher;
+pub mod processes;
+pub mod running;
 pub mod supervisor;

@@ -5,7 +5,7 @@
 //! to `supervisor-events.jsonl` in the run folder.
 
 use super::faults::{FaultAction, Restart, ScheduledFault};
-use super::launcher::Swarm;
+use super::running::Swarm;
 use covey_node::clock::monotonic_ns;
 use covey_node::Mode;
 use nix::sys::signal::Signal;
