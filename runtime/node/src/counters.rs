@@ -17,19 +17,62 @@ pub struct Percentiles {
     pub max_ns: u64,
 }
 
-/// A histogram of nanosecond values (1 ns to 100 s, 3 significant digits).
+/// The largest value a [`NanosHistogram`] holds (100 s); larger values are recorded as it.
+pub const MAX_NS: u64 = 100_000_000_000;
+
+/// A histogram of nanosecond values, 1 ns to [`MAX_NS`], 3 significant digits: the one type behind
+/// every process's counters, the bench's cases and the demo's merged distributions. Recording
+/// never allocates (the bounds are fixed at creation).
 #[derive(Debug, Clone)]
 pub struct NanosHistogram(Histogram<u64>);
 
 impl Default for NanosHistogram {
     fn default() -> Self {
-        NanosHistogram(Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds"))
+        NanosHistogram(Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid histogram bounds"))
     }
 }
 
 impl NanosHistogram {
+    /// Records one value (below 1 ns as 1 ns, above [`MAX_NS`] as [`MAX_NS`]).
     pub fn record(&mut self, ns: u64) {
-        self.0.saturating_record(ns.max(1));
+        self.0.saturating_record(ns.clamp(1, MAX_NS));
+    }
+
+    /// Records `ns` and, for coordinated omission, the values the wake-ups that `ns` delayed would
+    /// have seen: `ns - interval`, `ns - 2 interval`, ... while they are at least `interval`.
+    pub fn record_correct(&mut self, ns: u64, interval_ns: u64) {
+        let v = ns.clamp(1, MAX_NS);
+        if self.0.record_correct(v, interval_ns).is_err() {
+            self.record(v);
+        }
+    }
+
+    /// Records `n` occurrences of one value.
+    pub fn record_n(&mut self, ns: u64, n: u64) {
+        self.0.saturating_record_n(ns.clamp(1, MAX_NS), n);
+    }
+
+    /// Adds every value of `other` (same bounds, so nothing is lost).
+    pub fn add(&mut self, other: &NanosHistogram) {
+        let _ = self.0.add(&other.0);
+    }
+
+    pub fn len(&self) -> u64 {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The value at quantile `q` (0..=1); 0 when empty.
+    pub fn quantile(&self, q: f64) -> u64 {
+        self.0.value_at_quantile(q)
+    }
+
+    /// The hdrhistogram itself, for reports that iterate it (percentile curves, `.hgrm` text).
+    pub fn hdr(&self) -> &Histogram<u64> {
+        &self.0
     }
 
     pub fn summary(&self) -> Percentiles {
@@ -50,6 +93,15 @@ impl NanosHistogram {
     /// processes' histograms can be merged after a run.
     pub fn to_counts(&self) -> Vec<(u64, u64)> {
         self.0.iter_recorded().map(|v| (v.value_iterated_to(), v.count_at_value())).collect()
+    }
+
+    /// The inverse of [`NanosHistogram::to_counts`].
+    pub fn from_counts(counts: &[(u64, u64)]) -> NanosHistogram {
+        let mut h = NanosHistogram::default();
+        for &(v, n) in counts {
+            h.record_n(v, n);
+        }
+        h
     }
 }
 
@@ -409,5 +461,32 @@ mod tests {
         let counts = h.to_counts();
         assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), 10_000);
         assert!(counts.windows(2).all(|w| w[0].0 < w[1].0), "ascending values");
+        let back = NanosHistogram::from_counts(&counts);
+        assert_eq!(back.summary(), s);
+        assert_eq!(back.quantile(0.9), h.quantile(0.9));
+    }
+
+    #[test]
+    fn values_out_of_bounds_are_clamped_to_them() {
+        let mut h = NanosHistogram::default();
+        h.record(0);
+        h.record_n(2 * MAX_NS, 2);
+        assert_eq!(h.len(), 3);
+        assert_eq!(h.quantile(0.0), 1);
+        assert_eq!(h.hdr().highest_equivalent(h.summary().max_ns), h.hdr().highest_equivalent(MAX_NS));
+    }
+
+    #[test]
+    fn coordinated_omission_fills_in_the_delayed_wake_ups() {
+        let mut h = NanosHistogram::default();
+        h.record_correct(10_500_000, 1_000_000);
+        // 10.5 ms late with a 1 ms period: the wake-ups it delayed saw 9.5 ms ... 1.5 ms (those
+        // still later than one period).
+        assert_eq!(h.len(), 10);
+        let mut merged = NanosHistogram::default();
+        merged.record(500_000);
+        merged.add(&h);
+        assert_eq!(merged.len(), 11);
+        assert!(merged.quantile(1.0) >= 10_500_000);
     }
 }
