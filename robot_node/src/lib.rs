@@ -20,11 +20,11 @@
 //! never on the orchestrator (covey-runtime) or on another role (covey-oracle, covey-discovery).
 
 mod alloc_count;
-mod bounded;
 pub mod decide;
 mod error;
 mod loops;
 mod neighbours;
+mod opener;
 mod process;
 mod record;
 mod startup;

@@ -1,15 +1,15 @@
 //! A robot's subscriptions to other robots and the states it has received from them, in storage
 //! fixed at start-up: the table holds at most [`LINK_CAPACITY`] subscriptions, and the opener
-//! thread that opens (and closes) them talks to the control loop through fixed-capacity mailboxes,
-//! so nothing here allocates on the control thread once the run is going.
+//! thread that opens (and closes) them talks to the control loop through bounded channels made
+//! at start-up (`opener`), so nothing here allocates on the control thread once the run is going.
 
-use crate::bounded::Bounded;
+use crate::opener::{Opened, Opener};
+use arrayvec::ArrayVec;
 use covey_core::{Region, RobotState};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
 use covey_node::links::{LinkError, Links, StateSubscriber};
 use iceoryx2::port::update_connections::UpdateConnections;
-use std::sync::{Arc, Condvar, Mutex, PoisonError};
 
 /// Subscriptions a robot holds at most: its current neighbours (at most the wire's
 /// [`covey_wire::MAX_DEGREE`]) and those of the last steps it has not yet dropped.
@@ -35,7 +35,8 @@ struct Link {
 
 /// Subscriptions by robot id.
 pub struct NeighbourTable {
-    links: Bounded<Link>,
+    /// Boxed: a hundred-odd links of three states each.
+    links: Box<ArrayVec<Link, LINK_CAPACITY>>,
     /// By robot id: a subscription asked of the opener thread and not yet back.
     pending: Vec<bool>,
     pending_count: usize,
@@ -55,7 +56,7 @@ impl NeighbourTable {
     /// A table for a run of `robots` robots.
     pub fn new(region: Region, basis_len: usize, robots: usize) -> Self {
         NeighbourTable {
-            links: Bounded::with_capacity(LINK_CAPACITY),
+            links: Box::default(),
             pending: vec![false; robots],
             pending_count: 0,
             subscribe_time: NanosHistogram::default(),
@@ -141,9 +142,9 @@ impl NeighbourTable {
             sequence: SequenceTracker::default(),
             recent: [None; 3],
         };
-        if let Err(link) = self.links.push(link) {
+        if let Err(full) = self.links.try_push(link) {
             counters.subscriptions_refused += 1;
-            retire(opener, link.subscriber);
+            retire(opener, full.element().subscriber);
         } else {
             counters.subscriptions += 1;
         }
@@ -241,134 +242,5 @@ impl NeighbourTable {
 fn retire(opener: Option<&Opener>, subscriber: StateSubscriber) {
     if let Some(o) = opener {
         o.retire(subscriber);
-    }
-}
-
-/// A subscription opened by the opener thread.
-pub struct Opened {
-    pub id: u32,
-    pub subscriber: Result<StateSubscriber, LinkError>,
-    pub took_ns: u64,
-}
-
-/// The opener's mailboxes; each is preallocated to [`LINK_CAPACITY`] and the control thread
-/// never pushes beyond it.
-struct Mailbox {
-    asked: Vec<u32>,
-    done: Vec<Opened>,
-    retired: Vec<StateSubscriber>,
-    closed: bool,
-}
-
-struct Shared {
-    mailbox: Mutex<Mailbox>,
-    wake: Condvar,
-}
-
-/// A thread that opens and closes subscriptions, so that their cost (milliseconds, far more when
-/// hundreds of processes open at once, and the allocations that come with it) never falls on the
-/// control loop. It talks to the loop through a mutex and a condition variable (futexes: no
-/// allocation) over fixed-capacity mailboxes.
-pub struct Opener {
-    shared: Arc<Shared>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Opener {
-    /// Starts the thread; it opens through `links` and ends when the opener is dropped.
-    ///
-    /// # Errors
-    /// The thread cannot be started.
-    pub fn spawn(links: Arc<Links>) -> std::io::Result<Self> {
-        let shared = Arc::new(Shared {
-            mailbox: Mutex::new(Mailbox {
-                asked: Vec::with_capacity(LINK_CAPACITY),
-                done: Vec::with_capacity(LINK_CAPACITY),
-                retired: Vec::with_capacity(LINK_CAPACITY),
-                closed: false,
-            }),
-            wake: Condvar::new(),
-        });
-        let theirs = Arc::clone(&shared);
-        let thread = std::thread::Builder::new()
-            .name("subscription-opener".into())
-            .spawn(move || open_loop(&theirs, &links))?;
-        Ok(Opener { shared, thread: Some(thread) })
-    }
-
-    fn mailbox(&self) -> std::sync::MutexGuard<'_, Mailbox> {
-        self.shared.mailbox.lock().unwrap_or_else(PoisonError::into_inner)
-    }
-
-    /// Asks for a subscription to `id`; false if the mailbox is full.
-    fn ask(&self, id: u32) -> bool {
-        let mut m = self.mailbox();
-        if m.asked.len() >= LINK_CAPACITY {
-            return false;
-        }
-        m.asked.push(id);
-        drop(m);
-        self.shared.wake.notify_one();
-        true
-    }
-
-    fn take_done(&self) -> Option<Opened> {
-        self.mailbox().done.pop()
-    }
-
-    fn retire(&self, subscriber: StateSubscriber) {
-        let mut m = self.mailbox();
-        if m.retired.len() < LINK_CAPACITY {
-            m.retired.push(subscriber);
-            drop(m);
-            self.shared.wake.notify_one();
-        } else {
-            drop(m);
-            drop(subscriber);
-        }
-    }
-}
-
-fn open_loop(shared: &Shared, links: &Links) {
-    loop {
-        let mut m = shared.mailbox.lock().unwrap_or_else(PoisonError::into_inner);
-        while m.asked.is_empty() && m.retired.is_empty() && !m.closed {
-            m = shared.wake.wait(m).unwrap_or_else(PoisonError::into_inner);
-        }
-        if let Some(old) = m.retired.pop() {
-            drop(m);
-            drop(old);
-            continue;
-        }
-        let Some(id) = m.asked.pop() else {
-            // Closed and nothing left to do.
-            return;
-        };
-        drop(m);
-        let started = monotonic_ns();
-        let subscriber = links.state_subscriber(id);
-        if let Ok(s) = &subscriber {
-            // Connects to the publisher here, not in the control loop's first receive.
-            let _ = s.update_connections();
-        }
-        let took_ns = monotonic_ns() - started;
-        let mut m = shared.mailbox.lock().unwrap_or_else(PoisonError::into_inner);
-        m.done.push(Opened { id, subscriber, took_ns });
-    }
-}
-
-impl Drop for Opener {
-    fn drop(&mut self) {
-        self.mailbox().closed = true;
-        self.shared.wake.notify_one();
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl std::fmt::Debug for Opener {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Opener")
     }
 }

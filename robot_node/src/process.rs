@@ -6,12 +6,13 @@
 //! so that a step allocates nothing; the counting allocator of the `covey` executable checks it
 //! (`loop_allocations` in the counters).
 
-use crate::bounded::Bounded;
 use crate::error::{link_err, RobotError};
-use crate::neighbours::{NeighbourTable, Opener};
+use crate::neighbours::NeighbourTable;
+use crate::opener::Opener;
 use crate::record::{self, Record};
 use crate::startup::{self, Deadline};
 use crate::watch::{AllocMeter, Beats, Part, Watchdog};
+use arrayvec::ArrayVec;
 use covey_core::{Adaptation, Controller, NeighbourState, Point, RobotState};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
@@ -21,6 +22,7 @@ use covey_node::links::{
 };
 use covey_node::scenario::Scenario;
 use covey_node::{rt, Mode, RunSpec};
+use covey_wire::MAX_DEGREE;
 use covey_wire::{GraphSample, MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -74,9 +76,9 @@ pub(crate) struct Robot {
     pub table: NeighbourTable,
     pub opener: Opener,
     /// The neighbours of the current step, by ascending id (at most the wire's degree).
-    pub ids: Bounded<u32>,
+    pub ids: ArrayVec<u32, MAX_DEGREE>,
     /// Their states as the controller takes them.
-    pub nbs: Bounded<NeighbourState>,
+    pub nbs: Box<ArrayVec<NeighbourState, MAX_DEGREE>>,
     pub counters: ProcessCounters,
     pub lateness: NanosHistogram,
     pub worst_wakes: WorstWakes,
@@ -172,8 +174,8 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         oracle: links.oracle_client()?,
         oracle_wake: links.oracle_waker()?,
         pending: None,
-        ids: Bounded::with_capacity(covey_wire::MAX_DEGREE),
-        nbs: Bounded::with_capacity(covey_wire::MAX_DEGREE),
+        ids: ArrayVec::new(),
+        nbs: Box::default(),
         counters,
         lateness: NanosHistogram::default(),
         worst_wakes: WorstWakes::default(),
@@ -394,7 +396,7 @@ impl Robot {
         if self.have_graph {
             for &j in self.graph.neighbours_of(self.id as usize) {
                 // The wire cuts lists at MAX_DEGREE, the capacity of `ids`.
-                if self.ids.push(u32::from(j)).is_err() {
+                if self.ids.try_push(u32::from(j)).is_err() {
                     self.counters.graph_overflows += 1;
                     break;
                 }
@@ -411,7 +413,7 @@ impl Robot {
                 None => self.table.newest(j),
             };
             if let Some(r) = r {
-                let _ = self.nbs.push(NeighbourState { id: j, state: r.state });
+                let _ = self.nbs.try_push(NeighbourState { id: j, state: r.state });
             }
         }
     }

@@ -2,17 +2,17 @@
 //! back by a restarted robot.
 //!
 //! The control loop never touches the disk: it hands fixed-size lines (and heartbeats) to a
-//! writer thread through a bounded channel allocated at start-up, and that thread formats and
+//! writer thread through a bounded crossbeam channel allocated at start-up, and that thread formats and
 //! writes them. A write into a page the kernel is writing back waits for the writeback (stable
 //! pages): on this machine's ext4 that stalled SCHED_FIFO robot loops for up to 120 ms, about
 //! every 30 s (the dirty-page expiry).
 
 use covey_core::{ParamVector, Point, RobotState, MAX_BASIS};
 use covey_node::heartbeat::{Heartbeat, HeartbeatWriter};
+use crossbeam_channel::{bounded, Receiver, Sender};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 
 /// Lines the loop may be ahead of the disk before `write` waits (80 s at 50 Hz).
 const SPOOL_LINES: usize = 4096;
@@ -31,11 +31,11 @@ pub enum Spooled {
     /// The file the beats go to.
     BeatFile(HeartbeatWriter),
     /// Flush everything written so far and acknowledge.
-    Flush(SyncSender<std::io::Result<()>>),
+    Flush(Sender<std::io::Result<()>>),
 }
 
 /// A sender into the writer thread (the heartbeats hold one).
-pub type Spool = SyncSender<Spooled>;
+pub type Spool = Sender<Spooled>;
 
 /// The open record of one robot.
 #[derive(Debug)]
@@ -60,7 +60,7 @@ impl Record {
     }
 
     fn spawn(out: BufWriter<File>) -> std::io::Result<Self> {
-        let (tx, rx) = sync_channel(SPOOL_LINES);
+        let (tx, rx) = bounded(SPOOL_LINES);
         let worker =
             std::thread::Builder::new().name("record-writer".into()).spawn(move || write_loop(out, rx))?;
         Ok(Record { tx, worker: Some(worker) })
@@ -111,7 +111,7 @@ impl Record {
     /// # Errors
     /// A write failed.
     pub fn flush(&mut self) -> std::io::Result<()> {
-        let (ack, done) = sync_channel(1);
+        let (ack, done) = bounded(1);
         self.tx.send(Spooled::Flush(ack)).map_err(|_| std::io::Error::other("the record writer stopped"))?;
         done.recv().unwrap_or_else(|_| Err(std::io::Error::other("the record writer stopped")))
     }
