@@ -18,8 +18,8 @@ use crate::children::Peer;
 use crate::env::{Env, FIFO_LEVEL};
 use crate::error::BenchError;
 use crate::peer::{LoopSpec, PeerReport, PeerSpec, Role};
-use crate::stats::Hist;
 use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::counters::NanosHistogram;
 use covey_node::rt::{self, Priority, RtApplied};
 use covey_node::transport::RunPrefix;
 use std::process::Command;
@@ -42,8 +42,8 @@ pub struct Swarm {
 /// One loop's results.
 #[derive(Debug, Default)]
 pub struct LoopResult {
-    pub lateness: Hist,
-    pub data_age: Hist,
+    pub lateness: NanosHistogram,
+    pub data_age: NanosHistogram,
     pub settings: Option<RtApplied>,
 }
 
@@ -112,8 +112,8 @@ pub fn periodic(
         out.push(RateResult {
             rate_hz: *rate,
             covey: LoopResult {
-                lateness: Hist::from_counts(&report.lateness),
-                data_age: Hist::from_counts(&report.data_age),
+                lateness: NanosHistogram::from_counts(&report.lateness),
+                data_age: NanosHistogram::from_counts(&report.data_age),
                 settings: report.rt,
             },
             bare,
@@ -140,14 +140,14 @@ fn bare_thread(env: &Env, rate_hz: f64, seconds: f64) -> LoopResult {
 pub fn bare_thread_on(env: &Env, clock: Periodic, end_ns: u64) -> LoopResult {
     let applied = rt::apply(&env.periodic());
     let period = clock.period_ns;
-    let mut lateness = Hist::default();
+    let mut lateness = NanosHistogram::default();
     let mut tick = (monotonic_ns() + 1_000_000).saturating_sub(clock.start_ns).div_ceil(period);
     while !env.stopped() && clock.deadline(tick) < end_ns {
         let late = clock.wait(tick);
         lateness.record_correct(late, period);
         tick += late / period + 1;
     }
-    LoopResult { lateness, data_age: Hist::default(), settings: Some(applied) }
+    LoopResult { lateness, data_age: NanosHistogram::default(), settings: Some(applied) }
 }
 
 /// Whether `cyclictest` is on PATH.
@@ -160,7 +160,11 @@ pub fn cyclictest_available() -> bool {
 ///
 /// # Errors
 /// It could not be started or its output is not understood.
-pub fn cyclictest(env: &Env, interval_us: u64, loops: u64) -> Result<(Hist, Vec<String>), BenchError> {
+pub fn cyclictest(
+    env: &Env,
+    interval_us: u64,
+    loops: u64,
+) -> Result<(NanosHistogram, Vec<String>), BenchError> {
     let mut args =
         vec!["-q".to_string(), "-i".into(), interval_us.to_string(), "-l".into(), loops.to_string()];
     args.extend(["-h".into(), "20000".into()]);
@@ -184,8 +188,8 @@ pub fn cyclictest(env: &Env, interval_us: u64, loops: u64) -> Result<(Hist, Vec<
 }
 
 /// Parses cyclictest's `-h` histogram output.
-pub fn parse_cyclictest(text: &str) -> Option<Hist> {
-    let mut hist = Hist::default();
+pub fn parse_cyclictest(text: &str) -> Option<NanosHistogram> {
+    let mut hist = NanosHistogram::default();
     let mut seen = false;
     let (mut overflows, mut max_us) = (0u64, 0u64);
     for line in text.lines() {

@@ -14,9 +14,9 @@ use crate::env::Env;
 use crate::error::BenchError;
 use crate::payload;
 use crate::peer::{PeerSpec, Role};
-use crate::stats::Hist;
 use crate::transport::{Place, Rx, RxSpec, Tx, TxSpec};
 use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::counters::NanosHistogram;
 use covey_node::rt::{self, RtApplied};
 use covey_wire::RobotStateSample;
 use std::time::Duration;
@@ -38,8 +38,8 @@ pub struct Budget {
 /// A ping-pong's results.
 #[derive(Debug, Default)]
 pub struct PingPong {
-    pub oneway: Hist,
-    pub rtt: Hist,
+    pub oneway: NanosHistogram,
+    pub rtt: NanosHistogram,
     pub lost: u64,
     pub settings: Vec<RtApplied>,
 }
@@ -47,7 +47,7 @@ pub struct PingPong {
 /// A fan-out's results.
 #[derive(Debug, Default)]
 pub struct Fanout {
-    pub to_last: Hist,
+    pub to_last: NanosHistogram,
     /// Samples that some receiver missed.
     pub incomplete: u64,
 }
@@ -134,7 +134,7 @@ fn ping_pong_on(
     }
     env.check()?;
     let report = peer.finish(FINISH_TIMEOUT)?;
-    out.oneway.add(&Hist::from_counts(&report.oneway));
+    out.oneway.add(&NanosHistogram::from_counts(&report.oneway));
     out.settings.extend(report.rt);
     Ok(out)
 }
@@ -263,7 +263,7 @@ pub fn crossbeam(env: &Env, wake: WakeMode, budget: Budget) -> Result<PingPong, 
         let echo = s.spawn(|| {
             let applied = rt::apply(&env.endpoint(1));
             let st = payload::state(1);
-            let mut oneway = Hist::default();
+            let mut oneway = NanosHistogram::default();
             while let Some(ping) = recv(&ping_rx, monotonic_ns() + 1_000_000_000) {
                 let now = monotonic_ns();
                 if ping.step >= budget.warmup {

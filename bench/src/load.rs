@@ -4,7 +4,7 @@
 use crate::children::end_child;
 use crate::env::Env;
 use crate::error::BenchError;
-use crate::stats::Hist;
+use covey_node::counters::NanosHistogram;
 use covey_node::counters::ProcessCounters;
 use covey_node::transport::RunPrefix;
 use serde::Serialize;
@@ -161,7 +161,7 @@ impl Load {
             }
         }
         let median = |f: fn(&ProcessCounters) -> u64| {
-            let mut h = Hist::default();
+            let mut h = NanosHistogram::default();
             for c in &counters {
                 h.record(f(c));
             }

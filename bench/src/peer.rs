@@ -9,9 +9,9 @@
 use crate::case::{Transport, WakeMode};
 use crate::error::BenchError;
 use crate::payload::{self, BASIS_LEN};
-use crate::stats::Hist;
 use crate::transport::{Place, Rx, RxSpec, Tx, TxSpec};
 use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::counters::NanosHistogram;
 use covey_node::links::Links;
 use covey_node::rt::{self, RtApplied, RtSettings};
 use covey_node::transport::RunPrefix;
@@ -154,7 +154,7 @@ fn pong(
     let mut rx = Rx::open(place, &RxSpec { transport, wake, own: 1, from: 0, yield_on_miss: false })?;
     let mut tx = Tx::open(place, &TxSpec { transport, wake, own: 1, receivers: &[(0, main_port)] })?;
     ready(rx.addr());
-    let mut oneway = Hist::default();
+    let mut oneway = NanosHistogram::default();
     let mut received = 0;
     while !stop.load(Ordering::Relaxed) {
         if let Some(ping) = rx.recv_until(monotonic_ns() + 100_000_000)? {
@@ -258,7 +258,7 @@ fn robot_loop(place: &Place, spec: &LoopSpec, stop: &AtomicBool) -> Result<PeerR
     let period = (1e9 / spec.rate_hz).round() as u64;
     let clock = Periodic { start_ns: monotonic_ns() + 20_000_000, period_ns: period };
     let end = clock.start_ns + (spec.duration_s * 1e9) as u64;
-    let (mut lateness, mut data_age) = (Hist::default(), Hist::default());
+    let (mut lateness, mut data_age) = (NanosHistogram::default(), NanosHistogram::default());
     let mut newest = vec![None::<u64>; subs.len()];
     let (mut tick, mut ticks, mut received, mut rejected) = (0u64, 0u64, 0u64, 0u64);
     while !stop.load(Ordering::Relaxed) && clock.deadline(tick) < end {

@@ -5,6 +5,7 @@
 use crate::case::{Metric, Transport, WakeMode};
 use crate::error::BenchError;
 use crate::report::Measured;
+use covey_node::counters::NanosHistogram;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -37,8 +38,8 @@ pub struct Curve {
 
 /// The percentile curve of `h` in the panel's coordinates: x = 1/(1-q) (capped at the
 /// 99.999th percentile), y = the value in microseconds.
-pub fn percentile_points(h: &crate::stats::Hist) -> Vec<(f64, f64)> {
-    h.curve()
+pub fn percentile_points(h: &NanosHistogram) -> Vec<(f64, f64)> {
+    crate::stats::curve(h)
         .into_iter()
         .map(|(q, v)| ((1.0 / (1.0 - q)).min(X_MAX), (v as f64 / 1000.0).max(0.01)))
         .collect()

@@ -3,7 +3,8 @@
 
 use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::error::BenchError;
-use crate::stats::{Hist, Summary};
+use crate::stats::{self, Summary};
+use covey_node::counters::NanosHistogram;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -12,7 +13,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug)]
 pub struct Measured {
     pub case: Case,
-    pub hist: Option<Hist>,
+    pub hist: Option<NanosHistogram>,
 }
 
 /// One target of the issue, checked on one run.
@@ -148,7 +149,7 @@ pub fn write(
     for m in cases {
         if let Some(h) = &m.hist {
             let path = hgrm_dir.join(format!("{}.hgrm", m.case.id()));
-            std::fs::write(&path, h.hgrm()).map_err(BenchError::output(&path))?;
+            std::fs::write(&path, stats::hgrm(h)).map_err(BenchError::output(&path))?;
         }
     }
     let mut doc = header.clone();

@@ -7,7 +7,8 @@ use crate::jitter::{self, Swarm};
 use crate::latency::{self, Budget};
 use crate::load::{self, Load, LoadFacts};
 use crate::report::{self, Measured, Verdict};
-use crate::stats::Hist;
+use crate::stats::Summary;
+use covey_node::counters::NanosHistogram;
 use covey_node::rt::{self, RtApplied};
 use covey_runtime::progress::Progress;
 use std::path::PathBuf;
@@ -147,8 +148,8 @@ impl Runner<'_> {
         self.progress.set(self.done);
     }
 
-    fn push(&mut self, key: Key, h: Hist) {
-        let case = key.with(Figures::Percentiles(h.summary()));
+    fn push(&mut self, key: Key, h: NanosHistogram) {
+        let case = key.with(Figures::Percentiles(Summary::of(&h)));
         self.cases.push(Measured { case, hist: Some(h) });
     }
 

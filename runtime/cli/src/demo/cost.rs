@@ -3,8 +3,8 @@
 
 use super::realtime::Realtime;
 use covey_bench::case::{Transport, WakeMode};
-use covey_bench::stats::{Hist, Summary};
-use covey_node::counters::ProcessCounters;
+use covey_bench::stats::Summary;
+use covey_node::counters::{NanosHistogram, ProcessCounters};
 use covey_node::rt::RtApplied;
 use covey_runtime::record::MetricsRow;
 use serde_json::json;
@@ -54,7 +54,7 @@ impl Comparison {
 }
 
 /// How many of `h`'s values are above `limit`.
-pub fn count_above(h: &Hist, limit: u64) -> u64 {
+pub fn count_above(h: &NanosHistogram, limit: u64) -> u64 {
     h.to_counts().iter().filter(|(v, _)| *v > limit).map(|(_, n)| n).sum()
 }
 
@@ -64,16 +64,16 @@ pub fn comparisons(rt: &Realtime) -> Vec<Comparison> {
         Comparison {
             what: "wake-up lateness".into(),
             measured_label: format!("robots ({} wake-ups)", thousands(rt.lateness.len())),
-            measured: rt.lateness.summary(),
+            measured: Summary::of(&rt.lateness),
             baseline_label: format!("floor: bare threads ({})", thousands(rt.floor.len())),
-            baseline: rt.floor.summary(),
+            baseline: Summary::of(&rt.floor),
         },
         Comparison {
             what: "data age of neighbour states".into(),
             measured_label: format!("robots ({} reads)", thousands(rt.data_age.len())),
-            measured: rt.data_age.summary(),
+            measured: Summary::of(&rt.data_age),
             baseline_label: "perfect schedule".into(),
-            baseline: rt.schedule_age.summary(),
+            baseline: Summary::of(&rt.schedule_age),
         },
     ];
     for wake in [WakeMode::Poll, WakeMode::Event] {
@@ -83,9 +83,9 @@ pub fn comparisons(rt: &Realtime) -> Vec<Comparison> {
             out.push(Comparison {
                 what: format!("one-way latency, {mode}"),
                 measured_label: format!("covey ({} samples)", thousands(c.result.oneway.len())),
-                measured: c.result.oneway.summary(),
+                measured: Summary::of(&c.result.oneway),
                 baseline_label: format!("bare iceoryx2 ({})", thousands(raw.result.oneway.len())),
-                baseline: raw.result.oneway.summary(),
+                baseline: Summary::of(&raw.result.oneway),
             });
         }
     }

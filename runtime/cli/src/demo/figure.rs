@@ -6,7 +6,7 @@
 use super::realtime::Realtime;
 use covey_bench::case::{Transport, WakeMode};
 use covey_bench::plot::{panel, percentile_points, Area, Curve};
-use covey_bench::stats::Hist;
+use covey_node::counters::NanosHistogram;
 use covey_runtime::plot::{colour, ensure_font, FONT};
 use covey_runtime::record::MetricsRow;
 use plotters::prelude::*;
@@ -19,7 +19,7 @@ const FLOOR: usize = 5;
 const SCHEDULE: usize = 7;
 const LOCKSTEP: usize = 2;
 
-fn curve(label: &str, slot: usize, dashed: bool, h: &Hist) -> Option<Curve> {
+fn curve(label: &str, slot: usize, dashed: bool, h: &NanosHistogram) -> Option<Curve> {
     let points = percentile_points(h);
     (!points.is_empty()).then(|| Curve { label: label.to_string(), colour: colour(slot), dashed, points })
 }

@@ -175,7 +175,7 @@ fn cost_outputs(
         rt.latency.iter().map(|l| format!("oneway-{}-{}", l.transport.label(), l.wake.label())).collect();
     hists.extend(names.iter().map(String::as_str).zip(rt.latency.iter().map(|l| &l.result.oneway)));
     for (name, h) in hists {
-        write(&hgrm.join(format!("{name}.hgrm")), &h.hgrm())?;
+        write(&hgrm.join(format!("{name}.hgrm")), &covey_bench::stats::hgrm(h))?;
     }
     Ok(report::cost_text(rt, lockstep, "cost.png"))
 }

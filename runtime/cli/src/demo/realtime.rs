@@ -6,10 +6,9 @@ use covey_bench::case::{Transport, WakeMode};
 use covey_bench::env::{Env, FIFO_LEVEL};
 use covey_bench::jitter::{self, LoopResult};
 use covey_bench::latency::{self, Budget, PingPong};
-use covey_bench::stats::Hist;
 use covey_core::{NeighbourGraph, Point};
 use covey_node::clock::Periodic;
-use covey_node::counters::LoopHistograms;
+use covey_node::counters::{LoopHistograms, NanosHistogram};
 use covey_node::rt::{Priority, RtApplied, RtSettings};
 use covey_node::scenario::Scenario;
 use covey_node::spec::RoleSettings;
@@ -44,15 +43,15 @@ pub struct Realtime {
     pub requested: RoleSettings,
     /// The robots' wake-up lateness, merged over robots and corrected for coordinated omission
     /// as the floor's is.
-    pub lateness: Hist,
+    pub lateness: NanosHistogram,
     /// The floor threads' wake-up lateness, merged.
-    pub floor: Hist,
+    pub floor: NanosHistogram,
     /// What took effect in each floor thread.
     pub floor_settings: Vec<RtApplied>,
     /// The age of the neighbour data the robots' steps used, merged over robots.
-    pub data_age: Hist,
+    pub data_age: NanosHistogram,
     /// The age that data would have if every robot woke on time and messaging took no time.
-    pub schedule_age: Hist,
+    pub schedule_age: NanosHistogram,
     /// Robots whose histograms are missing (they did not finish).
     pub missing: Vec<u32>,
     pub latency: Vec<Latency>,
@@ -118,7 +117,7 @@ pub fn run(
         supervisor.supervise(&mut swarm, &mut ());
         threads.into_iter().map(|t| t.join().unwrap_or_default()).collect()
     });
-    let mut floor = Hist::default();
+    let mut floor = NanosHistogram::default();
     for f in &floors {
         floor.add(&f.lateness);
     }
@@ -164,8 +163,9 @@ pub fn run(
 
 /// The robots' histograms merged: lateness (corrected for coordinated omission: a wake-up late
 /// by more than a period also counts the wake-ups it delayed, as the floor's does) and data age.
-fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (Hist, Hist, Vec<u32>) {
-    let (mut lateness, mut age, mut missing) = (Hist::default(), Hist::default(), Vec::new());
+fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (NanosHistogram, NanosHistogram, Vec<u32>) {
+    let (mut lateness, mut age, mut missing) =
+        (NanosHistogram::default(), NanosHistogram::default(), Vec::new());
     for id in 0..robots as u32 {
         let path: PathBuf = LoopHistograms::path(dir, &format!("robot-{id}"));
         let Some(h) = LoopHistograms::load(&path) else {
@@ -179,7 +179,7 @@ fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (Hist, Hist, Vec<u
                 lateness.record_n(ns, n);
             }
         }
-        age.add(&Hist::from_counts(&h.data_age));
+        age.add(&NanosHistogram::from_counts(&h.data_age));
     }
     (lateness, age, missing)
 }
@@ -188,10 +188,10 @@ fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (Hist, Hist, Vec<u
 /// phase spread) and reads neighbour j's sample of its latest wake-up, published instantly, so
 /// the age is ((i - j) mod n) / n periods; taken over the Delaunay neighbours of every recorded
 /// step of the run.
-fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> Hist {
+fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> NanosHistogram {
     let n = paths.len();
     let steps = paths.iter().map(Vec::len).min().unwrap_or(0);
-    let mut hist = Hist::default();
+    let mut hist = NanosHistogram::default();
     let mut positions = Vec::with_capacity(n);
     for k in 0..steps {
         positions.clear();
