@@ -169,40 +169,47 @@ impl SquareMatrix {
     /// positive definite (a pivot is not positive or not finite).
     pub fn cholesky_solve_in_place(&mut self, b: &mut ParamVector) -> bool {
         let m = self.dim;
-        let a = &mut self.data;
-        // Factor: lower triangle holds L with A = L L^T.
+        if m == 0 {
+            return true;
+        }
+        let a = &mut self.data[..m * m];
+        // Factor: lower triangle holds L with A = L L^T. Rows are taken as slices (no index
+        // checks in the inner loops); every sum runs in ascending k as the textbook loop does.
         for j in 0..m {
-            let mut d = a[j * m + j];
-            for k in 0..j {
-                d -= a[j * m + k] * a[j * m + k];
+            let (done, rest) = a.split_at_mut((j + 1) * m);
+            let row_j = &mut done[j * m..];
+            let mut d = row_j[j];
+            for &l in &row_j[..j] {
+                d -= l * l;
             }
             if !(d > 0.0 && d.is_finite()) {
                 return false;
             }
             let l = crate::math::sqrt(d);
-            a[j * m + j] = l;
-            for i in j + 1..m {
-                let mut s = a[i * m + j];
-                for k in 0..j {
-                    s -= a[i * m + k] * a[j * m + k];
+            row_j[j] = l;
+            let row_j = &row_j[..j];
+            for row_i in rest.chunks_exact_mut(m) {
+                let mut s = row_i[j];
+                for (x, y) in row_i[..j].iter().zip(row_j) {
+                    s -= x * y;
                 }
-                a[i * m + j] = s / l;
+                row_i[j] = s / l;
             }
         }
         let x = b.as_mut_slice();
         // Forward: L y = b.
-        for i in 0..m {
+        for (i, row) in a.chunks_exact(m).enumerate() {
             let mut s = x[i];
-            for k in 0..i {
-                s -= a[i * m + k] * x[k];
+            for (l, y) in row[..i].iter().zip(&x[..i]) {
+                s -= l * y;
             }
-            x[i] = s / a[i * m + i];
+            x[i] = s / row[i];
         }
         // Backward: L^T x = y.
         for i in (0..m).rev() {
             let mut s = x[i];
-            for k in i + 1..m {
-                s -= a[k * m + i] * x[k];
+            for (k, xk) in x.iter().enumerate().skip(i + 1) {
+                s -= a[k * m + i] * xk;
             }
             x[i] = s / a[i * m + i];
         }
