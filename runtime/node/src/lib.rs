@@ -8,12 +8,15 @@
 //! - [`clock`], [`rt`]: CLOCK_MONOTONIC, the periodic loop, affinity, priority, mlockall;
 //! - [`counters`], [`heartbeat`], [`membership`]: what a process counts, beats and logs into the
 //!   run folder (the roles write them, the orchestrator reads them);
-//! - [`measure`]: the sensor model the oracle and the simulator share.
+//! - [`measure`]: the sensor model the oracle and the simulator share;
+//! - [`check`]: a verdict on one requirement and the markdown table of verdicts (the bench's
+//!   targets; the form for the soak's invariants and the rehearsal's budgets).
 //!
 //! It may depend on covey-core, covey-wire, iceoryx2 and small system crates. It must not depend
 //! on any role (covey-robot, covey-oracle, covey-discovery) or on the orchestrator
 //! (covey-runtime): they all build on it.
 
+pub mod check;
 pub mod clock;
 pub mod counters;
 pub mod heartbeat;
