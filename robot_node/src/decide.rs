@@ -1,5 +1,6 @@
-//! Whether a realtime robot steps or holds its position this tick: a pure function of what it
-//! sees, so that every reason is tested without processes.
+//! The decisions of a realtime robot's tick, as pure functions of what it sees so that each is
+//! tested without processes: which tick to run after a wake-up ([`catch_up`], [`joining_tick`])
+//! and whether to step or hold its position ([`hold_or_step`]).
 //!
 //! A realtime robot holds rather than step on a partial view. Stepping with a cell that takes in
 //! its neighbours' pulls it into theirs; the move changes the graph, which brings new neighbours,
@@ -89,6 +90,39 @@ pub fn hold_or_step(view: &View) -> Decision {
     Decision::Step
 }
 
+/// Where a realtime robot's loop stands after waking for a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// The tick to run now.
+    pub tick: u64,
+    /// How late that tick runs, in nanoseconds.
+    pub late_ns: u64,
+    /// Whether the wake-up came more than a period after its deadline (a deadline miss).
+    pub overrun: bool,
+    /// Whole periods skipped.
+    pub skipped: u64,
+}
+
+/// After waking `late_ns` past the deadline of `tick` (of `steps`, every `period_ns`): whole
+/// periods already past (the process was frozen or starved) are skipped, not replayed in a
+/// burst, since a robot that could not run did not move; never past the last tick.
+pub fn catch_up(tick: u64, late_ns: u64, period_ns: u64, steps: u64) -> Wake {
+    let overrun = late_ns > period_ns;
+    if !overrun {
+        return Wake { tick, late_ns, overrun, skipped: 0 };
+    }
+    let skipped = (late_ns / period_ns.max(1)).min(steps.saturating_sub(1).saturating_sub(tick));
+    Wake { tick: tick + skipped, late_ns: late_ns - skipped * period_ns, overrun, skipped }
+}
+
+/// The first tick of a robot that joins a running run (restarted) `elapsed_ns` after its start:
+/// the next one due, never past the last of `steps`; and how many ticks passed before it (they
+/// are skipped: neither missed deadlines nor late wake-ups).
+pub fn joining_tick(elapsed_ns: u64, period_ns: u64, steps: u64) -> (u64, u64) {
+    let next = elapsed_ns / period_ns.max(1) + 1;
+    (next.min(steps.saturating_sub(1)), next.min(steps))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,5 +172,32 @@ mod tests {
         assert_eq!(stale_after_ns(20_000_000), GRAPH_STALE_NS, "50 Hz");
         assert_eq!(stale_after_ns(500_000_000), 1_500_000_000, "2 Hz: three periods");
         assert_eq!(stale_after_ns(u64::MAX), u64::MAX, "no overflow");
+    }
+
+    #[test]
+    fn a_late_wake_up_skips_the_periods_already_past() {
+        const P: u64 = 10;
+        assert_eq!(catch_up(5, 3, P, 100), Wake { tick: 5, late_ns: 3, overrun: false, skipped: 0 });
+        assert_eq!(
+            catch_up(5, P, P, 100),
+            Wake { tick: 5, late_ns: P, overrun: false, skipped: 0 },
+            "a period late is on time"
+        );
+        assert_eq!(catch_up(5, P + 1, P, 100), Wake { tick: 6, late_ns: 1, overrun: true, skipped: 1 });
+        assert_eq!(catch_up(5, 47, P, 100), Wake { tick: 9, late_ns: 7, overrun: true, skipped: 4 });
+        assert_eq!(
+            catch_up(97, 1_000, P, 100),
+            Wake { tick: 99, late_ns: 980, overrun: true, skipped: 2 },
+            "never past the last tick"
+        );
+        assert_eq!(catch_up(99, 1_000, P, 100).skipped, 0);
+    }
+
+    #[test]
+    fn a_restarted_robot_joins_at_the_next_tick_due() {
+        assert_eq!(joining_tick(0, 10, 100), (1, 1));
+        assert_eq!(joining_tick(35, 10, 100), (4, 4));
+        assert_eq!(joining_tick(5_000, 10, 100), (99, 100), "after the end: the last tick, all skipped");
+        assert_eq!(joining_tick(5, 10, 0), (0, 0));
     }
 }

@@ -19,14 +19,20 @@
 //! It depends on covey-node (spec, ports, clock, counters, heartbeats), covey-core and covey-wire,
 //! never on the orchestrator (covey-runtime) or on another role (covey-oracle, covey-discovery).
 
+mod accounts;
 mod alloc_count;
 pub mod decide;
 mod error;
-mod loops;
+mod graph;
+mod law;
+mod lockstep;
 mod neighbours;
 mod opener;
+mod ports;
 mod process;
+mod realtime;
 mod record;
+mod robot;
 mod startup;
 mod watch;
 

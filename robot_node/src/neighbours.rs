@@ -3,17 +3,19 @@
 //! thread that opens (and closes) them talks to the control loop through bounded channels made
 //! at start-up (`opener`), so nothing here allocates on the control thread once the run is going.
 
+use crate::graph::GraphView;
 use crate::opener::{Opened, Opener};
 use arrayvec::ArrayVec;
-use covey_core::{Region, RobotState};
+use covey_core::{NeighbourState, Region, RobotState};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
 use covey_node::links::{LinkError, Links, StateSubscriber};
+use covey_wire::MAX_DEGREE;
 use iceoryx2::port::update_connections::UpdateConnections;
 
 /// Subscriptions a robot holds at most: its current neighbours (at most the wire's
-/// [`covey_wire::MAX_DEGREE`]) and those of the last steps it has not yet dropped.
-pub const LINK_CAPACITY: usize = 2 * covey_wire::MAX_DEGREE;
+/// [`MAX_DEGREE`]) and those of the last steps it has not yet dropped.
+pub const LINK_CAPACITY: usize = 2 * MAX_DEGREE;
 
 /// A state received from a neighbour and accepted by the checks.
 #[derive(Debug, Clone, Copy)]
@@ -37,6 +39,8 @@ struct Link {
 pub struct NeighbourTable {
     /// Boxed: a hundred-odd links of three states each.
     links: Box<ArrayVec<Link, LINK_CAPACITY>>,
+    /// Opens and closes subscriptions off the control thread.
+    opener: Opener,
     /// By robot id: a subscription asked of the opener thread and not yet back.
     pending: Vec<bool>,
     pending_count: usize,
@@ -53,10 +57,11 @@ impl std::fmt::Debug for NeighbourTable {
 }
 
 impl NeighbourTable {
-    /// A table for a run of `robots` robots.
-    pub fn new(region: Region, basis_len: usize, robots: usize) -> Self {
+    /// A table for a run of `robots` robots whose subscriptions `opener` opens.
+    pub fn new(region: Region, basis_len: usize, robots: usize, opener: Opener) -> Self {
         NeighbourTable {
             links: Box::default(),
+            opener,
             pending: vec![false; robots],
             pending_count: 0,
             subscribe_time: NanosHistogram::default(),
@@ -95,18 +100,18 @@ impl NeighbourTable {
         let started = monotonic_ns();
         let subscriber = links.state_subscriber(id)?;
         let took_ns = monotonic_ns() - started;
-        self.insert(Opened { id, subscriber: Ok(subscriber), took_ns }, counters, None);
+        self.insert(Opened { id, subscriber: Ok(subscriber), took_ns }, counters);
         Ok(())
     }
 
     /// Asks the opener thread for a subscription to `id` unless one exists or is on its way;
     /// a request that does not fit the table is refused and counted.
-    pub fn request(&mut self, opener: &Opener, id: u32, counters: &mut ProcessCounters) {
+    pub fn request(&mut self, id: u32, counters: &mut ProcessCounters) {
         let i = id as usize;
         if i >= self.pending.len() || self.pending[i] || self.contains(id) {
             return;
         }
-        if self.links.len() + self.pending_count >= LINK_CAPACITY || !opener.ask(id) {
+        if self.links.len() + self.pending_count >= LINK_CAPACITY || !self.opener.ask(id) {
             counters.subscriptions_refused += 1;
             return;
         }
@@ -115,13 +120,13 @@ impl NeighbourTable {
     }
 
     /// Takes the subscriptions the opener thread has finished (never blocks on the opening).
-    pub fn collect(&mut self, opener: &Opener, counters: &mut ProcessCounters) {
-        while let Some(opened) = opener.take_done() {
-            self.insert(opened, counters, Some(opener));
+    pub fn collect(&mut self, counters: &mut ProcessCounters) {
+        while let Some(opened) = self.opener.take_done() {
+            self.insert(opened, counters);
         }
     }
 
-    fn insert(&mut self, opened: Opened, counters: &mut ProcessCounters, opener: Option<&Opener>) {
+    fn insert(&mut self, opened: Opened, counters: &mut ProcessCounters) {
         let i = opened.id as usize;
         if i < self.pending.len() && self.pending[i] {
             self.pending[i] = false;
@@ -144,24 +149,17 @@ impl NeighbourTable {
         };
         if let Err(full) = self.links.try_push(link) {
             counters.subscriptions_refused += 1;
-            retire(opener, full.element().subscriber);
+            self.opener.retire(full.element().subscriber);
         } else {
             counters.subscriptions += 1;
         }
     }
 
     /// Notes that `ids` are the neighbours at `step`, and closes the subscriptions to robots that
-    /// have not been neighbours for `keep` steps (on the opener thread, if given): a robot's
+    /// have not been neighbours for `keep` steps (at most `limit`, on the opener thread): a robot's
     /// subscriptions (and the memory and file descriptors they hold, on both sides) stay about
     /// its degree, not everyone it ever met. Returns how many were closed.
-    pub fn retain_recent(
-        &mut self,
-        ids: &[u32],
-        step: u64,
-        keep: u64,
-        opener: Option<&Opener>,
-        limit: usize,
-    ) -> usize {
+    pub fn retain_recent(&mut self, ids: &[u32], step: u64, keep: u64, limit: usize) -> usize {
         for l in self.links.as_mut_slice() {
             if ids.contains(&l.id) {
                 l.last_needed = step;
@@ -172,7 +170,7 @@ impl NeighbourTable {
         while i < self.links.len() && closed < limit {
             if self.links[i].last_needed + keep < step {
                 let link = self.links.swap_remove(i);
-                retire(opener, link.subscriber);
+                self.opener.retire(link.subscriber);
                 closed += 1;
             } else {
                 i += 1;
@@ -237,10 +235,116 @@ impl NeighbourTable {
     }
 }
 
-/// Hands a subscription to the opener thread to close (closing one touches shared memory and may
-/// allocate); without an opener (or a full mailbox) it is closed here.
-fn retire(opener: Option<&Opener>, subscriber: StateSubscriber) {
-    if let Some(o) = opener {
-        o.retire(subscriber);
+/// A subscription to a robot that has not been a neighbour for this many steps is dropped.
+const KEEP_UNUSED_STEPS: u64 = 100;
+
+/// The neighbours of the current step: who the graph names, the table of subscriptions, and
+/// their states as the controller takes them.
+pub struct Neighbourhood {
+    table: NeighbourTable,
+    /// The neighbours the graph names, by ascending id (at most the wire's degree).
+    ids: ArrayVec<u32, MAX_DEGREE>,
+    /// Their states (boxed: 64 states of a 32-function basis).
+    states: Box<ArrayVec<NeighbourState, MAX_DEGREE>>,
+}
+
+impl Neighbourhood {
+    pub fn new(table: NeighbourTable) -> Self {
+        Neighbourhood { table, ids: ArrayVec::new(), states: Box::default() }
+    }
+
+    /// Subscribes to robot `id` on the calling thread (for set-up, before the run).
+    ///
+    /// # Errors
+    /// The subscription cannot be created.
+    pub fn subscribe_now(
+        &mut self,
+        links: &Links,
+        id: u32,
+        counters: &mut ProcessCounters,
+    ) -> Result<(), LinkError> {
+        self.table.ensure(links, id, counters)
+    }
+
+    /// Takes robot `id`'s neighbours from `graph`; a list that did not fit is counted.
+    pub fn take_ids(&mut self, graph: &GraphView, id: u32, counters: &mut ProcessCounters) {
+        if !graph.neighbours_into(id, &mut self.ids) {
+            counters.graph_overflows += 1;
+        }
+    }
+
+    /// How many neighbours the graph names.
+    pub fn named(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Subscriptions open now.
+    pub fn subscriptions(&self) -> usize {
+        self.table.len()
+    }
+
+    /// Asks the opener thread for every named neighbour not yet subscribed or on its way.
+    pub fn ask_for_missing(&mut self, counters: &mut ProcessCounters) {
+        for &j in &self.ids {
+            self.table.request(j, counters);
+        }
+    }
+
+    /// Notes the named neighbours as needed at `step` and closes at most `limit` subscriptions
+    /// unused for [`KEEP_UNUSED_STEPS`] steps.
+    pub fn drop_unused(&mut self, step: u64, limit: usize) {
+        self.table.retain_recent(&self.ids, step, KEEP_UNUSED_STEPS, limit);
+    }
+
+    /// Takes the subscriptions the opener thread has finished.
+    pub fn collect(&mut self, counters: &mut ProcessCounters) {
+        self.table.collect(counters);
+    }
+
+    /// Whether every named neighbour has a subscription.
+    pub fn all_subscribed(&self) -> bool {
+        self.ids.iter().all(|&j| self.table.contains(j))
+    }
+
+    /// Sets up the subscriptions' connections to publishers that appeared.
+    pub fn update_connections(&self) {
+        self.table.update_connections();
+    }
+
+    /// Takes and checks every waiting sample.
+    pub fn drain(&mut self, counters: &mut ProcessCounters) {
+        self.table.drain(counters);
+    }
+
+    /// Whether every named neighbour's state of `step` is in.
+    pub fn all_at(&self, step: u64) -> bool {
+        self.ids.iter().all(|&j| self.table.at_step(j, step).is_some())
+    }
+
+    /// The age at `now_ns` of each named neighbour's newest state, by neighbour.
+    pub fn ages(&self, now_ns: u64) -> impl Iterator<Item = u64> + '_ {
+        self.ids
+            .iter()
+            .filter_map(move |&j| self.table.newest(j).map(|r| now_ns.saturating_sub(r.publish_ns)))
+    }
+
+    /// The named neighbours' states of `step` (`None`: the newest of each), those that are in.
+    pub fn take_states(&mut self, step: Option<u64>) -> &[NeighbourState] {
+        self.states.clear();
+        for &j in &self.ids {
+            let r = match step {
+                Some(k) => self.table.at_step(j, k),
+                None => self.table.newest(j),
+            };
+            if let Some(r) = r {
+                let _ = self.states.try_push(NeighbourState { id: j, state: r.state });
+            }
+        }
+        &self.states
+    }
+
+    /// How long opening subscriptions took.
+    pub fn subscribe_time(&self) -> &NanosHistogram {
+        &self.table.subscribe_time
     }
 }

@@ -119,6 +119,18 @@ const PARTS: [(Part, &str); 12] = [
     (Part::Iceoryx2Connections, "iceoryx2 connections"),
 ];
 
+/// Evaluates `$body` and charges what it allocated (and no part inside it claimed) to `$part` on
+/// the meter `$meter`: `charged!(acc.meter, Part::Record, record.write(k, &state))`.
+macro_rules! charged {
+    ($meter:expr, $part:expr, $body:expr) => {{
+        let mark = $meter.mark();
+        let out = $body;
+        $meter.charge($part, mark);
+        out
+    }};
+}
+pub(crate) use charged;
+
 /// A point in the count, for [`AllocMeter::charge`].
 #[derive(Debug, Clone, Copy)]
 pub struct Mark {

@@ -1,0 +1,131 @@
+//! What a robot counts about itself while it runs: the process counters, the realtime loop's
+//! histograms (wake-up lateness, the age of its neighbours' data, the work of a tick), where its
+//! control thread allocates, the watchdog and the heartbeat. All of it is sized at start-up.
+
+use crate::ports::Answer;
+use crate::watch::{AllocMeter, Beats, Watch, Watchdog};
+use covey_node::clock::monotonic_ns;
+use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
+use covey_node::heartbeat::Heartbeat;
+
+/// A robot's accounts.
+pub struct Accounts {
+    pub counters: ProcessCounters,
+    /// Charges the loop's allocations to the parts of a step.
+    pub meter: AllocMeter,
+    lateness: NanosHistogram,
+    worst_wakes: WorstWakes,
+    data_age: NanosHistogram,
+    tick_work: NanosHistogram,
+    watchdog: Watchdog,
+    beats: Beats,
+}
+
+impl Accounts {
+    /// Fresh accounts over `counters`, with a watchdog that flags `watchdog_overruns` deadline
+    /// overruns in a row.
+    pub fn new(counters: ProcessCounters, watchdog_overruns: u64, beats: Beats) -> Self {
+        Accounts {
+            counters,
+            meter: AllocMeter::default(),
+            lateness: NanosHistogram::default(),
+            worst_wakes: WorstWakes::default(),
+            data_age: NanosHistogram::default(),
+            tick_work: NanosHistogram::default(),
+            watchdog: Watchdog::new(watchdog_overruns),
+            beats,
+        }
+    }
+
+    /// A wake-up `late_ns` after its deadline `due_ns`.
+    pub fn woke(&mut self, due_ns: u64, late_ns: u64) {
+        self.lateness.record(late_ns);
+        self.worst_wakes.observe(due_ns, late_ns);
+    }
+
+    /// Tells the watchdog whether this wake-up overran; says so once when robot `id` is flagged.
+    pub fn watch(&mut self, overrun: bool, id: u32, tick: u64) {
+        if let Watch::Flagged { first: true } = self.watchdog.observe(overrun) {
+            eprintln!(
+                "robot {id}: watchdog: {} deadline overruns in a row at tick {tick}",
+                self.watchdog.streak()
+            );
+        }
+    }
+
+    /// The age of a neighbour's state when a tick took it.
+    pub fn data_age(&mut self, age_ns: u64) {
+        self.data_age.record(age_ns);
+    }
+
+    /// How long a tick worked, from its deadline plus its lateness to its last send.
+    pub fn tick_work(&mut self, ns: u64) {
+        self.tick_work.record(ns);
+    }
+
+    /// Counts what the oracle's answer (or its absence) means and gives the measurement to use.
+    pub fn measurement(&mut self, answer: Answer) -> Option<f64> {
+        match answer {
+            Some(Ok(v)) => Some(v),
+            Some(Err(_)) => {
+                self.counters.oracle_errors += 1;
+                None
+            }
+            None => {
+                self.counters.measurements_missing += 1;
+                None
+            }
+        }
+    }
+
+    /// Beats at `tick` if a beat is due (or `force`), with the robot's `neighbours` and
+    /// `subscriptions` now.
+    pub fn beat(&mut self, tick: u64, force: bool, neighbours: usize, subscriptions: usize) {
+        if force || self.beats.due(tick) {
+            let beat = self.heartbeat(tick, neighbours, subscriptions);
+            self.beats.beat(tick, &beat);
+        }
+    }
+
+    fn heartbeat(&self, tick: u64, neighbours: usize, subscriptions: usize) -> Heartbeat {
+        let c = &self.counters;
+        Heartbeat {
+            time_ns: monotonic_ns(),
+            pid: c.pid,
+            steps: c.steps,
+            tick,
+            deadline_misses: c.deadline_misses,
+            overrun_streak: self.watchdog.streak(),
+            flagged: u64::from(self.watchdog.flagged()),
+            ticks_skipped: c.ticks_skipped,
+            samples_sent: c.samples_sent,
+            samples_received: c.samples_received,
+            samples_missed: c.samples_missed,
+            samples_rejected: c.rejected_total(),
+            measurements_missing: c.measurements_missing,
+            neighbours: neighbours as u64,
+            edges: 0,
+            subscriptions: subscriptions as u64,
+        }
+    }
+
+    /// Ends the loop's accounts: its allocations and the summaries of its histograms (with
+    /// `subscribe_time`, how long opening subscriptions took) go into the counters.
+    pub fn finish(&mut self, subscribe_time: &NanosHistogram) {
+        self.meter.stop();
+        let c = &mut self.counters;
+        c.wake_lateness = self.lateness.summary();
+        c.worst_wakes = self.worst_wakes.sorted();
+        c.data_age = self.data_age.summary();
+        c.subscribe_time = subscribe_time.summary();
+        c.tick_work = self.tick_work.summary();
+        self.watchdog.report(c);
+        self.meter.report(c);
+        c.sample_resources();
+    }
+
+    /// The whole lateness and data-age histograms, for merging a run's robots.
+    pub fn histograms(&self) -> LoopHistograms {
+        LoopHistograms { wake_lateness: self.lateness.to_counts(), data_age: self.data_age.to_counts() }
+    }
+}

@@ -1,0 +1,117 @@
+//! The lockstep loop: step k+1 from the states of step k and the graph of epoch k, exactly as the
+//! simulator computes it. A lockstep robot never holds: it waits for what its step needs.
+//!
+//! Nothing in it allocates per step: every part is charged to the allocation meter, so that a
+//! step that does allocate says where.
+
+use crate::error::RobotError;
+use crate::robot::Robot;
+use crate::watch::{charged, Part};
+use covey_core::{Point, RobotState};
+use std::time::Duration;
+
+/// How long a lockstep robot waits for its graph, subscriptions and measurement before giving up.
+const LOCKSTEP_WAIT: Duration = Duration::from_secs(20);
+/// How long to wait for one missing neighbour sample before stepping without it (it died).
+const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
+
+impl Robot {
+    /// Runs every step of the scenario from `state` (step 0).
+    pub(crate) fn lockstep(&mut self, mut state: RobotState) -> Result<(), RobotError> {
+        let steps = self.scenario.steps;
+        self.publish(0, &state, Point::ORIGIN, true)?;
+        self.ports.notify_discovery();
+        self.ports.request(0, state.position, &mut self.acc)?;
+        self.beat(0, true);
+        self.connect_all();
+        self.acc.meter.start();
+        for k in 0..steps {
+            // 1. The graph of epoch k (built from everyone's positions of step k).
+            charged!(self.acc.meter, Part::Graph, self.await_graph(k))?;
+            // 2. A subscription to each neighbour it names (new ones from the opener thread).
+            charged!(self.acc.meter, Part::Subscriptions, self.await_subscriptions(k))?;
+            // 3. Their states of step k; one that died after the graph was built is left out.
+            if !charged!(self.acc.meter, Part::Neighbours, self.await_neighbours(k))? {
+                self.acc.counters.samples_missed += 1;
+            }
+            // 4. phi(p(k)) from the oracle.
+            let measurement = charged!(self.acc.meter, Part::Oracle, self.await_measurement(k))?;
+            // 5. The step.
+            let out = charged!(self.acc.meter, Part::Controller, {
+                let t = self.scenario.time_of(k);
+                let neighbours = self.hood.take_states(Some(k));
+                self.law.step(self.id, t, &state, neighbours, measurement)
+            })?;
+            charged!(self.acc.meter, Part::Record, self.record.write(k, &state))?;
+            self.acc.counters.steps += 1;
+            state = out.next;
+            // 6. Step k+1 out: the state, discovery woken, the next question to the oracle.
+            let next = k + 1;
+            charged!(
+                self.acc.meter,
+                Part::Publish,
+                self.publish(next, &state, out.control, measurement.is_some())
+            )?;
+            charged!(self.acc.meter, Part::Notify, self.ports.notify_discovery());
+            charged!(self.acc.meter, Part::Oracle, {
+                if next < steps {
+                    self.ports.request(next, state.position, &mut self.acc)?;
+                }
+            });
+            charged!(self.acc.meter, Part::Watch, self.beat(next, false));
+        }
+        self.end(steps, &state)
+    }
+
+    /// Waits for the graph of epoch `k`; lockstep needs this robot's list whole.
+    fn await_graph(&mut self, k: u64) -> Result<(), RobotError> {
+        let got = self.wait_until(LOCKSTEP_WAIT, |r| {
+            r.ports.receive_graphs(&mut r.graph, &mut r.acc);
+            r.graph.epoch().is_some_and(|e| e >= k)
+        })?;
+        if !got {
+            return Err(RobotError::Timeout(format!("the graph of step {k} from discovery")));
+        }
+        if self.graph.overflowed(self.id) {
+            self.acc.counters.graph_overflows += 1;
+            return Err(RobotError::GraphOverflow);
+        }
+        self.hood.take_ids(&self.graph, self.id, &mut self.acc.counters);
+        Ok(())
+    }
+
+    /// Asks for the subscriptions the graph of step `k` needs, drops unused ones, and waits until
+    /// every neighbour's is open.
+    fn await_subscriptions(&mut self, k: u64) -> Result<(), RobotError> {
+        self.hood.ask_for_missing(&mut self.acc.counters);
+        self.hood.drop_unused(k, usize::MAX);
+        let subscribed = self.wait_until(LOCKSTEP_WAIT, |r| {
+            r.hood.collect(&mut r.acc.counters);
+            r.hood.all_subscribed()
+        })?;
+        if !subscribed {
+            return Err(RobotError::Timeout(format!("the subscriptions to the neighbours of step {k}")));
+        }
+        Ok(())
+    }
+
+    /// Waits until every neighbour's state of step `k` is in; false if one did not come in time.
+    fn await_neighbours(&mut self, k: u64) -> Result<bool, RobotError> {
+        self.wait_until(NEIGHBOUR_WAIT, |r| {
+            charged!(r.acc.meter, Part::Iceoryx2Connections, r.hood.update_connections());
+            r.hood.drain(&mut r.acc.counters);
+            r.hood.all_at(k)
+        })
+    }
+
+    /// Waits for the oracle's answer for step `k` and gives the measurement to use (none after
+    /// the wait, or for an error status: counted).
+    fn await_measurement(&mut self, k: u64) -> Result<Option<f64>, RobotError> {
+        let mut answer = None;
+        self.wait_until(LOCKSTEP_WAIT, |r| {
+            answer = r.ports.poll_measurement(k, &mut r.acc);
+            answer.is_some()
+        })?;
+        Ok(self.acc.measurement(answer))
+    }
+}

@@ -1,0 +1,166 @@
+//! A robot's iceoryx2 ports apart from its neighbour subscriptions: its state publisher, the
+//! oracle's client, the graph subscriber and the wake events. Each call charges what iceoryx2
+//! allocates inside it to the meter's iceoryx2 parts, so that covey's own count stays at zero.
+
+use crate::accounts::Accounts;
+use crate::error::{link_err, RobotError};
+use crate::graph::{GraphView, Offer};
+use crate::watch::{charged, Part};
+use covey_core::Point;
+use covey_node::clock::monotonic_ns;
+use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier};
+use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::EventId;
+use std::time::Duration;
+
+type Pending = PendingResponse<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
+
+/// The oracle's answer to a request, if one came: the measurement or the status it gave.
+pub type Answer = Option<Result<f64, MeasurementStatus>>;
+
+/// The ports of robot `id`.
+pub struct Ports {
+    id: u32,
+    publisher: StatePublisher,
+    /// The sequence number of the next state sample.
+    sequence: u64,
+    graph: GraphSubscriber,
+    oracle: OracleClient,
+    /// The request in flight: its step and its pending response.
+    pending: Option<(u64, Pending)>,
+    /// Lockstep only: this robot's wake event, and the events that wake discovery and the
+    /// oracle (realtime processes poll at their own rate instead of paying two system calls per
+    /// message).
+    wake: Wake,
+    discovery_wake: WakeNotifier,
+    oracle_wake: WakeNotifier,
+    lockstep: bool,
+}
+
+impl Ports {
+    /// Opens the ports of robot `id` around its own `publisher`.
+    ///
+    /// # Errors
+    /// A port cannot be opened.
+    pub fn open(
+        links: &Links,
+        id: u32,
+        publisher: StatePublisher,
+        lockstep: bool,
+    ) -> Result<Self, RobotError> {
+        Ok(Ports {
+            id,
+            publisher,
+            sequence: 0,
+            graph: links.graph_subscriber()?,
+            oracle: links.oracle_client()?,
+            pending: None,
+            wake: links.robot_wake(id)?,
+            discovery_wake: links.discovery_waker()?,
+            oracle_wake: links.oracle_waker()?,
+            lockstep,
+        })
+    }
+
+    /// Sets up every port's connections to the ports that exist now, so that the loop's first
+    /// send and receive do not (iceoryx2 does it lazily, allocating).
+    pub fn connect_all(&self) {
+        let _ = self.graph.update_connections();
+        let _ = self.publisher.update_connections();
+        let _ = self.oracle.update_connections();
+    }
+
+    /// Publishes `sample` (its sequence and publish time are set here).
+    ///
+    /// # Errors
+    /// The transport refused the sample.
+    pub fn publish(&mut self, mut sample: RobotStateSample, acc: &mut Accounts) -> Result<(), RobotError> {
+        sample.sequence = self.sequence;
+        self.sequence += 1;
+        charged!(acc.meter, Part::Iceoryx2Connections, {
+            let _ = self.publisher.update_connections();
+        });
+        let loaned = charged!(acc.meter, Part::Iceoryx2Loan, self.publisher.loan_uninit());
+        let loaned = loaned.map_err(|e| link_err("a state sample", e))?;
+        sample.publish_time_ns = monotonic_ns();
+        let sample = loaned.write_payload(sample);
+        // `send` connects, inside iceoryx2, a subscriber that appeared since the call above.
+        let sent = charged!(acc.meter, Part::Iceoryx2Connections, sample.send());
+        sent.map_err(|e| link_err("a state sample", e))?;
+        acc.counters.samples_sent += 1;
+        Ok(())
+    }
+
+    /// Lockstep: tells discovery this robot published.
+    pub fn notify_discovery(&self) {
+        let _ = self.discovery_wake.notify_with_custom_event_id(EventId::new(self.id as usize));
+    }
+
+    /// Asks the oracle for phi at `p` for `step`; a request still unanswered is given up first
+    /// (its answer would be for a step already taken).
+    ///
+    /// # Errors
+    /// The transport refused the request.
+    pub fn request(&mut self, step: u64, p: Point, acc: &mut Accounts) -> Result<(), RobotError> {
+        self.pending = None;
+        charged!(acc.meter, Part::Iceoryx2Connections, {
+            let _ = self.oracle.update_connections();
+        });
+        let loaned = charged!(acc.meter, Part::Iceoryx2Loan, self.oracle.loan_uninit());
+        let request = loaned.map_err(|e| link_err("a measurement request", e))?;
+        let request = request.write_payload(MeasurementRequest::new(self.id, step, [p.x, p.y]));
+        let sent = charged!(acc.meter, Part::Iceoryx2Connections, request.send());
+        let pending = sent.map_err(|e| link_err("a measurement request", e))?;
+        if self.lockstep {
+            let _ = self.oracle_wake.notify();
+        }
+        self.pending = Some((step, pending));
+        Ok(())
+    }
+
+    /// The oracle's answer for `step`, if it has arrived.
+    pub fn poll_measurement(&mut self, step: u64, acc: &mut Accounts) -> Answer {
+        let (s, pending) = self.pending.as_ref()?;
+        if *s != step {
+            return None;
+        }
+        // iceoryx2's: after the oracle was restarted, taking a response sets up the connection
+        // to the new server (and allocates).
+        let r = charged!(acc.meter, Part::Iceoryx2Connections, {
+            pending.receive().ok().flatten().map(|response| *response.payload())
+        })?;
+        self.pending = None;
+        match MeasurementStatus::from_code(r.status) {
+            Some(MeasurementStatus::Ok) if r.step == step && r.value.is_finite() => Some(Ok(r.value)),
+            Some(status) => Some(Err(status)),
+            None => Some(Err(MeasurementStatus::BadHeader)),
+        }
+    }
+
+    /// Offers every graph that arrived to `view`; a bad header is counted, and so is a taken
+    /// graph that cut this robot's neighbour list.
+    pub fn receive_graphs(&mut self, view: &mut GraphView, acc: &mut Accounts) {
+        charged!(acc.meter, Part::Iceoryx2Connections, {
+            let _ = self.graph.update_connections();
+        });
+        while let Ok(Some(sample)) = self.graph.receive() {
+            match view.offer(sample.payload(), monotonic_ns()) {
+                Offer::Taken if view.overflowed(self.id) => acc.counters.graph_overflows += 1,
+                Offer::Taken | Offer::Older => {}
+                Offer::BadHeader => acc.counters.reject("bad graph header"),
+            }
+        }
+    }
+
+    /// Sleeps on the wake event for at most `limit`.
+    pub fn sleep(&self, limit: Duration) {
+        let _ = self.wake.timed_wait(|_| {}, limit);
+    }
+
+    /// Connects a neighbour that subscribed late, so that it receives this robot's history.
+    pub fn refresh_publisher(&self) {
+        let _ = self.publisher.update_connections();
+    }
+}

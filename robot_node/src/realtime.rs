@@ -1,0 +1,133 @@
+//! The realtime loop: a periodic tick on absolute deadlines with the newest data. Each tick, top
+//! to bottom: wake at its deadline, take what arrived (graph, neighbours' states, the oracle's
+//! answer), record, hold or step (`decide`), publish and ask the oracle again, then tend the
+//! subscriptions and the heartbeat off the control path.
+//!
+//! Nothing in it allocates per tick: every part is charged to the allocation meter, so that a
+//! tick that does allocate says where.
+
+use crate::decide::{catch_up, hold_or_step, joining_tick, stale_after_ns, Decision, View};
+use crate::error::RobotError;
+use crate::robot::Robot;
+use crate::watch::{charged, Part};
+use covey_core::{Point, RobotState};
+use covey_node::clock::{monotonic_ns, Periodic};
+
+impl Robot {
+    /// Runs the scenario's ticks from `state`, tick 0 due at `start_ns` plus this robot's phase,
+    /// one every `period_ns`.
+    pub(crate) fn realtime(
+        &mut self,
+        start_ns: u64,
+        period_ns: u64,
+        mut state: RobotState,
+    ) -> Result<(), RobotError> {
+        let steps = self.scenario.steps;
+        // Robots are spread over the period by id (a phase offset), so that hundreds of them do
+        // not all wake on the same instant and queue for two cores.
+        let robots = self.scenario.robots() as u64;
+        let phase = period_ns * u64::from(self.id) / robots.max(1);
+        let clock = Periodic { start_ns: start_ns + phase, period_ns };
+        self.ports.request(0, state.position, &mut self.acc)?;
+        self.beat(0, true);
+        self.connect_all();
+        self.acc.meter.start();
+        let mut tick = 0;
+        if self.acc.counters.incarnation > 0 {
+            let (first, passed) =
+                joining_tick(monotonic_ns().saturating_sub(clock.start_ns), period_ns, steps);
+            tick = first;
+            self.acc.counters.ticks_skipped += passed;
+        }
+        while tick < steps {
+            if self.stopped() {
+                self.end(tick, &state)?;
+                return Err(RobotError::Interrupted);
+            }
+            // 1. Wake at the deadline; periods already past are skipped, not replayed.
+            let wake = charged!(self.acc.meter, Part::Wait, {
+                let late = clock.wait(tick);
+                self.acc.woke(clock.deadline(tick), late);
+                let wake = catch_up(tick, late, period_ns, steps);
+                if wake.overrun {
+                    self.acc.counters.deadline_misses += 1;
+                    self.acc.counters.ticks_skipped += wake.skipped;
+                }
+                wake
+            });
+            tick = wake.tick;
+            charged!(self.acc.meter, Part::Watch, self.acc.watch(wake.overrun, self.id, tick));
+            // 2. What arrived: the newest graph and who it names, the neighbours' states.
+            charged!(self.acc.meter, Part::Graph, {
+                self.ports.receive_graphs(&mut self.graph, &mut self.acc);
+                self.hood.take_ids(&self.graph, self.id, &mut self.acc.counters);
+            });
+            charged!(self.acc.meter, Part::Iceoryx2Connections, self.hood.update_connections());
+            let now = charged!(self.acc.meter, Part::Neighbours, {
+                self.hood.drain(&mut self.acc.counters);
+                let now = monotonic_ns();
+                for age in self.hood.ages(now) {
+                    self.acc.data_age(age);
+                }
+                now
+            });
+            // The request went out a tick ago; a late answer is not waited for (that would make
+            // a late tick later still): the step runs without it and it is counted.
+            let measurement = charged!(self.acc.meter, Part::Oracle, {
+                let answer = self.ports.poll_measurement(tick, &mut self.acc);
+                self.acc.measurement(answer)
+            });
+            charged!(self.acc.meter, Part::Record, self.record.write(tick, &state))?;
+            // 3. Hold or step, on the newest states of the neighbours the graph names.
+            let (next, control) = charged!(self.acc.meter, Part::Controller, {
+                let t = self.scenario.time_of(tick);
+                let named = self.hood.named();
+                let neighbours = self.hood.take_states(None);
+                let view = View {
+                    graph: self.graph.seen(self.id, now),
+                    stale_after_ns: stale_after_ns(period_ns),
+                    named,
+                    heard: neighbours.len(),
+                };
+                match hold_or_step(&view) {
+                    Decision::Step => {
+                        let out = self.law.step(self.id, t, &state, neighbours, measurement)?;
+                        (out.next, out.control)
+                    }
+                    Decision::Hold(why) => {
+                        self.acc.counters.steps_held += u64::from(why.counted());
+                        (state, Point::ORIGIN)
+                    }
+                }
+            });
+            state = next;
+            self.acc.counters.steps += 1;
+            // 4. Tick k+1 out: the state, and the question for phi(p(k+1)).
+            let measured = measurement.is_some();
+            charged!(self.acc.meter, Part::Publish, self.publish(tick + 1, &state, control, measured))?;
+            charged!(
+                self.acc.meter,
+                Part::Oracle,
+                self.ports.request(tick + 1, state.position, &mut self.acc)
+            )?;
+            self.acc.tick_work(monotonic_ns().saturating_sub(clock.deadline(tick) + wake.late_ns));
+            // 5. Off the control path: subscriptions dropped, asked for and taken, the heartbeat.
+            charged!(self.acc.meter, Part::Subscriptions, self.tend_subscriptions(tick));
+            charged!(self.acc.meter, Part::Watch, self.beat(tick, false));
+            tick += 1;
+        }
+        self.end(steps, &state)
+    }
+
+    /// Drops subscriptions unused for long, asks for missing ones, takes those the opener
+    /// thread opened. At most two are closed per robot every other tick, staggered by id:
+    /// robots that stop needing many subscriptions at once (after a swarm-wide change) would
+    /// otherwise all unlink their shared-memory files in the same instant, and those contend for
+    /// the one /dev/shm directory, stalling every process of the run.
+    fn tend_subscriptions(&mut self, tick: u64) {
+        let close = if (tick + u64::from(self.id)) % 2 == 0 { 2 } else { 0 };
+        self.hood.drop_unused(tick, close);
+        self.hood.ask_for_missing(&mut self.acc.counters);
+        self.hood.collect(&mut self.acc.counters);
+    }
+}
