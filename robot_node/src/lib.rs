@@ -18,6 +18,13 @@
 //!
 //! It depends on covey-node (spec, ports, clock, counters, heartbeats), covey-core and covey-wire,
 //! never on the orchestrator (covey-runtime) or on another role (covey-oracle, covey-discovery).
+//!
+//! Where to look: one tick top to bottom in `lockstep` and `realtime`; its decisions (which tick
+//! after a late wake-up, hold or step) in [`decide`], which graph to take in `graph`, the step
+//! and the sample it publishes in `law`: pure, tested without processes. `Robot` (`robot`) is
+//! the ports (`ports`), the neighbourhood (`neighbours`, with the `opener` thread), the law and
+//! the accounts (`accounts`, `watch`); `process` sets it up and shuts it down, `startup` bounds
+//! the wait for the peers, `record` writes the trajectory on its own thread.
 
 mod accounts;
 mod alloc_count;

@@ -8,6 +8,7 @@ use crate::error::RobotError;
 use crate::robot::Robot;
 use crate::watch::{charged, Part};
 use covey_core::{Point, RobotState};
+use covey_node::clock::monotonic_ns;
 use std::time::Duration;
 
 /// How long a lockstep robot waits for its graph, subscriptions and measurement before giving up.
@@ -113,5 +114,37 @@ impl Robot {
             answer.is_some()
         })?;
         Ok(self.acc.measurement(answer))
+    }
+
+    /// Sleeps on the wake event until `ready` holds (false after `limit`), keeping the
+    /// publisher's connections fresh (so late subscribers get its history) and watching for a
+    /// stop request.
+    ///
+    /// # Errors
+    /// A stop was requested.
+    fn wait_until(
+        &mut self,
+        limit: Duration,
+        mut ready: impl FnMut(&mut Self) -> bool,
+    ) -> Result<bool, RobotError> {
+        let deadline = monotonic_ns() + limit.as_nanos() as u64;
+        let mut rounds = 0u32;
+        loop {
+            if ready(self) {
+                return Ok(true);
+            }
+            if self.stopped() {
+                return Err(RobotError::Interrupted);
+            }
+            if monotonic_ns() > deadline {
+                return Ok(false);
+            }
+            self.ports.sleep(Duration::from_millis(2));
+            rounds += 1;
+            if rounds % 8 == 0 {
+                // Lets a neighbour that subscribed late receive this robot's history.
+                self.ports.refresh_publisher();
+            }
+        }
     }
 }

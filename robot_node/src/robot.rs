@@ -10,11 +10,9 @@ use crate::neighbours::Neighbourhood;
 use crate::ports::Ports;
 use crate::record::Record;
 use covey_core::{Point, RobotState};
-use covey_node::clock::monotonic_ns;
 use covey_node::scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
 
 /// Everything one robot process holds. What the loops use was allocated at start-up.
 pub(crate) struct Robot {
@@ -76,37 +74,5 @@ impl Robot {
         self.record.write(step, state)?;
         self.beat(step, true);
         Ok(())
-    }
-
-    /// Sleeps on the wake event until `ready` holds (false after `limit`), keeping the
-    /// publisher's connections fresh (so late subscribers get its history) and watching for a
-    /// stop request.
-    ///
-    /// # Errors
-    /// A stop was requested.
-    pub fn wait_until(
-        &mut self,
-        limit: Duration,
-        mut ready: impl FnMut(&mut Self) -> bool,
-    ) -> Result<bool, RobotError> {
-        let deadline = monotonic_ns() + limit.as_nanos() as u64;
-        let mut rounds = 0u32;
-        loop {
-            if ready(self) {
-                return Ok(true);
-            }
-            if self.stopped() {
-                return Err(RobotError::Interrupted);
-            }
-            if monotonic_ns() > deadline {
-                return Ok(false);
-            }
-            self.ports.sleep(Duration::from_millis(2));
-            rounds += 1;
-            if rounds % 8 == 0 {
-                // Lets a neighbour that subscribed late receive this robot's history.
-                self.ports.refresh_publisher();
-            }
-        }
     }
 }
