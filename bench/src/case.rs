@@ -135,20 +135,25 @@ impl Key {
     }
 }
 
-/// What a case reports: percentiles, or (tick rate) a rate.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// What a case reports: percentiles, or (tick rate) a rate. In `bench.json` its fields follow
+/// the case's own.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
 pub enum Figures {
     Percentiles(Summary),
     /// Lockstep steps per second of a swarm of `robots` processes, over `steps` steps.
     TickRate {
+        #[serde(rename = "count")]
+        steps: u64,
         ticks_per_s: f64,
         robots: usize,
-        steps: u64,
     },
 }
 
-/// One case.
-#[derive(Clone, Debug, PartialEq)]
+/// One case, as `bench.json` holds it: the common fields, then the percentiles (`count`,
+/// `p50_ns` ... `max_ns`) or, for the tick rate, `count` (steps), `ticks_per_s` and `robots`
+/// (the lockstep swarm's size).
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Case {
     pub metric: Metric,
     pub transport: Transport,
@@ -159,6 +164,7 @@ pub struct Case {
     pub load_robots: usize,
     /// Loop rate (jitter, data age), or `None`.
     pub rate_hz: Option<f64>,
+    #[serde(flatten)]
     pub figures: Figures,
 }
 
@@ -180,33 +186,6 @@ impl Case {
         )
     }
 
-    /// The case as `bench.json` holds it: the common fields, then the percentiles (`count`,
-    /// `p50_ns` ... `max_ns`) or, for the tick rate, `count` (steps), `ticks_per_s` and `robots`
-    /// (the lockstep swarm's size).
-    pub fn to_json(&self) -> serde_json::Value {
-        let mut v = serde_json::json!({
-            "metric": self.metric,
-            "transport": self.transport,
-            "wake": self.wake,
-            "fanout": self.fanout,
-            "load_robots": self.load_robots,
-            "rate_hz": self.rate_hz,
-        });
-        let map = v.as_object_mut().expect("an object");
-        match self.figures {
-            Figures::Percentiles(s) => {
-                let p = serde_json::to_value(s).expect("percentiles serialise");
-                map.extend(p.as_object().expect("an object").clone());
-            }
-            Figures::TickRate { ticks_per_s, robots, steps } => {
-                map.insert("count".into(), steps.into());
-                map.insert("ticks_per_s".into(), ticks_per_s.into());
-                map.insert("robots".into(), robots.into());
-            }
-        }
-        v
-    }
-
     pub fn summary(&self) -> Option<Summary> {
         match self.figures {
             Figures::Percentiles(s) => Some(s),
@@ -216,11 +195,21 @@ impl Case {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
+    /// The fields of `value`'s JSON object, in the order the file holds them (read off the
+    /// pretty form, where they alone are indented by two spaces).
+    pub(crate) fn fields_in_order(value: &impl Serialize) -> Vec<String> {
+        let text = serde_json::to_string_pretty(value).unwrap();
+        text.lines()
+            .filter_map(|l| l.strip_prefix("  \""))
+            .filter_map(|l| l.split_once("\":").map(|(k, _)| k.to_string()))
+            .collect()
+    }
+
     #[test]
-    fn cases_serialise_with_the_schemas_names() {
+    fn cases_serialise_with_the_schemas_names_in_its_order() {
         let c = Case {
             metric: Metric::LatencyOneway,
             transport: Transport::Iceoryx2Raw,
@@ -230,31 +219,46 @@ mod tests {
             rate_hz: None,
             figures: Figures::Percentiles(Summary { count: 3, ..Default::default() }),
         };
-        let v = c.to_json();
+        let v = serde_json::to_value(&c).unwrap();
         assert_eq!(v["metric"], "latency-oneway");
         assert_eq!(v["transport"], "iceoryx2-raw");
         assert_eq!(v["wake"], "poll");
         assert!(v["rate_hz"].is_null());
-        let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
-        keys.sort_unstable();
+        assert_eq!(v["count"], 3);
         assert_eq!(
-            keys,
+            fields_in_order(&c),
             [
-                "count",
+                "metric",
+                "transport",
+                "wake",
                 "fanout",
                 "load_robots",
-                "max_ns",
-                "metric",
+                "rate_hz",
+                "count",
                 "p50_ns",
                 "p90_ns",
-                "p9999_ns",
-                "p999_ns",
                 "p99_ns",
-                "rate_hz",
-                "transport",
-                "wake"
+                "p999_ns",
+                "p9999_ns",
+                "max_ns"
             ]
         );
         assert_eq!(c.id(), "latency-oneway_iceoryx2-raw_poll_x1_load20");
+        let tick = Case {
+            metric: Metric::TickRate,
+            transport: Transport::Covey,
+            wake: WakeMode::Event,
+            figures: Figures::TickRate { steps: 200, ticks_per_s: 812.5, robots: 20 },
+            ..c
+        };
+        let tick_keys = ["metric", "transport", "wake", "fanout", "load_robots", "rate_hz"];
+        let tick_keys: Vec<&str> = tick_keys.into_iter().chain(["count", "ticks_per_s", "robots"]).collect();
+        assert_eq!(fields_in_order(&tick), tick_keys);
+        let v = serde_json::to_value(&tick).unwrap();
+        assert_eq!(
+            (v["count"].as_u64(), v["ticks_per_s"].as_f64(), v["robots"].as_u64()),
+            (Some(200), Some(812.5), Some(20))
+        );
+        assert_eq!(tick.id(), "tick-rate_covey_event_x1_20robots_load20");
     }
 }

@@ -26,8 +26,8 @@ const ANSWER_TIMEOUT_NS: u64 = 200_000_000;
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 const FINISH_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// How many samples, for how long at most.
-#[derive(Clone, Copy, Debug)]
+/// How many samples, for how long at most (`settings.ping_pong` of `bench.json`).
+#[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct Budget {
     pub samples: u64,
     pub max_seconds: f64,

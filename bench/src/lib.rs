@@ -24,6 +24,7 @@ pub mod payload;
 pub mod peer;
 pub mod plot;
 pub mod report;
+pub mod schema;
 pub mod stats;
 pub mod suite;
 pub mod transport;

@@ -7,7 +7,7 @@ use crate::error::BenchError;
 use covey_node::counters::NanosHistogram;
 use covey_node::counters::ProcessCounters;
 use covey_node::transport::RunPrefix;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -198,6 +198,14 @@ pub struct TickRate {
     pub ticks_per_s: f64,
 }
 
+/// What the bench reads of a run's `summary.json` (a field it lacks reads as 0).
+#[derive(Debug, Default, Deserialize)]
+#[serde(default)]
+struct RunSummary {
+    steps: u64,
+    steps_per_second: f64,
+}
+
 /// Runs `covey run --mode lockstep` with `robots` robots for `seconds` of simulated time and reads
 /// its steps per second (robot steps over the wall time after connection) from `summary.json`.
 ///
@@ -242,13 +250,8 @@ pub fn lockstep(env: &Env, robots: usize, seconds: f64) -> Result<TickRate, Benc
     }
     let text =
         std::fs::read_to_string(out.join("summary.json")).map_err(|e| failed(format!("no summary: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| failed(format!("bad summary: {e}")))?;
-    let rate = TickRate {
-        robots,
-        steps: v["steps"].as_u64().unwrap_or(0),
-        ticks_per_s: v["steps_per_second"].as_f64().unwrap_or(0.0),
-    };
+    let summary: RunSummary = serde_json::from_str(&text).map_err(|e| failed(format!("bad summary: {e}")))?;
+    let rate = TickRate { robots, steps: summary.steps, ticks_per_s: summary.steps_per_second };
     let _ = std::fs::remove_dir_all(&out);
     Ok(rate)
 }

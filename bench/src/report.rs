@@ -3,7 +3,9 @@
 
 use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::error::BenchError;
+use crate::schema::BenchJson;
 use crate::stats::{self, Summary};
+use covey_node::check::{self, Check, TableStyle};
 use covey_node::counters::NanosHistogram;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -16,18 +18,24 @@ pub struct Measured {
     pub hist: Option<NanosHistogram>,
 }
 
-/// One target of the issue, checked on one run.
+/// One target of the issue, checked on one run: the check (its `measured` is covey / baseline,
+/// and for the tick rate covey / the required rate, against `limit`), the load it ran under and
+/// both figures.
 #[derive(Clone, Debug, Serialize)]
-pub struct Verdict {
-    pub target: String,
+pub struct Target {
+    #[serde(flatten)]
+    pub check: Check,
     pub load_robots: usize,
     /// covey's figure and the baseline's (ns, or ticks/s for the tick rate).
     pub covey: f64,
     pub baseline: f64,
+}
+
+impl Target {
     /// covey / baseline (tick rate: covey / the required rate).
-    pub ratio: f64,
-    pub limit: f64,
-    pub met: bool,
+    pub fn ratio(&self) -> f64 {
+        self.covey / self.baseline.max(1.0)
+    }
 }
 
 fn find(cases: &[Measured], key: Key) -> Option<&Summary> {
@@ -37,112 +45,137 @@ fn find(cases: &[Measured], key: Key) -> Option<&Summary> {
     })
 }
 
-/// The verdict on every target that this run measured.
-pub fn verdicts(cases: &[Measured], loads: &[usize]) -> Vec<Verdict> {
+/// A ratio target: covey's figure over the baseline's, at most `limit`.
+struct Ratio<'s> {
+    name: String,
+    covey: Option<&'s Summary>,
+    baseline: Option<&'s Summary>,
+    /// The baseline's name in the detail.
+    against: &'static str,
+    pick: fn(&Summary) -> u64,
+    limit: f64,
+}
+
+impl Ratio<'_> {
+    /// The target, if both figures were measured.
+    fn at(self, load: usize) -> Option<Target> {
+        let (c, b) = (self.covey?, self.baseline?);
+        let (covey, baseline) = ((self.pick)(c) as f64, (self.pick)(b) as f64);
+        let ratio = covey / baseline.max(1.0);
+        let detail = format!(
+            "load {load}: covey {} us, {} {} us",
+            us(covey as u64),
+            self.against,
+            us(baseline as u64)
+        );
+        let check = Check::new(self.name, ratio, self.limit, ratio <= self.limit, detail);
+        Some(Target { check, load_robots: load, covey, baseline })
+    }
+}
+
+/// The target on every figure that this run measured.
+pub fn targets(cases: &[Measured], loads: &[usize]) -> Vec<Target> {
     let mut out = Vec::new();
-    let mut ratio = |target: String,
-                     load: usize,
-                     covey: Option<&Summary>,
-                     base: Option<&Summary>,
-                     pick: fn(&Summary) -> u64,
-                     limit: f64| {
-        if let (Some(c), Some(b)) = (covey, base) {
-            let (cv, bv) = (pick(c) as f64, pick(b) as f64);
-            let r = cv / bv.max(1.0);
-            out.push(Verdict {
-                target,
-                load_robots: load,
-                covey: cv,
-                baseline: bv,
-                ratio: r,
-                limit,
-                met: r <= limit,
-            });
-        }
-    };
     let p50 = |s: &Summary| s.p50_ns;
     let p99 = |s: &Summary| s.p99_ns;
     for &load in loads {
         let one = |t, w| find(cases, Key::new(Metric::LatencyOneway, t, w, 1, load, None));
+        let mut ratios = Vec::new();
         for wake in [WakeMode::Poll, WakeMode::Event] {
-            let w = wake.label();
-            ratio(
-                format!("one-way p50, covey / iceoryx2-raw ({w}) <= 1.5"),
-                load,
-                one(Transport::Covey, wake),
-                one(Transport::Iceoryx2Raw, wake),
-                p50,
-                1.5,
-            );
+            ratios.push(Ratio {
+                name: format!("one-way p50, covey / iceoryx2-raw ({}) <= 1.5", wake.label()),
+                covey: one(Transport::Covey, wake),
+                baseline: one(Transport::Iceoryx2Raw, wake),
+                against: "iceoryx2-raw",
+                pick: p50,
+                limit: 1.5,
+            });
         }
         for base in [Transport::Uds, Transport::Udp] {
             let b = base.label();
-            ratio(
-                format!("one-way p50 polled, covey / {b} <= 0.3"),
-                load,
-                one(Transport::Covey, WakeMode::Poll),
-                one(base, WakeMode::Poll),
-                p50,
-                0.3,
-            );
-            ratio(
-                format!("one-way p50 woken, covey / {b} blocking <= 1.1"),
-                load,
-                one(Transport::Covey, WakeMode::Event),
-                one(base, WakeMode::Event),
-                p50,
-                1.1,
-            );
+            ratios.push(Ratio {
+                name: format!("one-way p50 polled, covey / {b} <= 0.3"),
+                covey: one(Transport::Covey, WakeMode::Poll),
+                baseline: one(base, WakeMode::Poll),
+                against: b,
+                pick: p50,
+                limit: 0.3,
+            });
+            ratios.push(Ratio {
+                name: format!("one-way p50 woken, covey / {b} blocking <= 1.1"),
+                covey: one(Transport::Covey, WakeMode::Event),
+                baseline: one(base, WakeMode::Event),
+                against: b,
+                pick: p50,
+                limit: 1.1,
+            });
         }
         for wake in [WakeMode::Poll, WakeMode::Event] {
             let f = |t| find(cases, Key::new(Metric::LatencyOneway, t, wake, 6, load, None));
-            ratio(
-                format!("fan-out to 6, p50 to the last, covey / uds ({}) <= 0.2", wake.label()),
-                load,
-                f(Transport::Covey),
-                f(Transport::Uds),
-                p50,
-                0.2,
-            );
+            ratios.push(Ratio {
+                name: format!("fan-out to 6, p50 to the last, covey / uds ({}) <= 0.2", wake.label()),
+                covey: f(Transport::Covey),
+                baseline: f(Transport::Uds),
+                against: "uds",
+                pick: p50,
+                limit: 0.2,
+            });
         }
         for rate in [100.0, 1000.0] {
             let j = |t| find(cases, Key::new(Metric::Jitter, t, WakeMode::Timer, 1, load, Some(rate)));
-            ratio(
-                format!("jitter p99 at {rate} Hz, covey loop / bare thread <= 1.5"),
-                load,
-                j(Transport::Covey),
-                j(Transport::BareThread),
-                p99,
-                1.5,
-            );
+            ratios.push(Ratio {
+                name: format!("jitter p99 at {rate} Hz, covey loop / bare thread <= 1.5"),
+                covey: j(Transport::Covey),
+                baseline: j(Transport::BareThread),
+                against: "bare thread",
+                pick: p99,
+                limit: 1.5,
+            });
         }
+        out.extend(ratios.into_iter().filter_map(|r| r.at(load)));
     }
     for m in cases {
         if let Figures::TickRate { ticks_per_s, robots: 20, .. } = m.case.figures {
-            out.push(Verdict {
-                target: "lockstep tick rate of 20 robot processes >= 2000 /s".into(),
+            let ratio = ticks_per_s / REQUIRED_TICKS_PER_S;
+            let detail = format!(
+                "load {}: covey {ticks_per_s:.0}/s, required {REQUIRED_TICKS_PER_S:.0}/s",
+                m.case.load_robots
+            );
+            out.push(Target {
+                check: Check::new(
+                    "lockstep tick rate of 20 robot processes >= 2000 /s",
+                    ratio,
+                    1.0,
+                    ticks_per_s >= REQUIRED_TICKS_PER_S,
+                    detail,
+                ),
                 load_robots: m.case.load_robots,
                 covey: ticks_per_s,
-                baseline: 2000.0,
-                ratio: ticks_per_s / 2000.0,
-                limit: 1.0,
-                met: ticks_per_s >= 2000.0,
+                baseline: REQUIRED_TICKS_PER_S,
             });
         }
     }
     out
 }
 
-/// Writes `bench.json`, the `.hgrm` files and `bench.md` into `out`; returns their paths.
+/// The lockstep tick rate the issue asks of 20 robot processes.
+const REQUIRED_TICKS_PER_S: f64 = 2000.0;
+
+/// How `bench.md` words its targets.
+const TARGETS_TABLE: TableStyle<'static> = TableStyle {
+    item: "target",
+    pass: "met",
+    fail: "**missed**",
+    missing: "not measured",
+    detail_column: true,
+};
+
+/// Writes `bench.json` (`doc`), the `.hgrm` files of `cases` and `bench.md` into `out`; returns
+/// their paths.
 ///
 /// # Errors
 /// A file cannot be written.
-pub fn write(
-    out: &Path,
-    header: &serde_json::Value,
-    cases: &[Measured],
-    verdicts: &[Verdict],
-) -> Result<Vec<PathBuf>, BenchError> {
+pub fn write(out: &Path, doc: &BenchJson<'_>, cases: &[Measured]) -> Result<Vec<PathBuf>, BenchError> {
     let mut files = Vec::new();
     let hgrm_dir = out.join("hgrm");
     std::fs::create_dir_all(&hgrm_dir).map_err(BenchError::output(&hgrm_dir))?;
@@ -152,16 +185,12 @@ pub fn write(
             std::fs::write(&path, stats::hgrm(h)).map_err(BenchError::output(&path))?;
         }
     }
-    let mut doc = header.clone();
-    let map = doc.as_object_mut().expect("the header is an object");
-    map.insert("cases".into(), cases.iter().map(|m| m.case.to_json()).collect::<Vec<_>>().into());
-    map.insert("targets".into(), serde_json::to_value(verdicts).expect("verdicts serialise"));
     let json = out.join("bench.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&doc).expect("json"))
+    std::fs::write(&json, serde_json::to_string_pretty(doc).expect("bench.json serialises"))
         .map_err(BenchError::output(&json))?;
     files.push(json);
     let md = out.join("bench.md");
-    std::fs::write(&md, markdown(header, cases, verdicts)).map_err(BenchError::output(&md))?;
+    std::fs::write(&md, markdown(doc)).map_err(BenchError::output(&md))?;
     files.push(md);
     files.push(hgrm_dir);
     Ok(files)
@@ -179,27 +208,24 @@ fn us(ns: u64) -> String {
 }
 
 /// The markdown report: machine and settings, one table of every case, the verdicts.
-pub fn markdown(header: &serde_json::Value, cases: &[Measured], verdicts: &[Verdict]) -> String {
+pub fn markdown(doc: &BenchJson<'_>) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# covey bench\n");
-    let m = &header["machine"];
+    let m = doc.machine;
     let _ = writeln!(
         s,
         "Machine: {} CPUs ({}), kernel {}, load average at start {}.\n",
-        m["cpus"],
-        m["cpu_model"].as_str().unwrap_or("?"),
-        m["kernel"].as_str().unwrap_or("?"),
-        m["loadavg_start"].as_str().unwrap_or("?")
+        m.cpus, m.cpu_model, m.kernel, m.loadavg_start
     );
-    let st = &header["settings"];
-    let _ = writeln!(s, "Settings: {}\n", st["summary"].as_str().unwrap_or(""));
-    if let Some(skip) = st["cyclictest"]["skipped"].as_str() {
+    let st = doc.settings;
+    let _ = writeln!(s, "Settings: {}\n", st.summary);
+    if let Some(skip) = &st.cyclictest.skipped {
         let _ = writeln!(s, "cyclictest: skipped ({skip}).\n");
     }
     let _ = writeln!(s, "Values in microseconds.\n");
     let _ = writeln!(s, "| metric | transport | wake | fanout | load | rate Hz | count | p50 | p90 | p99 | p99.9 | p99.99 | max |");
     let _ = writeln!(s, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for c in cases.iter().map(|m| &m.case) {
+    for c in &doc.cases {
         let rate = c.rate_hz.map_or("-".to_string(), |r| format!("{r}"));
         let head = format!(
             "| {} | {} | {} | {} | {} | {rate} |",
@@ -232,56 +258,96 @@ pub fn markdown(header: &serde_json::Value, cases: &[Measured], verdicts: &[Verd
         }
     }
     let _ = writeln!(s, "\n## Targets\n");
-    let _ = writeln!(s, "| target | load | covey | baseline | ratio | verdict |");
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---|");
-    for v in verdicts {
-        let tick = v.target.starts_with("lockstep");
-        let (c, b) = if tick {
-            (format!("{:.0}/s", v.covey), format!("{:.0}/s", v.baseline))
-        } else {
-            (format!("{} us", us(v.covey as u64)), format!("{} us", us(v.baseline as u64)))
-        };
+    s.push_str(&check::table(doc.targets.iter().map(|t| &t.check), &TARGETS_TABLE));
+    let _ = writeln!(s, "\n## The load swarms' own counters\n");
+    let _ = writeln!(s, "| robots | rate Hz | connected s | robot ticks | deadline misses | lateness p50 / p99 (median robot) | data age p50 / p99 (median robot) |");
+    let _ = writeln!(s, "|---:|---:|---:|---:|---:|---|---|");
+    for l in doc.loads {
         let _ = writeln!(
             s,
-            "| {} | {} | {c} | {b} | {:.2} | {} |",
-            v.target,
-            v.load_robots,
-            v.ratio,
-            if v.met { "met" } else { "**missed**" }
+            "| {} | {:?} | {:.1} | {} | {} | {} / {} us | {} / {} us |",
+            l.robots,
+            l.rate_hz,
+            l.connected_s,
+            l.robot_ticks,
+            l.deadline_misses,
+            us(l.wake_lateness_p50_median_ns),
+            us(l.wake_lateness_p99_median_ns),
+            us(l.data_age_p50_median_ns),
+            us(l.data_age_p99_median_ns)
         );
     }
-    if let Some(loads) = header["loads"].as_array() {
-        let _ = writeln!(s, "\n## The load swarms' own counters\n");
-        let _ = writeln!(s, "| robots | rate Hz | connected s | robot ticks | deadline misses | lateness p50 / p99 (median robot) | data age p50 / p99 (median robot) |");
-        let _ = writeln!(s, "|---:|---:|---:|---:|---:|---|---|");
-        for l in loads {
-            let n = |k: &str| l[k].as_u64().unwrap_or(0);
-            let _ = writeln!(
-                s,
-                "| {} | {} | {:.1} | {} | {} | {} / {} us | {} / {} us |",
-                n("robots"),
-                l["rate_hz"],
-                l["connected_s"].as_f64().unwrap_or(0.0),
-                n("robot_ticks"),
-                n("deadline_misses"),
-                us(n("wake_lateness_p50_median_ns")),
-                us(n("wake_lateness_p99_median_ns")),
-                us(n("data_age_p50_median_ns")),
-                us(n("data_age_p99_median_ns"))
-            );
-        }
-    }
-    if let Some(n) = header["notes"].as_array().filter(|n| !n.is_empty()) {
+    if !doc.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
-        for e in n {
-            let _ = writeln!(s, "- {}", e.as_str().unwrap_or(""));
+        for e in doc.notes {
+            let _ = writeln!(s, "- {e}");
         }
     }
-    if let Some(f) = header["failures"].as_array().filter(|f| !f.is_empty()) {
+    if !doc.failures.is_empty() {
         let _ = writeln!(s, "\n## Cases that failed\n");
-        for e in f {
-            let _ = writeln!(s, "- {}", e.as_str().unwrap_or(""));
+        for e in doc.failures {
+            let _ = writeln!(s, "- {e}");
         }
     }
     s
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::case::tests::fields_in_order;
+
+    fn oneway(transport: Transport, load: usize, p50_ns: u64) -> Measured {
+        let key = Key::new(Metric::LatencyOneway, transport, WakeMode::Poll, 1, load, None);
+        let mut h = NanosHistogram::default();
+        h.record_n(p50_ns, 10);
+        Measured { case: key.with(Figures::Percentiles(Summary::of(&h))), hist: Some(h) }
+    }
+
+    pub(crate) fn measured() -> Vec<Measured> {
+        let tick = Case {
+            metric: Metric::TickRate,
+            transport: Transport::Covey,
+            wake: WakeMode::Event,
+            fanout: 1,
+            load_robots: 0,
+            rate_hz: None,
+            figures: Figures::TickRate { steps: 1000, ticks_per_s: 833.0, robots: 20 },
+        };
+        vec![
+            oneway(Transport::Covey, 0, 1500),
+            oneway(Transport::Iceoryx2Raw, 0, 1000),
+            oneway(Transport::Uds, 0, 2000),
+            Measured { case: tick, hist: None },
+        ]
+    }
+
+    #[test]
+    fn targets_are_checks_on_what_was_measured_with_both_figures() {
+        let cases = measured();
+        let t = targets(&cases, &[0]);
+        let names: Vec<&str> = t.iter().map(|t| t.check.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "one-way p50, covey / iceoryx2-raw (poll) <= 1.5",
+                "one-way p50 polled, covey / uds <= 0.3",
+                "lockstep tick rate of 20 robot processes >= 2000 /s"
+            ],
+            "only the targets whose two figures were measured"
+        );
+        let raw = &t[0];
+        assert!(raw.check.ok, "1.5 is within 1.5: {raw:?}");
+        assert!((raw.ratio() - 1.5).abs() < 0.01 && raw.check.measured.as_f64() == Some(raw.ratio()));
+        assert_eq!(raw.check.limit.as_f64(), Some(1.5));
+        assert_eq!(raw.check.detail, "load 0: covey 1.50 us, iceoryx2-raw 1.00 us");
+        assert!(!t[1].check.ok, "0.75 is above 0.3");
+        let tick = &t[2];
+        assert!(!tick.check.ok && (tick.ratio() - 833.0 / 2000.0).abs() < 1e-12);
+        assert_eq!((tick.covey, tick.baseline, tick.load_robots), (833.0, 2000.0, 0));
+        assert_eq!(
+            fields_in_order(raw),
+            ["name", "measured", "limit", "ok", "detail", "load_robots", "covey", "baseline"]
+        );
+    }
 }

@@ -6,7 +6,8 @@ use crate::error::BenchError;
 use crate::jitter::{self, Swarm};
 use crate::latency::{self, Budget};
 use crate::load::{self, Load, LoadFacts};
-use crate::report::{self, Measured, Verdict};
+use crate::report::{self, Measured, Target};
+use crate::schema::{BenchJson, Cyclictest, Fanout, Jitter, Lockstep, Machine, Priorities, Settings};
 use crate::stats::Summary;
 use covey_node::counters::NanosHistogram;
 use covey_node::rt::{self, RtApplied};
@@ -22,6 +23,8 @@ pub const QUICK_LOADS: [usize; 2] = [0, 20];
 /// The cross-process transports.
 pub const CROSS_PROCESS: [Transport; 4] =
     [Transport::Covey, Transport::Iceoryx2Raw, Transport::Uds, Transport::Udp];
+/// The fan-out cases' publishing period.
+pub const FANOUT_INTERVAL_NS: u64 = 1_000_000;
 /// The jitter loops' rates.
 pub const JITTER_RATES: [f64; 2] = [100.0, 1000.0];
 
@@ -98,7 +101,7 @@ pub fn load_rate(robots: usize) -> f64 {
 pub struct BenchOutcome {
     pub files: Vec<PathBuf>,
     pub cases: Vec<Measured>,
-    pub verdicts: Vec<Verdict>,
+    pub targets: Vec<Target>,
     pub failures: Vec<String>,
 }
 
@@ -207,8 +210,14 @@ impl Runner<'_> {
                         transport.label(),
                         wake.label()
                     );
-                    let r =
-                        latency::fanout(self.env, transport, wake, n, self.plan.fanout_samples, 1_000_000);
+                    let r = latency::fanout(
+                        self.env,
+                        transport,
+                        wake,
+                        n,
+                        self.plan.fanout_samples,
+                        FANOUT_INTERVAL_NS,
+                    );
                     if let Some(f) = self.outcome(&what, r)? {
                         if f.incomplete > 0 {
                             let note = format!(
@@ -322,28 +331,6 @@ impl Runner<'_> {
     }
 }
 
-/// The machine a run measures: CPU count and model, kernel, load average, the real-time
-/// throttling budget (`sched_rt_runtime_us`), the time.
-pub fn machine() -> serde_json::Value {
-    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
-    let cpuinfo = read("/proc/cpuinfo");
-    let model = cpuinfo
-        .lines()
-        .find(|l| l.starts_with("model name"))
-        .and_then(|l| l.split(':').nth(1))
-        .unwrap_or("?")
-        .trim()
-        .to_string();
-    serde_json::json!({
-        "cpus": std::thread::available_parallelism().map_or(0, |n| n.get()),
-        "cpu_model": model,
-        "kernel": read("/proc/sys/kernel/osrelease").trim(),
-        "loadavg_start": read("/proc/loadavg").split_whitespace().take(3).collect::<Vec<_>>().join(" "),
-        "rt_runtime_us": read("/proc/sys/kernel/sched_rt_runtime_us").trim(),
-        "unix_time_start": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
-    })
-}
-
 /// Runs the whole bench and writes its outputs into `opts.out`.
 ///
 /// # Errors
@@ -357,7 +344,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
             .map_err(|e| BenchError::Spawn { what: "the signal handlers".into(), source: e })?;
     }
     let swept = covey_node::transport::sweep_stale_runs();
-    let header_machine = machine();
+    let machine = Machine::now();
     let env = Env::new(opts.exe.clone(), opts.rt, stop)?;
     let plan = Plan::of(opts);
     let units = plan.units();
@@ -382,34 +369,46 @@ pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
     }
     runner.progress.finish();
     env.cleanup();
-    let header = header(opts, &plan, header_machine, &runner, &loads, &main_applied, swept);
-    let verdicts = report::verdicts(&runner.cases, &plan.loads);
-    let mut files = report::write(&opts.out, &header, &runner.cases, &verdicts)?;
+    let settings = settings(opts, &plan, &runner, &main_applied, swept);
+    let targets = report::targets(&runner.cases, &plan.loads);
+    let doc = BenchJson {
+        covey_version: env!("CARGO_PKG_VERSION"),
+        command: "bench",
+        cases: runner.cases.iter().map(|m| &m.case).collect(),
+        machine: &machine,
+        settings: &settings,
+        loads: &loads,
+        targets: &targets,
+        failures: &runner.failures,
+        notes: &runner.notes,
+    };
+    let mut files = report::write(&opts.out, &doc, &runner.cases)?;
     let png = opts.out.join("percentiles.png");
     crate::plot::percentile_plot(&png, &runner.cases, &plan.loads)?;
     files.push(png);
-    Ok(BenchOutcome { files, cases: runner.cases, verdicts, failures: runner.failures })
+    Ok(BenchOutcome { files, cases: runner.cases, targets, failures: runner.failures })
 }
 
-fn header(
+fn settings(
     opts: &BenchOptions,
     plan: &Plan,
-    machine: serde_json::Value,
     runner: &Runner<'_>,
-    loads: &[LoadFacts],
     main: &RtApplied,
     swept: usize,
-) -> serde_json::Value {
+) -> Settings {
     let cyclictest = if jitter::cyclictest_available() {
-        serde_json::json!({"available": true, "args": "-q -i 1000 -l <n> -h 20000 (and -m -p 80 with real-time settings)"})
+        Cyclictest {
+            available: true,
+            args: Some("-q -i 1000 -l <n> -h 20000 (and -m -p 80 with real-time settings)".into()),
+            skipped: None,
+        }
     } else {
-        serde_json::json!({"available": false, "skipped": "cyclictest is not on PATH (Debian package rt-tests)"})
+        Cyclictest {
+            available: false,
+            args: None,
+            skipped: Some("cyclictest is not on PATH (Debian package rt-tests)".into()),
+        }
     };
-    let roles: serde_json::Map<String, serde_json::Value> = runner
-        .settings
-        .iter()
-        .map(|(role, a)| (role.clone(), serde_json::to_value(a).expect("settings serialise")))
-        .collect();
     let all_locked = runner.settings.iter().all(|(_, a)| a.memory_locked);
     let fifo = runner.settings.iter().any(|(_, a)| a.scheduler.starts_with("SCHED_FIFO"));
     let summary = if opts.rt {
@@ -422,31 +421,43 @@ fn header(
     } else {
         "no real-time settings requested (--no-rt): SCHED_OTHER, no affinity, no mlockall".to_string()
     };
-    serde_json::json!({
-        "covey_version": env!("CARGO_PKG_VERSION"),
-        "command": "bench",
-        "machine": machine,
-        "settings": {
-            "quick": opts.quick,
-            "loads": plan.loads,
-            "load_rates_hz": plan.loads.iter().map(|&n| if n == 0 { None } else { Some(load_rate(n)) }).collect::<Vec<_>>(),
-            "ping_pong": {"samples": plan.ping.samples, "max_seconds": plan.ping.max_seconds, "warmup": plan.ping.warmup},
-            "fanout": {"receivers": plan.fanouts, "samples": plan.fanout_samples, "interval_ns": 1_000_000},
-            "jitter": {"rates_hz": JITTER_RATES, "seconds": plan.jitter_seconds, "neighbours": jitter::NEIGHBOURS, "coordinated_omission_corrected": true},
-            "lockstep": plan.lockstep.iter().map(|(r, s)| serde_json::json!({"robots": r, "simulated_seconds": s})).collect::<Vec<_>>(),
-            "payload_bytes": crate::payload::WIRE_BYTES,
-            "rt_requested": opts.rt,
-            "summary": summary,
-            "scheduler": main.scheduler,
-            "affinity": main.cpus,
-            "mlockall": main.memory_locked,
-            "priorities": {"periodic_loops": if opts.rt { format!("SCHED_FIFO {}", crate::env::FIFO_LEVEL) } else { "inherited".into() }, "messaging": "inherited (SCHED_OTHER)"},
-            "applied": roles,
-            "cyclictest": cyclictest,
-            "stale_resources_swept": swept,
+    Settings {
+        quick: opts.quick,
+        loads: plan.loads.clone(),
+        load_rates_hz: plan.loads.iter().map(|&n| (n > 0).then(|| load_rate(n))).collect(),
+        ping_pong: plan.ping,
+        fanout: Fanout {
+            receivers: plan.fanouts.clone(),
+            samples: plan.fanout_samples,
+            interval_ns: FANOUT_INTERVAL_NS,
         },
-        "loads": loads,
-        "failures": runner.failures,
-        "notes": runner.notes,
-    })
+        jitter: Jitter {
+            rates_hz: JITTER_RATES.to_vec(),
+            seconds: plan.jitter_seconds,
+            neighbours: jitter::NEIGHBOURS,
+            coordinated_omission_corrected: true,
+        },
+        lockstep: plan
+            .lockstep
+            .iter()
+            .map(|&(robots, simulated_seconds)| Lockstep { robots, simulated_seconds })
+            .collect(),
+        payload_bytes: crate::payload::WIRE_BYTES,
+        rt_requested: opts.rt,
+        summary,
+        scheduler: main.scheduler.clone(),
+        affinity: main.cpus.clone(),
+        mlockall: main.memory_locked,
+        priorities: Priorities {
+            periodic_loops: if opts.rt {
+                format!("SCHED_FIFO {}", crate::env::FIFO_LEVEL)
+            } else {
+                "inherited".into()
+            },
+            messaging: "inherited (SCHED_OTHER)".into(),
+        },
+        applied: runner.settings.iter().cloned().collect(),
+        cyclictest,
+        stale_resources_swept: swept,
+    }
 }

@@ -46,10 +46,10 @@ pub fn run(args: BenchArgs) -> Result<(), Failure> {
         exe,
     };
     let outcome = suite::run(&opts).map_err(failure)?;
-    let met = outcome.verdicts.iter().filter(|v| v.met).count();
-    println!("covey bench: {} cases; targets met {met} of {}", outcome.cases.len(), outcome.verdicts.len());
-    for v in outcome.verdicts.iter().filter(|v| !v.met) {
-        println!("  missed at load {}: {} (ratio {:.2})", v.load_robots, v.target, v.ratio);
+    let met = outcome.targets.iter().filter(|t| t.check.ok).count();
+    println!("covey bench: {} cases; targets met {met} of {}", outcome.cases.len(), outcome.targets.len());
+    for t in outcome.targets.iter().filter(|t| !t.check.ok) {
+        println!("  missed at load {}: {} (ratio {:.2})", t.load_robots, t.check.name, t.ratio());
     }
     for f in &outcome.files {
         println!("  wrote {}", f.display());

@@ -58,7 +58,7 @@ pub struct Realtime {
     /// Cases that could not be measured, each with why.
     pub failures: Vec<String>,
     /// The bench's description of the machine (CPUs, kernel, load, RT budget), at the start.
-    pub machine: serde_json::Value,
+    pub machine: covey_bench::schema::Machine,
 }
 
 /// SCHED_FIFO at the bench's level with locked memory, any CPU: what the floor thread gets.
@@ -77,7 +77,7 @@ pub fn run(
     quiet: bool,
     before_latency: &dyn Fn(),
 ) -> Result<Realtime, String> {
-    let machine = covey_bench::suite::machine();
+    let machine = covey_bench::schema::Machine::now();
     // Every role at the floor's priority: the robots are compared with a thread scheduled
     // exactly as they are, and the oracle and discovery they wait on are not starved by them.
     let requested = RoleSettings {

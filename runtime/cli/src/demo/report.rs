@@ -176,14 +176,9 @@ fn settings_text(rt: &Realtime) -> String {
 
 fn machine_text(rt: &Realtime) -> String {
     let m = &rt.machine;
-    let s = |k: &str| m[k].as_str().map_or_else(|| m[k].to_string(), str::to_string);
     format!(
         "**Machine:** {} CPUs ({}), Linux {}, real-time throttling `sched_rt_runtime_us` = {}, load average {} at the start.\n",
-        m["cpus"],
-        s("cpu_model"),
-        s("kernel"),
-        s("rt_runtime_us"),
-        s("loadavg_start")
+        m.cpus, m.cpu_model, m.kernel, m.rt_runtime_us, m.loadavg_start
     )
 }
 
