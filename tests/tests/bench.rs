@@ -11,6 +11,33 @@ const TRANSPORTS: [&str; 7] =
 const WAKES: [&str; 3] = ["poll", "event", "timer"];
 const COMMON: [&str; 6] = ["metric", "transport", "wake", "fanout", "load_robots", "rate_hz"];
 const PERCENTILES: [&str; 7] = ["count", "p50_ns", "p90_ns", "p99_ns", "p999_ns", "p9999_ns", "max_ns"];
+/// bench.json's fields in the documented order, and a target's.
+const DOCUMENT: [&str; 9] =
+    ["covey_version", "command", "cases", "machine", "settings", "loads", "targets", "failures", "notes"];
+const TARGET: [&str; 8] = ["name", "measured", "limit", "ok", "detail", "load_robots", "covey", "baseline"];
+
+/// The fields of a pretty-printed JSON document, in the file's order (they alone are indented by
+/// two spaces).
+fn top_level_fields(text: &str) -> Vec<&str> {
+    text.lines().filter_map(|l| l.strip_prefix("  \"")?.split_once("\":").map(|(k, _)| k)).collect()
+}
+
+/// Every target is a check (name, measured ratio, limit, verdict, detail) with its load and both
+/// figures, and its verdict agrees with its figures.
+fn check_targets(doc: &serde_json::Value) {
+    let targets = doc["targets"].as_array().expect("a list of targets");
+    assert!(!targets.is_empty(), "no target was judged");
+    for t in targets {
+        assert_eq!(keys(t), TARGET.iter().map(|s| s.to_string()).collect(), "the fields of {t}");
+        let f = |k: &str| t[k].as_f64().unwrap_or_else(|| panic!("{k} is not a number in {t}"));
+        let (measured, limit) = (f("measured"), f("limit"));
+        assert!((measured - f("covey") / f("baseline").max(1.0)).abs() <= 1e-9 * measured.abs(), "{t}");
+        let lockstep = t["name"].as_str().expect("a name").starts_with("lockstep");
+        let holds = if lockstep { measured >= limit } else { measured <= limit };
+        assert_eq!(t["ok"].as_bool(), Some(holds), "the verdict of {t}");
+        assert!(t["detail"].as_str().is_some_and(|d| d.starts_with("load ")), "{t}");
+    }
+}
 
 fn cyclictest_installed() -> bool {
     std::process::Command::new("cyclictest").arg("--help").output().is_ok()
@@ -52,6 +79,9 @@ fn a_quick_run_writes_every_case_and_baseline_and_cleans_up() {
     assert!(o.status.success(), "covey bench failed: {}\n{}", stderr(&o), stdout(&o));
 
     let doc = read_json(&out.join("bench.json"));
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    assert_eq!(top_level_fields(&text), DOCUMENT, "bench.json's fields in the documented order");
+    check_targets(&doc);
     assert!(doc["machine"]["cpus"].as_u64().is_some_and(|c| c >= 1), "machine block: {}", doc["machine"]);
     let settings = &doc["settings"];
     assert!(settings["scheduler"].as_str().is_some_and(|s| s.starts_with("SCHED_")), "{settings}");
