@@ -3,11 +3,10 @@
 
 use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::error::BenchError;
-use crate::schema::BenchJson;
+use crate::schema::{BenchJson, Target};
 use crate::stats::{self, Summary};
 use covey_node::check::{self, Check, TableStyle};
 use covey_node::counters::NanosHistogram;
-use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -16,26 +15,6 @@ use std::path::{Path, PathBuf};
 pub struct Measured {
     pub case: Case,
     pub hist: Option<NanosHistogram>,
-}
-
-/// One target of the issue, checked on one run: the check (its `measured` is covey / baseline,
-/// and for the tick rate covey / the required rate, against `limit`), the load it ran under and
-/// both figures.
-#[derive(Clone, Debug, Serialize)]
-pub struct Target {
-    #[serde(flatten)]
-    pub check: Check,
-    pub load_robots: usize,
-    /// covey's figure and the baseline's (ns, or ticks/s for the tick rate).
-    pub covey: f64,
-    pub baseline: f64,
-}
-
-impl Target {
-    /// covey / baseline (tick rate: covey / the required rate).
-    pub fn ratio(&self) -> f64 {
-        self.covey / self.baseline.max(1.0)
-    }
 }
 
 fn find(cases: &[Measured], key: Key) -> Option<&Summary> {

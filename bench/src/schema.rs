@@ -6,10 +6,30 @@
 use crate::case::Case;
 use crate::latency::Budget;
 use crate::load::LoadFacts;
-use crate::report::Target;
+use covey_node::check::Check;
 use covey_node::rt::RtApplied;
 use serde::Serialize;
 use std::collections::BTreeMap;
+
+/// One target of the issue, checked on one run: the check (its `measured` is covey / baseline,
+/// and for the tick rate covey / the required rate, against `limit`), the load it ran under and
+/// both figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct Target {
+    #[serde(flatten)]
+    pub check: Check,
+    pub load_robots: usize,
+    /// covey's figure and the baseline's (ns, or ticks/s for the tick rate).
+    pub covey: f64,
+    pub baseline: f64,
+}
+
+impl Target {
+    /// covey / baseline (tick rate: covey / the required rate).
+    pub fn ratio(&self) -> f64 {
+        self.covey / self.baseline.max(1.0)
+    }
+}
 
 /// The whole of `bench.json`.
 #[derive(Debug, Serialize)]

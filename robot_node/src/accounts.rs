@@ -2,11 +2,14 @@
 //! histograms (wake-up lateness, the age of its neighbours' data, the work of a tick), where its
 //! control thread allocates, the watchdog and the heartbeat. All of it is sized at start-up.
 
-use crate::ports::Answer;
 use crate::watch::{AllocMeter, Beats, Watch, Watchdog};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters, WorstWakes};
 use covey_node::heartbeat::Heartbeat;
+use covey_wire::MeasurementStatus;
+
+/// The oracle's answer to a request, if one came: the measurement or the status it gave.
+pub type Answer = Option<Result<f64, MeasurementStatus>>;
 
 /// A robot's accounts.
 pub struct Accounts {

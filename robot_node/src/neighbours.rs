@@ -4,7 +4,7 @@
 //! at start-up (`opener`), so nothing here allocates on the control thread once the run is going.
 
 use crate::graph::GraphView;
-use crate::opener::{Opened, Opener};
+use crate::opener::{Opened, Opener, LINK_CAPACITY};
 use arrayvec::ArrayVec;
 use covey_core::{NeighbourState, Region, RobotState};
 use covey_node::clock::monotonic_ns;
@@ -12,10 +12,6 @@ use covey_node::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
 use covey_node::links::{LinkError, Links, StateSubscriber};
 use covey_wire::MAX_DEGREE;
 use iceoryx2::port::update_connections::UpdateConnections;
-
-/// Subscriptions a robot holds at most: its current neighbours (at most the wire's
-/// [`MAX_DEGREE`]) and those of the last steps it has not yet dropped.
-pub const LINK_CAPACITY: usize = 2 * MAX_DEGREE;
 
 /// A state received from a neighbour and accepted by the checks.
 #[derive(Debug, Clone, Copy)]

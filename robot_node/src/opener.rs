@@ -6,12 +6,16 @@
 //! [`LINK_CAPACITY`]: sending and receiving on them without waiting (`try_send`, `try_recv`)
 //! allocates nothing on the control thread.
 
-use crate::neighbours::LINK_CAPACITY;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::{LinkError, Links, StateSubscriber};
+use covey_wire::MAX_DEGREE;
 use crossbeam_channel::{bounded, select_biased, Receiver, Sender, TrySendError};
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::Arc;
+
+/// Subscriptions a robot holds at most: its current neighbours (at most the wire's
+/// [`MAX_DEGREE`]) and those of the last steps it has not yet dropped.
+pub const LINK_CAPACITY: usize = 2 * MAX_DEGREE;
 
 /// A subscription opened by the opener thread.
 pub struct Opened {

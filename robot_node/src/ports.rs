@@ -2,7 +2,7 @@
 //! oracle's client, the graph subscriber and the wake events. Each call charges what iceoryx2
 //! allocates inside it to the meter's iceoryx2 parts, so that covey's own count stays at zero.
 
-use crate::accounts::Accounts;
+use crate::accounts::{Accounts, Answer};
 use crate::error::{link_err, RobotError};
 use crate::graph::{GraphView, Offer};
 use crate::watch::{charged, Part};
@@ -16,9 +16,6 @@ use iceoryx2::prelude::EventId;
 use std::time::Duration;
 
 type Pending = PendingResponse<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
-
-/// The oracle's answer to a request, if one came: the measurement or the status it gave.
-pub type Answer = Option<Result<f64, MeasurementStatus>>;
 
 /// The ports of robot `id`.
 pub struct Ports {
