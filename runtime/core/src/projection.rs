@@ -24,7 +24,6 @@
 //! the loop ends. Nothing allocates.
 
 use crate::linalg::{ParamVector, SquareMatrix, MAX_BASIS};
-use core::fmt;
 
 /// The entries held at the bound, one bit per entry.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -69,27 +68,16 @@ pub struct BoxSolution {
 }
 
 /// Why a box-constrained solve failed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum BoxSolveError {
     /// S (or a block of it) has a pivot that is not positive and finite: S is not positive
     /// definite, or S or rhs is not finite.
+    #[error("the system is not positive definite (or not finite)")]
     NotPositiveDefinite,
     /// The active-set loop did not settle within its cap of 3 m passes (it cannot, in exact
     /// arithmetic; rounding on a nearly singular S can make it cycle).
+    #[error("the active-set solve did not settle within {passes} passes")]
     NoConvergence { passes: u32 },
-}
-
-impl fmt::Display for BoxSolveError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            BoxSolveError::NotPositiveDefinite => {
-                write!(f, "the system is not positive definite (or not finite)")
-            }
-            BoxSolveError::NoConvergence { passes } => {
-                write!(f, "the active-set solve did not settle within {passes} passes")
-            }
-        }
-    }
 }
 
 /// The minimiser of `1/2 x^T S x - rhs^T x` subject to `x >= lower` (every entry), for a symmetric
