@@ -7,10 +7,10 @@
 //! each run's distance from the finest step of the projected law) and `fig_dt_convergence.png`.
 
 use crate::plot::{self, PlotError, RunSeries};
-use crate::record::MetricsRow;
+use crate::history::MetricsRow;
 use crate::simulate::{SimulationError, Simulator};
 use covey_node::scenario::{Overrides, ProjectionName, Scenario, ScenarioError, ScenarioFile};
-use std::fmt::{self, Write as _};
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Times (s) at which the table compares runs.
@@ -65,46 +65,21 @@ pub struct ConvergenceReport {
 }
 
 /// Why a sweep failed.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum ConvergenceError {
     /// A step or duration made the scenario invalid.
-    Scenario {
-        dt: f64,
-        source: ScenarioError,
-    },
-    Simulation {
-        dt: f64,
-        projection: ProjectionName,
-        source: SimulationError,
-    },
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("with dt = {dt}: {source}")]
+    Scenario { dt: f64, source: ScenarioError },
+    #[error("the {} run at dt = {dt} stopped {source}", projection_name(*.projection))]
+    Simulation { dt: f64, projection: ProjectionName, source: SimulationError },
+    #[error("cannot write {}: {source}", .path.display())]
+    Write { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
     Plot(PlotError),
     /// No step or no projection was asked for.
+    #[error("a convergence sweep needs at least one step and one projection")]
     Empty,
 }
-
-impl fmt::Display for ConvergenceError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ConvergenceError::Scenario { dt, source } => write!(f, "with dt = {dt}: {source}"),
-            ConvergenceError::Simulation { dt, projection, source } => {
-                write!(f, "the {} run at dt = {dt} stopped {source}", projection_name(*projection))
-            }
-            ConvergenceError::Write { path, source } => {
-                write!(f, "cannot write {}: {source}", path.display())
-            }
-            ConvergenceError::Plot(e) => e.fmt(f),
-            ConvergenceError::Empty => {
-                write!(f, "a convergence sweep needs at least one step and one projection")
-            }
-        }
-    }
-}
-
-impl std::error::Error for ConvergenceError {}
 
 fn projection_name(p: ProjectionName) -> &'static str {
     match p {

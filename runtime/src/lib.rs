@@ -7,8 +7,8 @@
 //!   `swarm::faults`) and the gathering of the robots' records;
 //! - [`soak`]: `covey soak`, a long supervised run with faults, sampled and judged by invariants;
 //! - [`rehearse`]: `covey rehearse`, a deployment manifest's soak and budgets, and the MCU check;
-//! - reports and figures: [`report`] (`covey simulate` and `covey paper`), [`output`] and
-//!   [`record`] (the outputs' files), [`plot`] (the figures), [`progress`].
+//! - reports and figures: [`report`] (`covey simulate` and `covey paper`), [`output`] (the
+//!   outputs' files), [`history`] (the metric rows a run keeps), [`plot`] (the figures), [`progress`].
 //!
 //! It may depend on covey-node and covey-core (and plotting, TOML, terminal crates). The roles
 //! (covey-robot, covey-oracle, covey-discovery) are started as `covey` processes, never linked:
@@ -18,7 +18,7 @@ pub mod convergence;
 pub mod output;
 pub mod plot;
 pub mod progress;
-pub mod record;
+pub mod history;
 pub mod rehearse;
 pub mod report;
 pub mod simulate;

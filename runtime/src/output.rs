@@ -1,7 +1,7 @@
 //! Writing a run's results: `trajectory.csv` and `metrics.csv` as the run goes (so nothing
 //! recorded is lost if it stops), then `summary.json` and the figures.
 
-use crate::record::MetricsRow;
+use crate::history::MetricsRow;
 use crate::simulate::Snapshot;
 use covey_core::{Point, RobotState, SwarmMetrics};
 use std::fmt;

@@ -3,7 +3,7 @@
 use crate::output::{self, metrics_json, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries, TrajectoryFigure};
 use crate::progress::Progress;
-use crate::record::MetricsRow;
+use crate::history::MetricsRow;
 use crate::simulate::{SimulationError, Simulator};
 use covey_core::{Point, SwarmMetrics};
 use covey_node::scenario::Scenario;

@@ -4,7 +4,6 @@
 //! Text is rendered with DejaVu Sans embedded in the binary (`runtime/assets/DejaVuSans.ttf`), so
 //! no system font is needed at run time.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Once;
@@ -29,7 +28,7 @@ pub use trajectory::trajectory_figure;
 pub struct RunSeries<'a> {
     /// Legend entry, e.g. "consensus" or "basic".
     pub label: &'a str,
-    pub metrics: &'a [crate::record::MetricsRow],
+    pub metrics: &'a [crate::history::MetricsRow],
 }
 
 /// What [`trajectory_figure`] draws.
@@ -46,14 +45,17 @@ pub struct TrajectoryFigure<'a> {
 }
 
 /// Why a figure could not be written.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum PlotError {
     /// The output directory could not be created.
+    #[error("could not create the figure directory {}: {source}", .path.display())]
     CreateDir { path: PathBuf, source: std::io::Error },
     /// The embedded font could not be registered with plotters.
+    #[error("could not load the embedded font to draw {}", .path.display())]
     Font { path: PathBuf },
     /// plotters failed while drawing or encoding the PNG (this includes an unwritable path or a
     /// file name whose extension is not `.png`).
+    #[error("could not draw the figure {}: {message}", .path.display())]
     Draw { path: PathBuf, message: String },
 }
 
@@ -69,31 +71,6 @@ impl PlotError {
 
     fn draw<E: std::error::Error + Send + Sync>(path: &Path, err: DrawingAreaErrorKind<E>) -> PlotError {
         PlotError::Draw { path: path.to_path_buf(), message: err.to_string() }
-    }
-}
-
-impl fmt::Display for PlotError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            PlotError::CreateDir { path, source } => {
-                write!(f, "could not create the figure directory {}: {source}", path.display())
-            }
-            PlotError::Font { path } => {
-                write!(f, "could not load the embedded font to draw {}", path.display())
-            }
-            PlotError::Draw { path, message } => {
-                write!(f, "could not draw the figure {}: {message}", path.display())
-            }
-        }
-    }
-}
-
-impl std::error::Error for PlotError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        match self {
-            PlotError::CreateDir { source, .. } => Some(source),
-            _ => None,
-        }
     }
 }
 

@@ -6,7 +6,7 @@ use covey_bench::case::{Transport, WakeMode};
 use covey_bench::stats::Summary;
 use covey_node::counters::{NanosHistogram, ProcessCounters};
 use covey_node::rt::RtApplied;
-use covey_runtime::record::MetricsRow;
+use covey_runtime::history::MetricsRow;
 use serde_json::json;
 
 /// A distribution beside its baseline.
