@@ -16,25 +16,15 @@ use covey_core::{
 };
 use covey_node::measure::SensorModel;
 use covey_node::scenario::Scenario;
-use std::fmt;
 
 /// Why a simulation stopped.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimulationError {
+    #[error("at step {step}: {source}")]
     Graph { step: u64, source: GraphError },
+    #[error("at step {step}: {source}")]
     Step { step: u64, source: StepError },
 }
-
-impl fmt::Display for SimulationError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SimulationError::Graph { step, source } => write!(f, "at step {step}: {source}"),
-            SimulationError::Step { step, source } => write!(f, "at step {step}: {source}"),
-        }
-    }
-}
-
-impl std::error::Error for SimulationError {}
 
 /// The state of the swarm at one step, as an observer sees it.
 #[derive(Debug)]

@@ -21,43 +21,22 @@ use covey_node::measure::SensorModel;
 use covey_node::{rt, RunSpec};
 use covey_wire::{MeasurementResponse, MeasurementStatus};
 use std::collections::HashMap;
-use std::fmt;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 /// Why the oracle stopped with an error.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum OracleError {
+    #[error("bad run spec: {0}")]
     Spec(String),
-    Link(LinkError),
-    Io(std::io::Error),
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error("oracle I/O failed: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("start-up handshake failed: {0}")]
     Handshake(String),
-}
-
-impl fmt::Display for OracleError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            OracleError::Spec(e) => write!(f, "bad run spec: {e}"),
-            OracleError::Link(e) => e.fmt(f),
-            OracleError::Io(e) => write!(f, "oracle I/O failed: {e}"),
-            OracleError::Handshake(e) => write!(f, "start-up handshake failed: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for OracleError {}
-
-impl From<LinkError> for OracleError {
-    fn from(e: LinkError) -> Self {
-        OracleError::Link(e)
-    }
-}
-impl From<std::io::Error> for OracleError {
-    fn from(e: std::io::Error) -> Self {
-        OracleError::Io(e)
-    }
 }
 
 /// Serves measurements for the run described by `spec_path` until told to stop.

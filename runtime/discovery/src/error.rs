@@ -5,50 +5,21 @@ use covey_wire::MAX_ROBOTS;
 use std::fmt;
 
 /// Why discovery stopped with an error.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum DiscoveryError {
+    #[error("bad run spec: {0}")]
     Spec(String),
-    Link(LinkError),
-    Io(std::io::Error),
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error("discovery I/O failed: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("start-up handshake failed: {0}")]
     Handshake(String),
     /// A live robot sent nothing for too long in lockstep.
-    Stalled {
-        step: u64,
-        robot: u32,
-    },
-    TooManyRobots {
-        robots: usize,
-    },
-}
-
-impl fmt::Display for DiscoveryError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            DiscoveryError::Spec(e) => write!(f, "bad run spec: {e}"),
-            DiscoveryError::Link(e) => e.fmt(f),
-            DiscoveryError::Io(e) => write!(f, "discovery I/O failed: {e}"),
-            DiscoveryError::Handshake(e) => write!(f, "start-up handshake failed: {e}"),
-            DiscoveryError::Stalled { step, robot } => {
-                write!(f, "robot {robot} is alive but sent no state for step {step} in time")
-            }
-            DiscoveryError::TooManyRobots { robots } => {
-                write!(f, "{robots} robots are more than a graph sample holds ({MAX_ROBOTS})")
-            }
-        }
-    }
-}
-
-impl std::error::Error for DiscoveryError {}
-
-impl From<LinkError> for DiscoveryError {
-    fn from(e: LinkError) -> Self {
-        DiscoveryError::Link(e)
-    }
-}
-impl From<std::io::Error> for DiscoveryError {
-    fn from(e: std::io::Error) -> Self {
-        DiscoveryError::Io(e)
-    }
+    #[error("robot {robot} is alive but sent no state for step {step} in time")]
+    Stalled { step: u64, robot: u32 },
+    #[error("{robots} robots are more than a graph sample holds ({MAX_ROBOTS})")]
+    TooManyRobots { robots: usize },
 }
 
 /// A port operation that failed, as a link error naming what it was for.

@@ -39,19 +39,12 @@ pub type Wake = Listener<Ipc>;
 pub type WakeNotifier = Notifier<Ipc>;
 
 /// An iceoryx2 port or service could not be opened.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("cannot open {what}: {detail}")]
 pub struct LinkError {
     pub what: String,
     pub detail: String,
 }
-
-impl fmt::Display for LinkError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "cannot open {}: {}", self.what, self.detail)
-    }
-}
-
-impl std::error::Error for LinkError {}
 
 fn fail(what: impl Into<String>) -> impl FnOnce(&dyn fmt::Debug) -> LinkError {
     let what = what.into();

@@ -149,26 +149,15 @@ pub struct FaultPlan {
 }
 
 /// Why a plan was refused; Display names the field.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
+    #[error("cannot read the fault plan {path}: {message}")]
     Read { path: String, message: String },
+    #[error("the fault plan {path} is not valid: {}", .message.trim().replace('\n', " "))]
     Syntax { path: String, message: String },
+    #[error("fault plan: `{field}` {message}")]
     Field { field: String, message: String },
 }
-
-impl fmt::Display for PlanError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            PlanError::Read { path, message } => write!(f, "cannot read the fault plan {path}: {message}"),
-            PlanError::Syntax { path, message } => {
-                write!(f, "the fault plan {path} is not valid: {}", message.trim().replace('\n', " "))
-            }
-            PlanError::Field { field, message } => write!(f, "fault plan: `{field}` {message}"),
-        }
-    }
-}
-
-impl std::error::Error for PlanError {}
 
 fn field(field: impl Into<String>, message: impl Into<String>) -> PlanError {
     PlanError::Field { field: field.into(), message: message.into() }

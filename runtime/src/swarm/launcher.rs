@@ -11,7 +11,6 @@ use covey_node::scenario::Scenario;
 use covey_node::spec::RoleSettings;
 use covey_node::transport::{sweep_stale_runs, RunPrefix};
 use covey_node::{Mode, RunSpec};
-use std::fmt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -34,33 +33,21 @@ pub struct RunOptions {
 }
 
 /// Why a run failed.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    Io {
-        what: String,
-        source: std::io::Error,
-    },
+    #[error("cannot {what}: {source}")]
+    Io { what: String, source: std::io::Error },
     /// A process did not get ready in time, or exited during start-up.
+    #[error("the swarm did not start: {0}")]
     Startup(String),
     /// Interrupted during start-up (nothing to gather).
+    #[error("interrupted during start-up; every process was stopped")]
     Interrupted,
+    #[error(transparent)]
     Gather(GatherError),
+    #[error("--rate-hz must be positive and finite, got {0}")]
     BadRate(f64),
 }
-
-impl fmt::Display for LaunchError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            LaunchError::Io { what, source } => write!(f, "cannot {what}: {source}"),
-            LaunchError::Startup(e) => write!(f, "the swarm did not start: {e}"),
-            LaunchError::Interrupted => write!(f, "interrupted during start-up; every process was stopped"),
-            LaunchError::Gather(e) => e.fmt(f),
-            LaunchError::BadRate(r) => write!(f, "--rate-hz must be positive and finite, got {r}"),
-        }
-    }
-}
-
-impl std::error::Error for LaunchError {}
 
 impl From<SpawnError> for LaunchError {
     fn from(SpawnError { what, source }: SpawnError) -> Self {

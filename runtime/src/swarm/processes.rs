@@ -2,27 +2,19 @@
 //! and the table of them all: start, restart, `go`, signals, reaping and the shutdown.
 
 use covey_node::RunSpec;
-use std::fmt;
 use std::io::Write;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// Why a process could not be started.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("cannot {what}: {source}")]
 pub struct SpawnError {
     /// What was being done, e.g. `start robot-3 (/path/to/covey)`.
     pub what: String,
     pub source: std::io::Error,
 }
-
-impl fmt::Display for SpawnError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "cannot {}: {}", self.what, self.source)
-    }
-}
-
-impl std::error::Error for SpawnError {}
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SpawnError {
     let what = what.into();

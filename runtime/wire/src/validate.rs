@@ -2,39 +2,29 @@
 
 use crate::samples::*;
 use covey_core::{ParamVector, Point, Region, RobotState};
-use std::fmt;
 
 /// Why a received sample was dropped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
 pub enum Rejection {
     /// The magic number is not [`MAGIC`].
+    #[error("the sample's magic number is wrong")]
     BadMagic,
     /// The layout version is not [`LAYOUT_VERSION`].
+    #[error("the sample's layout version is unsupported")]
     BadVersion,
     /// The sample claims another robot than the service it arrived on.
+    #[error("the sample names another robot than its service")]
     WrongRobot,
     /// The parameter vector has another length than the basis.
+    #[error("the sample's parameter vector has the wrong length")]
     WrongBasisLength,
     /// A position or estimate entry is NaN or infinite.
+    #[error("the sample holds a non-finite number")]
     NonFinite,
     /// The position is outside Q.
+    #[error("the sample's position is outside the region")]
     OutsideRegion,
 }
-
-impl fmt::Display for Rejection {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Rejection::BadMagic => "the sample's magic number is wrong",
-            Rejection::BadVersion => "the sample's layout version is unsupported",
-            Rejection::WrongRobot => "the sample names another robot than its service",
-            Rejection::WrongBasisLength => "the sample's parameter vector has the wrong length",
-            Rejection::NonFinite => "the sample holds a non-finite number",
-            Rejection::OutsideRegion => "the sample's position is outside the region",
-        })
-    }
-}
-
-impl std::error::Error for Rejection {}
 
 impl RobotStateSample {
     /// The state in this sample, if it passes every check for a sample that arrived on robot

@@ -17,15 +17,19 @@ pub const PRESETS: &[(&str, &str)] = &[
 ];
 
 /// Why a scenario could not be loaded.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file could not be read.
+    #[error("cannot read scenario {}: {source}", .path.display())]
     Io { path: PathBuf, source: std::io::Error },
     /// The text is not valid TOML or does not fit the schema.
+    #[error("invalid scenario {origin}, line {line}, column {column}: {message}")]
     Parse { origin: String, line: usize, column: usize, message: String },
     /// A value is out of range or inconsistent; `field` is its dotted path.
+    #[error("invalid scenario: {field}: {message}")]
     Invalid { field: String, message: String },
     /// No preset has this name.
+    #[error("unknown preset `{name}`; the presets are: {}", preset_names())]
     UnknownPreset { name: String },
 }
 
@@ -35,25 +39,10 @@ impl ScenarioError {
     }
 }
 
-impl fmt::Display for ScenarioError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ScenarioError::Io { path, source } => {
-                write!(f, "cannot read scenario {}: {source}", path.display())
-            }
-            ScenarioError::Parse { origin, line, column, message } => {
-                write!(f, "invalid scenario {origin}, line {line}, column {column}: {message}")
-            }
-            ScenarioError::Invalid { field, message } => write!(f, "invalid scenario: {field}: {message}"),
-            ScenarioError::UnknownPreset { name } => {
-                let known: Vec<&str> = PRESETS.iter().map(|(n, _)| *n).collect();
-                write!(f, "unknown preset `{name}`; the presets are: {}", known.join(", "))
-            }
-        }
-    }
+/// The presets' names, comma-separated.
+fn preset_names() -> String {
+    PRESETS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
 }
-
-impl std::error::Error for ScenarioError {}
 
 /// Parses scenario text; `origin` names it in errors (a path or `preset NAME`).
 ///
