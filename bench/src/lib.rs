@@ -32,8 +32,8 @@ pub mod transport;
 use covey_core::geometry::{polygon, CellBuilder, Neighbour};
 use covey_core::integrals::reference;
 use covey_core::{
-    CellMoments, Controller, GaussianBasis, IntegrationMethod, Integrator, NeighbourGraph, NeighbourState,
-    Point, Region, RobotState,
+    Adaptation, CellMoments, Controller, GaussianBasis, IntegrationMethod, Integrator, NeighbourGraph,
+    NeighbourState, Point, Region, RobotState,
 };
 use covey_node::scenario::{self, Overrides, Scenario};
 use covey_runtime::simulate::Simulator;
@@ -98,21 +98,32 @@ impl Configuration {
     /// # Panics
     /// If the paper run fails, which would be a bug of the simulator.
     pub fn paper(self) -> (Scenario, Vec<RobotState>) {
+        let (sc, states, _) = self.paper_with_integrators();
+        (sc, states)
+    }
+
+    /// As [`Configuration::paper`], with every robot's integrators Lambda_i, lambda_i at that
+    /// configuration (zero initially), so that a benchmarked step is the swarm's real next step.
+    ///
+    /// # Panics
+    /// If the paper run fails, which would be a bug of the simulator.
+    pub fn paper_with_integrators(self) -> (Scenario, Vec<RobotState>, Vec<Adaptation>) {
         match self {
             Configuration::Initial => {
                 let sc = paper_scenario(None, None);
                 let ctl = controller(&sc, sc.method);
                 let states = sc.initial_positions.iter().map(|p| ctl.initial_state(*p)).collect();
-                (sc, states)
+                let integrators = vec![Adaptation::new(sc.basis.len()); sc.robots()];
+                (sc, states, integrators)
             }
             Configuration::Converged => {
                 let sc = paper_scenario(None, Some(CONVERGED_SECONDS));
-                let states = {
+                let (states, integrators) = {
                     let mut sim = Simulator::new(&sc, 1);
                     sim.run(|_| {}).expect("the paper run completes");
-                    sim.states().to_vec()
+                    (sim.states().to_vec(), sim.adaptations().to_vec())
                 };
-                (sc, states)
+                (sc, states, integrators)
             }
         }
     }

@@ -113,6 +113,11 @@ impl<'s> Simulator<'s> {
         &self.states
     }
 
+    /// Every robot's integrators Lambda_i, lambda_i at the current step.
+    pub fn adaptations(&self) -> &[Adaptation] {
+        &self.adaptation
+    }
+
     /// The current step.
     pub fn step(&self) -> u64 {
         self.step

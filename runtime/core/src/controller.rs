@@ -264,7 +264,7 @@ impl Controller {
         }
         let estimate = match self.params.projection {
             Projection::BoxConstrained => {
-                match projection::solve_lower_bounded_in(system, &rhs, gains.a_min, factor) {
+                match projection::solve_lower_bounded_from(system, &rhs, gains.a_min, &own.estimate, factor) {
                     Ok(solution) => solution.x,
                     Err(BoxSolveError::NotPositiveDefinite) => return Err(StepError::Singular { robot: id }),
                     Err(BoxSolveError::NoConvergence { passes }) => {

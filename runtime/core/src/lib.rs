@@ -46,5 +46,8 @@ pub use integrals::{CellMoments, IntegrationMethod, Integrator};
 pub use linalg::{ParamVector, SquareMatrix, MAX_BASIS};
 pub use metrics::{RobotMetrics, SwarmMetrics};
 pub use params::{ControllerParams, Gains, Law, Projection, Weighting};
-pub use projection::{solve_lower_bounded, solve_lower_bounded_in, BoundSet, BoxSolution, BoxSolveError};
+pub use projection::{
+    solve_lower_bounded, solve_lower_bounded_from, solve_lower_bounded_in, BoundSet, BoxSolution,
+    BoxSolveError,
+};
 pub use state::{Adaptation, CellEvaluation, NeighbourState, RobotState, StepOutput};

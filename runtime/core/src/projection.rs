@@ -14,8 +14,11 @@
 //! the others may belong above it.
 //!
 //! The solve is a primal active-set method (Nocedal & Wright, *Numerical Optimization*, Alg. 16.3,
-//! specialised to bounds). It starts from the clamp, which is feasible, with the clamped entries
-//! bound; each pass solves the free block alone by Cholesky, with the bound entries held at
+//! specialised to bounds). It starts from a feasible point with the entries at the bound held
+//! there: the clamp of the unconstrained solution ([`solve_lower_bounded_in`]), or a point the
+//! caller knows, such as the previous step's solution ([`solve_lower_bounded_from`], the warm start
+//! the controller uses: a step whose bound set does not change costs one solve of the free block).
+//! Each pass solves the free block alone by Cholesky, with the bound entries held at
 //! `lower` (the more entries bound, the smaller the factor); a free entry that the solve takes
 //! below `lower` stops the move at the bound and becomes bound; if the move is whole, every bound
 //! entry with a negative multiplier is released at once (the current point lies on the larger
@@ -114,7 +117,6 @@ pub fn solve_lower_bounded_in(
     let m = system.dim();
     assert_eq!(rhs.len(), m, "the right-hand side has {} entries for a {m} x {m} system", rhs.len());
     let mut x = solve_face(system, rhs, lower, BoundSet::default(), factor)?;
-    let mut passes = 1;
     // The clamp: a feasible start, with what it moved held at the bound.
     let mut bound = BoundSet::default();
     for (j, v) in x.as_mut_slice().iter_mut().enumerate() {
@@ -124,8 +126,65 @@ pub fn solve_lower_bounded_in(
         }
     }
     if bound.is_empty() {
-        return Ok(BoxSolution { x, bound, passes });
+        return Ok(BoxSolution { x, bound, passes: 1 });
     }
+    descend(system, rhs, lower, Start { x, bound, passes: 1 }, factor)
+}
+
+/// As [`solve_lower_bounded_in`], warm-started from a feasible point `start`: the entries of
+/// `start` equal to `lower` are the first set held at the bound. A stepper passes the previous
+/// step's solution, whose bound entries are exactly `lower`, so that while the set of bound
+/// entries does not change a step costs one Cholesky solve of the free block (no full solve, no
+/// clamp). The minimiser is the same as from the cold start (the problem is strictly convex); when
+/// both end on the same set of bound entries it is the same to the bit, since the last pass of
+/// either is the face solve of that set. A `start` with an entry below `lower` or not finite is
+/// not feasible and is ignored (the cold start).
+///
+/// # Errors
+/// As [`solve_lower_bounded`].
+///
+/// # Panics
+/// If `rhs.len()` or `start.len()` differs from `system.dim()`.
+pub fn solve_lower_bounded_from(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    lower: f64,
+    start: &ParamVector,
+    factor: &mut SquareMatrix,
+) -> Result<BoxSolution, BoxSolveError> {
+    let m = system.dim();
+    assert_eq!(rhs.len(), m, "the right-hand side has {} entries for a {m} x {m} system", rhs.len());
+    assert_eq!(start.len(), m, "the start has {} entries for a {m} x {m} system", start.len());
+    // `v >= lower` is false for NaN too.
+    if !start.as_slice().iter().all(|&v| v >= lower && v.is_finite()) {
+        return solve_lower_bounded_in(system, rhs, lower, factor);
+    }
+    let mut bound = BoundSet::default();
+    for (j, &v) in start.as_slice().iter().enumerate() {
+        if v == lower {
+            bound.insert(j);
+        }
+    }
+    descend(system, rhs, lower, Start { x: *start, bound, passes: 0 }, factor)
+}
+
+/// A feasible point on the face of its `bound` entries, and the passes spent reaching it.
+struct Start {
+    x: ParamVector,
+    bound: BoundSet,
+    passes: u32,
+}
+
+/// The active-set loop (module docs) from a feasible start.
+fn descend(
+    system: &SquareMatrix,
+    rhs: &ParamVector,
+    lower: f64,
+    start: Start,
+    factor: &mut SquareMatrix,
+) -> Result<BoxSolution, BoxSolveError> {
+    let m = system.dim();
+    let Start { mut x, mut bound, mut passes } = start;
     let cap = 3 * m as u32 + 1;
     loop {
         if passes >= cap {
@@ -156,7 +215,7 @@ pub fn solve_lower_bounded_in(
             continue;
         }
         x = target;
-        let release = negative_multipliers(system, rhs, &x, bound);
+        let release = negative_multipliers(system, rhs, &x, bound)?;
         if release.is_empty() {
             return Ok(BoxSolution { x, bound, passes });
         }
@@ -206,12 +265,14 @@ fn solve_face(
 /// The bound entries whose multiplier `(S x - rhs)_j` is negative beyond rounding.
 /// Rounding: a multiplier that is zero in exact arithmetic comes out at most a few ulps of the
 /// terms it is summed from; 64 ulps of their magnitude keeps the loop from chasing it.
+/// A multiplier that is not finite means S or rhs is not (rows of bound entries never reach a
+/// Cholesky pivot, so this is where a warm start with every entry bound sees them).
 fn negative_multipliers(
     system: &SquareMatrix,
     rhs: &ParamVector,
     x: &ParamVector,
     bound: BoundSet,
-) -> BoundSet {
+) -> Result<BoundSet, BoxSolveError> {
     let m = system.dim();
     let mut negative = BoundSet::default();
     for j in (0..m).filter(|&j| bound.contains(j)) {
@@ -221,9 +282,12 @@ fn negative_multipliers(
             mu += s * v;
             magnitude += (s * v).abs();
         }
+        if !mu.is_finite() {
+            return Err(BoxSolveError::NotPositiveDefinite);
+        }
         if mu < -64.0 * f64::EPSILON * magnitude {
             negative.insert(j);
         }
     }
-    negative
+    Ok(negative)
 }

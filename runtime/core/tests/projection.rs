@@ -1,11 +1,13 @@
 //! The box-constrained solve of the projected adaptation step: on random symmetric positive-definite
 //! systems its result satisfies the KKT conditions and equals a brute-force enumeration of the sets
 //! of bound entries; where the unconstrained solution is feasible it is that solution bit for bit.
+//! Warm-started from any feasible point it finds the same minimiser, and from the minimiser itself
+//! it returns that point in one pass.
 
 mod common;
 
 use common::{brute_force_box, kkt_violation, Rng};
-use covey_core::{solve_lower_bounded, ParamVector, SquareMatrix};
+use covey_core::{solve_lower_bounded, solve_lower_bounded_from, ParamVector, SquareMatrix};
 use proptest::prelude::*;
 
 /// A random SPD system of dimension m, `A A^T + c I` with A's entries spread over decades and a
@@ -93,6 +95,59 @@ proptest! {
         prop_assert_eq!(solution.x, plain);
         prop_assert_eq!(solution.passes, 1);
         prop_assert!(solution.bound.is_empty());
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// From any feasible start (some entries at the bound, the rest above it): the KKT conditions
+    /// to 1e-10 and the cold start's minimiser; to the bit whenever both end on the same set of
+    /// bound entries.
+    #[test]
+    fn a_warm_start_finds_the_same_minimiser(seed in any::<u64>(), m in 1usize..=32) {
+        let mut rng = Rng::new(seed);
+        let (s, rhs, lower) = random_system(&mut rng, m);
+        let (system, b) = to_core(&s, &rhs);
+        let cold = solve_lower_bounded(&system, &b, lower).unwrap();
+        let start: Vec<f64> =
+            (0..m).map(|_| if rng.chance(0.4) { lower } else { lower + rng.log_range(1e-6, 10.0) }).collect();
+        let mut factor = SquareMatrix::zeros(1);
+        let warm = solve_lower_bounded_from(&system, &b, lower, &ParamVector::from_slice(&start), &mut factor).unwrap();
+        let x = warm.x.as_slice();
+        prop_assert!(x.iter().all(|&v| v >= lower), "{x:?} below {lower}");
+        let violation = kkt_violation(&s, &rhs, lower, x);
+        prop_assert!(violation <= 1e-10, "KKT violated by {violation:e} (m = {m}, {} passes)", warm.passes);
+        prop_assert!(warm.passes as usize <= 3 * m + 1);
+        if warm.bound == cold.bound {
+            prop_assert_eq!(warm.x, cold.x);
+        }
+    }
+
+    /// From the minimiser itself (the converged step): one pass, the same point to the bit.
+    #[test]
+    fn a_warm_start_at_the_minimiser_is_one_pass(seed in any::<u64>(), m in 1usize..=32) {
+        let mut rng = Rng::new(seed);
+        let (s, rhs, lower) = random_system(&mut rng, m);
+        let (system, b) = to_core(&s, &rhs);
+        let cold = solve_lower_bounded(&system, &b, lower).unwrap();
+        let mut factor = SquareMatrix::zeros(m);
+        let warm = solve_lower_bounded_from(&system, &b, lower, &cold.x, &mut factor).unwrap();
+        prop_assert_eq!(warm.passes, 1);
+        prop_assert_eq!(warm.bound, cold.bound);
+        prop_assert_eq!(warm.x, cold.x);
+    }
+}
+
+/// A start that is not feasible (below the bound, or not finite) is ignored: the cold start.
+#[test]
+fn an_infeasible_warm_start_is_the_cold_start() {
+    let (system, b) = to_core(&[vec![2.0, 1.0], vec![1.0, 2.0]], &[3.0, -3.0]);
+    let cold = solve_lower_bounded(&system, &b, 0.0).unwrap();
+    let mut factor = SquareMatrix::zeros(2);
+    for start in [[-1.0, 5.0], [f64::NAN, 0.0], [0.0, f64::INFINITY]] {
+        let warm = solve_lower_bounded_from(&system, &b, 0.0, &ParamVector::from_slice(&start), &mut factor);
+        assert_eq!(warm, Ok(cold), "from {start:?}");
     }
 }
 
