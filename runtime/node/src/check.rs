@@ -26,6 +26,14 @@ impl Figure {
         }
     }
 
+    /// The figure as a count, if it is a non-negative integer.
+    pub fn as_u64(&self) -> Option<u64> {
+        match self {
+            Figure::Integer(i) => u64::try_from(*i).ok(),
+            _ => None,
+        }
+    }
+
     /// The figure as a table shows it: reals with three decimals, `missing` for nothing.
     pub fn show(&self, missing: &str) -> String {
         match self {
@@ -178,6 +186,10 @@ mod tests {
         );
         let back: Check = serde_json::from_str(&json).unwrap();
         assert_eq!(back, c);
+        assert_eq!(
+            (c.measured.as_u64(), c.limit.as_u64(), Figure::from(-1i64).as_u64()),
+            (Some(0), None, None)
+        );
         for (f, text) in [
             (Figure::from(None::<f64>), "null"),
             (Figure::from(-3i64), "-3"),
