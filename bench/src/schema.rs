@@ -7,6 +7,7 @@ use crate::case::Case;
 use crate::latency::Budget;
 use crate::load::LoadFacts;
 use covey_node::check::Check;
+use covey_node::procfs;
 use covey_node::rt::RtApplied;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -67,21 +68,12 @@ impl Machine {
     /// The machine now: CPU count and model, kernel, load average, the real-time throttling
     /// budget, the time.
     pub fn now() -> Machine {
-        let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
-        let cpuinfo = read("/proc/cpuinfo");
-        let model = cpuinfo
-            .lines()
-            .find(|l| l.starts_with("model name"))
-            .and_then(|l| l.split(':').nth(1))
-            .unwrap_or("?")
-            .trim()
-            .to_string();
         Machine {
             cpus: std::thread::available_parallelism().map_or(0, |n| n.get()),
-            cpu_model: model,
-            kernel: read("/proc/sys/kernel/osrelease").trim().to_string(),
-            loadavg_start: read("/proc/loadavg").split_whitespace().take(3).collect::<Vec<_>>().join(" "),
-            rt_runtime_us: read("/proc/sys/kernel/sched_rt_runtime_us").trim().to_string(),
+            cpu_model: procfs::cpu_model().unwrap_or_else(|| "?".to_string()),
+            kernel: procfs::kernel_release().unwrap_or_default(),
+            loadavg_start: procfs::loadavg().unwrap_or_default(),
+            rt_runtime_us: procfs::sched_rt_runtime_us().unwrap_or_default(),
             unix_time_start: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs()),

@@ -1,6 +1,7 @@
 //! Helpers for the end-to-end tests: find the built `covey` binary, run it, and give each test its
 //! own scratch folder that is removed afterwards.
 
+use covey_node::procfs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -104,37 +105,21 @@ pub fn spawn_covey(args: &[&str], cwd: &Path) -> std::process::Child {
         .expect("covey starts")
 }
 
-/// The processes whose parent is `pid`, with their command lines.
+/// The processes whose parent is `pid`, with their command lines (each argument followed by a
+/// space).
 pub fn children_of(pid: u32) -> Vec<(u32, String)> {
-    let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
-    for e in entries.filter_map(Result::ok) {
-        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else { continue };
-        // The parent pid is the second field after the parenthesised command name.
-        let Some(after) = stat.rsplit_once(')').map(|(_, a)| a) else { continue };
-        let ppid: Option<u32> = after.split_whitespace().nth(1).and_then(|p| p.parse().ok());
-        if ppid == Some(pid) {
-            let cmd = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
-            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-            out.push((child, cmd));
-        }
-    }
-    out
+    procfs::children(pid)
+        .into_iter()
+        .map(|child| (child, procfs::cmdline(child).unwrap_or_default()))
+        .collect()
 }
 
 /// Processes on the machine whose command line contains `needle`.
 pub fn processes_matching(needle: &str) -> Vec<u32> {
-    let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else { return out };
-    for e in entries.filter_map(Result::ok) {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        if String::from_utf8_lossy(&cmd).replace('\0', " ").contains(needle) {
-            out.push(pid);
-        }
-    }
-    out
+    procfs::pids()
+        .into_iter()
+        .filter(|&pid| procfs::cmdline(pid).unwrap_or_default().contains(needle))
+        .collect()
 }
 
 /// CLOCK_MONOTONIC in nanoseconds (the clock covey's processes stamp events with).

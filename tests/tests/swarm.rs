@@ -266,7 +266,7 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
     let rows = std::fs::read_to_string(out.join("trajectory.csv")).unwrap().lines().count();
     assert!(rows > 20, "trajectory.csv holds the recorded steps");
     for pid in pids {
-        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "child {pid} is still alive");
+        assert!(!covey_node::procfs::exists(pid), "child {pid} is still alive");
     }
     assert_run_cleaned_up(&out);
 }
@@ -274,8 +274,7 @@ fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
 #[test]
 fn resources_of_a_crashed_earlier_run_are_removed_at_start() {
     // A file named like a covey run's shared memory whose launcher no longer exists.
-    let dead_pid =
-        (4_000_000..4_194_000u32).find(|p| !std::path::Path::new(&format!("/proc/{p}")).exists()).unwrap();
+    let dead_pid = (4_000_000..4_194_000u32).find(|&p| !covey_node::procfs::exists(p)).unwrap();
     let stale = std::path::PathBuf::from(format!("/dev/shm/cvy{dead_pid}x00000000_stale_test_file"));
     std::fs::write(&stale, b"left by a crash").unwrap();
     let dir = Scratch::new("stale");

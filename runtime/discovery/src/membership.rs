@@ -5,6 +5,7 @@ use crate::state::{Discovery, Member, Seen};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::SequenceTracker;
 use covey_node::membership::MembershipEvent;
+use covey_node::procfs;
 use covey_node::transport::remove_dead_nodes;
 use std::io::Write;
 
@@ -105,7 +106,7 @@ impl Discovery {
         let dead: Vec<usize> = (0..self.members.len())
             .filter(|&i| {
                 let m = &self.members[i];
-                !m.dead && m.pid != 0 && quiet_since(m) > QUIET_NS && !process_alive(m.pid)
+                !m.dead && m.pid != 0 && quiet_since(m) > QUIET_NS && !procfs::alive(m.pid)
             })
             .collect();
         if dead.is_empty() {
@@ -117,13 +118,5 @@ impl Discovery {
             self.log(robot, "left");
         }
         remove_dead_nodes(self.links.node.config());
-    }
-}
-
-/// Whether process `pid` exists and is not a zombie (a killed child not yet reaped is dead to us).
-fn process_alive(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()) != Some("Z"),
-        Err(_) => false,
     }
 }

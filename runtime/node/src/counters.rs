@@ -1,6 +1,7 @@
 //! What every process counts, written as `<process>.json` into the run folder when it exits and
 //! gathered by the launcher.
 
+use crate::procfs::{self, Process};
 use crate::rt::RtApplied;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
@@ -277,8 +278,8 @@ impl ProcessCounters {
 
     /// Fills the memory and descriptor figures of this process.
     pub fn sample_resources(&mut self) {
-        self.max_rss_kb = status_kb("VmHWM").unwrap_or(0);
-        self.open_fds = std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count() as u64);
+        self.max_rss_kb = procfs::status(Process::Current).and_then(|s| s.kb("VmHWM")).unwrap_or(0);
+        self.open_fds = procfs::fd_count(Process::Current).unwrap_or(0);
     }
 
     /// Writes the counters as JSON.
@@ -379,13 +380,6 @@ impl RejectTally {
         *self = RejectTally::default();
         out
     }
-}
-
-/// A `kB` field of /proc/self/status.
-pub fn status_kb(field: &str) -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = text.lines().find(|l| l.starts_with(field))?;
-    line.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// Tracks one publisher's sequence numbers and counts the gaps.

@@ -6,9 +6,13 @@
 //! - [`transport`]: the run's iceoryx2 prefix and config, and the sweep of what runs left;
 //! - [`links`]: every iceoryx2 port, opened one way everywhere;
 //! - [`clock`], [`rt`]: CLOCK_MONOTONIC, the periodic loop, affinity, priority, mlockall;
+//! - [`procfs`]: the one reader of /proc (a process's stat, status, memory, descriptors,
+//!   command line and children; the machine's CPU times and facts);
 //! - [`counters`], [`heartbeat`], [`membership`]: what a process counts, beats and logs into the
 //!   run folder (the roles write them, the orchestrator reads them);
 //! - [`measure`]: the sensor model the oracle and the simulator share;
+//! - [`csv_text`]: numbers in CSV as `{}` writes them, and the line of a robot's record (the
+//!   robot writes it, the orchestrator reads it);
 //! - [`check`]: a verdict on one requirement and the markdown table of verdicts (the bench's
 //!   targets; the form for the soak's invariants and the rehearsal's budgets).
 //!
@@ -19,10 +23,12 @@
 pub mod check;
 pub mod clock;
 pub mod counters;
+pub mod csv_text;
 pub mod heartbeat;
 pub mod links;
 pub mod measure;
 pub mod membership;
+pub mod procfs;
 pub mod rt;
 pub mod scenario;
 pub mod spec;

@@ -140,7 +140,7 @@ pub fn sweep_stale_runs() -> usize {
     for e in entries.filter_map(Result::ok) {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(pid) = launcher_pid(&name) else { continue };
-        if !Path::new(&format!("/proc/{pid}")).exists() {
+        if !crate::procfs::exists(pid) {
             stale.push(e.path());
         }
     }

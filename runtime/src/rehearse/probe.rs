@@ -5,6 +5,7 @@
 
 use covey_node::clock::{monotonic_ns, Periodic};
 use covey_node::counters::{LateWake, NanosHistogram};
+use covey_node::procfs;
 use covey_node::rt::{self, RtSettings};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -66,7 +67,7 @@ impl MachineProbe {
         let stop = Arc::new(AtomicBool::new(false));
         let started_ns = monotonic_ns();
         let rate_hz = rate_hz.max(PROBE_MIN_RATE_HZ);
-        let period_ns = (1e9 / rate_hz).round() as u64;
+        let period_ns = covey_node::spec::Period::from_hz(rate_hz).expect("a checked rate").ns();
         let cpus: Vec<Option<usize>> =
             if robots.cpus.is_empty() { vec![None] } else { robots.cpus.iter().copied().map(Some).collect() };
         let threads = cpus
@@ -89,7 +90,7 @@ impl MachineProbe {
         self.stop.store(true, Ordering::Relaxed);
         let probes = self.threads.into_iter().filter_map(|t| t.join().ok()).collect();
         let steal_ms = match (self.steal_at_start, steal_ticks()) {
-            (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 * 1e3 / clock_ticks_per_s()),
+            (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 * 1e3 / procfs::clock_ticks_per_s()),
             _ => None,
         };
         MachineReport { probes, rate_hz: self.rate_hz, steal_ms, started_ns: self.started_ns }
@@ -168,20 +169,7 @@ impl MachineReport {
 
 /// The `steal` column of /proc/stat's `cpu` line (clock ticks, all CPUs).
 fn steal_ticks() -> Option<u64> {
-    let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
-    line.split_whitespace().nth(8)?.parse().ok()
-}
-
-#[allow(unsafe_code)]
-fn clock_ticks_per_s() -> f64 {
-    // SAFETY: sysconf reads a constant of the system.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if hz > 0 {
-        hz as f64
-    } else {
-        100.0
-    }
+    procfs::cpu_times().map(|t| t.steal)
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@ use crate::swarm::running::Swarm;
 use crate::swarm::supervisor::{Observer, SupervisorEvent};
 use covey_node::clock::monotonic_ns;
 use covey_node::heartbeat::{beat_path, Heartbeat};
+use covey_node::procfs;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -159,8 +160,11 @@ impl Sampler {
             if !running {
                 continue;
             }
-            let Some((rss_kb, private_kb)) = resident_kb(pid) else { continue };
-            let (fds, shm_files) = descriptors(pid, &snap.shm_prefix);
+            // statm and the descriptor table only: /proc/<pid>/maps would stall the process.
+            let Some(memory) = procfs::statm(pid) else { continue };
+            let (rss_kb, private_kb) = (memory.resident_kb(), memory.private_kb());
+            let open = procfs::descriptors(pid, &snap.shm_prefix).unwrap_or_default();
+            let (fds, shm_files) = (open.open, open.matching);
             let series = self.processes.entry((name.clone(), *incarnation)).or_insert_with(|| ProcSeries {
                 name: name.clone(),
                 pid,
@@ -225,31 +229,6 @@ impl Sampler {
             };
         }
     }
-}
-
-/// Resident memory of process `pid` and its private part (resident less shared: file and
-/// shared-memory pages), kB, from /proc/<pid>/statm, the cheapest place.
-fn resident_kb(pid: u32) -> Option<(u64, u64)> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/statm")).ok()?;
-    let mut fields = text.split_whitespace().skip(1).map(|f| f.parse::<u64>().ok());
-    let (resident, shared) = (fields.next()??, fields.next()??);
-    let kb = |pages: u64| pages * covey_node::rt::page_size() / 1024;
-    Some((kb(resident), kb(resident.saturating_sub(shared))))
-}
-
-/// Open descriptors of process `pid`, and how many of them are files of the run in /dev/shm.
-/// Only its descriptor table is read: /proc/<pid>/maps would take the process's memory-map lock
-/// and stall a robot that is opening or closing a subscription.
-fn descriptors(pid: u32, shm_prefix: &str) -> (u64, u64) {
-    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/fd")) else { return (0, 0) };
-    let (mut fds, mut shm) = (0, 0);
-    for e in dir.filter_map(Result::ok) {
-        fds += 1;
-        if std::fs::read_link(e.path()).is_ok_and(|t| t.to_string_lossy().starts_with(shm_prefix)) {
-            shm += 1;
-        }
-    }
-    (fds, shm)
 }
 
 /// Files and folders of the run in /dev/shm (`shm_prefix` is /dev/shm/<prefix>), counting the
