@@ -49,6 +49,13 @@ impl BenchError {
     }
 }
 
+/// A rate out of range is a bad setting.
+impl From<covey_node::spec::RateError> for BenchError {
+    fn from(e: covey_node::spec::RateError) -> Self {
+        BenchError::BadSetting(e.to_string())
+    }
+}
+
 impl From<covey_node::links::LinkError> for BenchError {
     fn from(e: covey_node::links::LinkError) -> Self {
         BenchError::Transport { what: e.what, detail: e.detail }

@@ -21,6 +21,7 @@ use crate::peer::{LoopSpec, PeerReport, PeerSpec, Role};
 use covey_node::clock::{monotonic_ns, Periodic};
 use covey_node::counters::NanosHistogram;
 use covey_node::rt::{self, Priority, RtApplied};
+use covey_node::spec::Period;
 use covey_node::transport::RunPrefix;
 use std::process::Command;
 use std::time::Duration;
@@ -59,13 +60,14 @@ pub struct RateResult {
 /// `seconds`.
 ///
 /// # Errors
-/// A robot loop failed, or the run was interrupted.
+/// A rate is not a loop rate, a robot loop failed, or the run was interrupted.
 pub fn periodic(
     env: &Env,
     swarm: &Swarm,
     rates: &[f64],
     seconds: f64,
 ) -> Result<Vec<RateResult>, BenchError> {
+    let periods = rates.iter().map(|&rate| Period::from_hz(rate)).collect::<Result<Vec<_>, _>>()?;
     // Idle: the neighbours are robots 0..6 of the bench's own prefix, published by a process of
     // their own at the load rate.
     let mut hosts = Vec::new();
@@ -102,7 +104,7 @@ pub fn periodic(
     }
     let bare: Vec<_> = std::thread::scope(|s| {
         let handles: Vec<_> =
-            rates.iter().map(|&rate| s.spawn(move || bare_thread(env, rate, seconds))).collect();
+            periods.iter().map(|&period| s.spawn(move || bare_thread(env, period, seconds))).collect();
         handles.into_iter().map(|h| h.join().unwrap_or_default()).collect()
     });
     env.check()?;
@@ -125,11 +127,10 @@ pub fn periodic(
     Ok(out)
 }
 
-/// A thread that sleeps to absolute deadlines at `rate_hz` for `seconds` and records how late it
-/// woke (the operating system's floor).
-fn bare_thread(env: &Env, rate_hz: f64, seconds: f64) -> LoopResult {
-    let period = (1e9 / rate_hz).round() as u64;
-    let clock = Periodic { start_ns: monotonic_ns() + 20_000_000, period_ns: period };
+/// A thread that sleeps to absolute deadlines every `period` for `seconds` and records how late
+/// it woke (the operating system's floor).
+fn bare_thread(env: &Env, period: Period, seconds: f64) -> LoopResult {
+    let clock = Periodic { start_ns: monotonic_ns() + 20_000_000, period_ns: period.ns() };
     bare_thread_on(env, clock, clock.start_ns + (seconds * 1e9) as u64)
 }
 

@@ -14,6 +14,7 @@ use covey_node::clock::{monotonic_ns, Periodic};
 use covey_node::counters::NanosHistogram;
 use covey_node::links::Links;
 use covey_node::rt::{self, RtApplied, RtSettings};
+use covey_node::spec::Period;
 use covey_node::transport::RunPrefix;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
@@ -202,11 +203,11 @@ fn neighbour_publisher(
     rate_hz: f64,
     stop: Arc<AtomicBool>,
 ) -> Result<std::thread::JoinHandle<()>, BenchError> {
+    let period = Period::from_hz(rate_hz)?.ns();
     let links = Links::open(&prefix, robots, &format!("bench-neighbour-{id}"))?;
     let publisher = links.state_publisher(id)?;
     Ok(std::thread::spawn(move || {
         let _links = links;
-        let period = (1e9 / rate_hz) as u64;
         let clock = Periodic { start_ns: monotonic_ns() + period * u64::from(id % 8) / 8, period_ns: period };
         let st = payload::state(id);
         let mut tick = 0;
@@ -245,6 +246,7 @@ fn neighbours(
 }
 
 fn robot_loop(place: &Place, spec: &LoopSpec, stop: &AtomicBool) -> Result<PeerReport, BenchError> {
+    let period = Period::from_hz(spec.rate_hz)?.ns();
     let links = Links::open(&place.prefix, spec.robots, &format!("bench-loop-{}", spec.own))?;
     let publisher = links.state_publisher(spec.own)?;
     let subs = spec
@@ -255,7 +257,6 @@ fn robot_loop(place: &Place, spec: &LoopSpec, stop: &AtomicBool) -> Result<PeerR
     let region = payload::region();
     let own_state = payload::state(spec.own);
     ready(None);
-    let period = (1e9 / spec.rate_hz).round() as u64;
     let clock = Periodic { start_ns: monotonic_ns() + 20_000_000, period_ns: period };
     let end = clock.start_ns + (spec.duration_s * 1e9) as u64;
     let (mut lateness, mut data_age) = (NanosHistogram::default(), NanosHistogram::default());

@@ -101,7 +101,7 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
     counters.resumed_from_step = resumed.map(|(k, _)| k);
     let beat_every = match spec.mode {
         Mode::Lockstep => LOCKSTEP_BEAT_STEPS,
-        Mode::Realtime => spec.rate_hz.round().max(1.0) as u64,
+        Mode::Realtime => spec.rate.hz().round().max(1.0) as u64,
     };
     let beat_writer = HeartbeatWriter::create(&beat_path(&spec.dir, &format!("robot-{id}")));
     if let Err(e) = &beat_writer {
@@ -132,7 +132,7 @@ pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
     };
     let result = match spec.mode {
         Mode::Lockstep => robot.lockstep(initial),
-        Mode::Realtime => robot.realtime(start_ns, (1e9 / spec.rate_hz).round() as u64, initial),
+        Mode::Realtime => robot.realtime(start_ns, spec.rate.ns(), initial),
     };
     // The loop's count ends before the flush (which makes a channel).
     robot.acc.meter.stop();

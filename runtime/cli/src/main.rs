@@ -279,11 +279,11 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     use covey_node::Mode;
     use covey_runtime::swarm::launcher::{self, RunOptions};
     let sc = load(&args.scenario)?;
-    if let Some(r) = args.rate_hz {
-        if !(r.is_finite() && r > 0.0) {
-            return Err(Failure::BadInput(format!("--rate-hz must be positive and finite, got {r}")));
-        }
-    }
+    let rate = args
+        .rate_hz
+        .map(covey_node::spec::Period::from_hz)
+        .transpose()
+        .map_err(|e| Failure::BadInput(format!("--rate-hz: {e}")))?;
     let mode = match args.mode {
         ModeArg::Lockstep => Mode::Lockstep,
         ModeArg::Realtime => Mode::Realtime,
@@ -299,7 +299,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
     }
     let opts = RunOptions {
         mode,
-        rate_hz: args.rate_hz,
+        rate,
         out,
         figures: !args.no_figures,
         quiet: args.quiet,

@@ -3,8 +3,8 @@
 //! that leave (a dead process, or a robot silent past its heartbeat deadline) and join.
 //!
 //! Lockstep: graph epoch k is published once every live robot's state of step k is in, then every
-//! robot is woken. Realtime: the graph of the newest positions is republished at
-//! `discovery_rate_hz`.
+//! robot is woken. Realtime: the graph of the newest positions is republished once a period of
+//! the run's rate (the robots' `rate_hz`).
 //!
 //! - `process`: [`run`], the start-up (the spec, the ports, one member per robot) and the end;
 //! - `state`: what discovery holds (each robot's recent states and membership, the ports);

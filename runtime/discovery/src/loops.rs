@@ -6,6 +6,7 @@ use crate::error::DiscoveryError;
 use crate::state::Discovery;
 use covey_core::Point;
 use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::spec::Period;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
 
@@ -81,8 +82,8 @@ impl Discovery {
         Ok(())
     }
 
-    pub(crate) fn realtime(&mut self, rate_hz: f64) -> Result<(), DiscoveryError> {
-        let clock = Periodic { start_ns: monotonic_ns(), period_ns: (1e9 / rate_hz).round() as u64 };
+    pub(crate) fn realtime(&mut self, rate: Period) -> Result<(), DiscoveryError> {
+        let clock = Periodic { start_ns: monotonic_ns(), period_ns: rate.ns() };
         let mut tick = 0u64;
         while !self.stopped() {
             clock.wait(tick);

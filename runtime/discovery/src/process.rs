@@ -77,7 +77,7 @@ pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
     d.started_ns = monotonic_ns();
     let result = match spec.mode {
         Mode::Lockstep => d.lockstep(),
-        Mode::Realtime => d.realtime(spec.discovery_rate_hz),
+        Mode::Realtime => d.realtime(spec.rate),
     };
     d.counters.rt = Some(applied);
     d.counters.incarnation = u64::from(incarnation);

@@ -1,5 +1,6 @@
 //! The run specification the launcher writes for its children (`run.json` in the run's process
-//! folder): the scenario with every override applied, the timing mode and the iceoryx2 prefix.
+//! folder): the scenario with every override applied, the timing mode, the loop [`Period`] and
+//! the iceoryx2 prefix.
 
 use crate::rt::RtSettings;
 use crate::scenario::{Overrides, Scenario, ScenarioError, ScenarioFile};
@@ -14,8 +15,8 @@ pub enum Mode {
     /// Step k+1 of every robot is computed from the states of step k and the graph of epoch k:
     /// the same bits as `covey simulate`.
     Lockstep,
-    /// Every robot runs a periodic loop at `rate_hz` on absolute deadlines with the newest data
-    /// it has.
+    /// Every robot runs a periodic loop at the run's rate on absolute deadlines with the newest
+    /// data it has.
     Realtime,
 }
 
@@ -24,10 +25,10 @@ pub enum Mode {
 pub struct RunSpec {
     pub scenario: ScenarioFile,
     pub mode: Mode,
-    /// The loop rate of realtime robots (and the controller's dt = 1 / rate_hz).
-    pub rate_hz: f64,
-    /// How often realtime discovery republishes the graph.
-    pub discovery_rate_hz: f64,
+    /// The loop period of realtime robots and of realtime discovery's republishing (and the
+    /// controller's dt). Written as the rate, `rate_hz`.
+    #[serde(rename = "rate_hz")]
+    pub rate: Period,
     pub prefix: String,
     /// Where the processes write their records and counters.
     pub dir: PathBuf,
@@ -46,6 +47,66 @@ pub struct RunSpec {
     /// scenario's initial state.
     #[serde(default)]
     pub resume: bool,
+}
+
+/// A loop's period, made from its rate: the one form of a run's rate, and the one place where a
+/// rate becomes nanoseconds. Serialised as the rate in Hz.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct Period {
+    hz: f64,
+}
+
+/// Why a number is not a loop rate.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("the loop rate must be positive and finite with a period of at least 1 ns, got {hz} Hz")]
+pub struct RateError {
+    pub hz: f64,
+}
+
+impl Period {
+    /// The highest rate: a period of 1 ns.
+    pub const MAX_HZ: f64 = 1e9;
+
+    /// The period of a loop at `hz`.
+    ///
+    /// # Errors
+    /// `hz` is not finite, not positive, or above [`Period::MAX_HZ`].
+    pub fn from_hz(hz: f64) -> Result<Period, RateError> {
+        if hz.is_finite() && hz > 0.0 && hz <= Self::MAX_HZ {
+            Ok(Period { hz })
+        } else {
+            Err(RateError { hz })
+        }
+    }
+
+    /// The rate, in Hz.
+    pub fn hz(self) -> f64 {
+        self.hz
+    }
+
+    /// The period in seconds, `1 / hz` unrounded: a realtime run's dt.
+    pub fn seconds(self) -> f64 {
+        1.0 / self.hz
+    }
+
+    /// The period in nanoseconds, rounded to the nearest (at least 1): what the loops sleep by.
+    pub fn ns(self) -> u64 {
+        (1e9 / self.hz).round() as u64
+    }
+}
+
+impl TryFrom<f64> for Period {
+    type Error = RateError;
+    fn try_from(hz: f64) -> Result<Self, RateError> {
+        Period::from_hz(hz)
+    }
+}
+
+impl From<Period> for f64 {
+    fn from(p: Period) -> f64 {
+        p.hz
+    }
 }
 
 /// Real-time settings per role.
@@ -75,7 +136,7 @@ impl RunSpec {
     pub fn scenario(&self) -> Result<Scenario, ScenarioError> {
         let mut file = self.scenario.clone();
         if self.mode == Mode::Realtime {
-            file.time.dt = 1.0 / self.rate_hz;
+            file.time.dt = self.rate.seconds();
         }
         Scenario::new(file, Overrides::default())
     }
@@ -143,5 +204,51 @@ impl RunSpec {
             (Some("go"), Some(Ok(start))) => Ok(start),
             _ => Err(format!("expected `go <start_ns>`, got `{}`", line.trim())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_period_is_its_rate_rounded_to_the_nanosecond() {
+        let p = Period::from_hz(100.0).unwrap();
+        assert_eq!((p.hz(), p.ns(), p.seconds()), (100.0, 10_000_000, 0.01));
+        // 1e9 / 30 = 33 333 333.33...: the nearest nanosecond, while dt stays unrounded.
+        let p = Period::from_hz(30.0).unwrap();
+        assert_eq!(p.ns(), 33_333_333);
+        assert_eq!(p.seconds(), 1.0 / 30.0);
+        assert_eq!(Period::from_hz(3.0).unwrap().ns(), 333_333_333);
+        assert_eq!(Period::from_hz(1.5e9 / 2.0).unwrap().ns(), 1);
+        assert_eq!(Period::from_hz(Period::MAX_HZ).unwrap().ns(), 1);
+    }
+
+    #[test]
+    fn a_rate_that_is_not_positive_finite_or_is_under_a_nanosecond_is_refused() {
+        for hz in [0.0, -0.0, -50.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1.000_001e9] {
+            let e = Period::from_hz(hz).unwrap_err();
+            assert_eq!(e.hz.to_bits(), hz.to_bits());
+            assert!(e.to_string().starts_with("the loop rate must be positive and finite"), "{e}");
+        }
+        assert_eq!(
+            Period::from_hz(0.0).unwrap_err().to_string(),
+            "the loop rate must be positive and finite with a period of at least 1 ns, got 0 Hz"
+        );
+    }
+
+    #[test]
+    fn run_json_keeps_the_rate_in_hz_and_refuses_a_bad_one() {
+        #[derive(Serialize, Deserialize)]
+        struct Doc {
+            #[serde(rename = "rate_hz")]
+            rate: Period,
+        }
+        let text = serde_json::to_string(&Doc { rate: Period::from_hz(1.0 / 0.01).unwrap() }).unwrap();
+        assert_eq!(text, r#"{"rate_hz":100.0}"#);
+        let back: Doc = serde_json::from_str(r#"{"rate_hz":33.5}"#).unwrap();
+        assert_eq!(back.rate, Period::from_hz(33.5).unwrap());
+        let e = serde_json::from_str::<Doc>(r#"{"rate_hz":0.0}"#).err().unwrap();
+        assert!(e.to_string().contains("the loop rate must be positive"), "{e}");
     }
 }

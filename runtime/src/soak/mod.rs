@@ -83,7 +83,10 @@ pub struct SoakOutcome {
 pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, SoakError> {
     let run_opts = RunOptions {
         mode: Mode::Realtime,
-        rate_hz: Some(opts.rate_hz),
+        rate: Some(
+            covey_node::spec::Period::from_hz(opts.rate_hz)
+                .map_err(|e| SoakError::Launch(LaunchError::BadRate(e)))?,
+        ),
         out: opts.out.clone(),
         figures: opts.figures,
         quiet: opts.quiet,

@@ -8,7 +8,7 @@ use super::running::Swarm;
 use super::supervisor::{Supervisor, SupervisorOptions};
 use covey_node::clock::monotonic_ns;
 use covey_node::scenario::Scenario;
-use covey_node::spec::RoleSettings;
+use covey_node::spec::{Period, RateError, RoleSettings};
 use covey_node::transport::{sweep_stale_runs, RunPrefix};
 use covey_node::{Mode, RunSpec};
 use std::path::PathBuf;
@@ -20,8 +20,8 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub mode: Mode,
-    /// Realtime loop rate (default: 1 / the scenario's dt).
-    pub rate_hz: Option<f64>,
+    /// Realtime loop period (default: the scenario's dt).
+    pub rate: Option<Period>,
     pub out: PathBuf,
     pub figures: bool,
     pub quiet: bool,
@@ -45,8 +45,9 @@ pub enum LaunchError {
     Interrupted,
     #[error(transparent)]
     Gather(GatherError),
-    #[error("--rate-hz must be positive and finite, got {0}")]
-    BadRate(f64),
+    /// The run's rate (given, or 1 / the scenario's dt) is not a loop rate.
+    #[error(transparent)]
+    BadRate(RateError),
 }
 
 impl From<SpawnError> for LaunchError {
@@ -120,10 +121,10 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(io("install the signal handlers"))?;
     }
-    let rate_hz = opts.rate_hz.unwrap_or(1.0 / scenario.params.dt);
-    if !(rate_hz.is_finite() && rate_hz > 0.0) {
-        return Err(LaunchError::BadRate(rate_hz));
-    }
+    let rate = match opts.rate {
+        Some(rate) => rate,
+        None => Period::from_hz(1.0 / scenario.params.dt).map_err(LaunchError::BadRate)?,
+    };
     let swept = sweep_stale_runs();
     let prefix = RunPrefix::generate();
     let dir = opts.out.join("processes");
@@ -131,8 +132,7 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
     let spec = RunSpec {
         scenario: scenario.file.clone(),
         mode: opts.mode,
-        rate_hz,
-        discovery_rate_hz: rate_hz,
+        rate,
         prefix: prefix.as_str().to_string(),
         dir: dir.clone(),
         settings: extra.settings.clone(),

@@ -34,8 +34,7 @@ pub struct Swarm {
 impl Swarm {
     /// The planned end of a realtime run (CLOCK_MONOTONIC, ns).
     pub fn end_ns(&self) -> u64 {
-        let period_ns = 1e9 / self.spec.rate_hz;
-        self.start_ns + (self.scenario.steps as f64 * period_ns) as u64
+        self.start_ns + self.scenario.steps * self.spec.rate.ns()
     }
 
     pub fn stopped(&self) -> bool {
@@ -57,7 +56,7 @@ impl Swarm {
         let leftover: Vec<String> = self.prefix.resources().iter().map(|p| p.display().to_string()).collect();
         let facts = gather::RunFacts {
             mode: self.spec.mode,
-            rate_hz: self.spec.rate_hz,
+            rate_hz: self.spec.rate.hz(),
             prefix: self.prefix.as_str().to_string(),
             connected_s: self.connected_s,
             wall_s,

@@ -192,7 +192,7 @@ impl Supervisor {
                 last_progress = now;
                 progress.set(
                     if realtime {
-                        (now.saturating_sub(swarm.start_ns) as f64 * swarm.spec.rate_hz / 1e9) as u64
+                        now.saturating_sub(swarm.start_ns) / swarm.spec.rate.ns()
                     } else {
                         super::gather::progress_of(&swarm.spec, 0)
                     }

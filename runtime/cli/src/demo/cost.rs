@@ -147,7 +147,7 @@ pub fn at_time(rows: &[MetricsRow], t: f64, f: fn(&MetricsRow) -> f64) -> Option
 pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
     let rows = &rt.outcome.report.rows;
     let end_t = rows.last().map_or(0.0, |r| r.t);
-    let period_ns = (1e9 / rt.rate_hz).round() as u64;
+    let period_ns = rt.rate.ns();
     let applied: serde_json::Map<String, serde_json::Value> = applied(rt)
         .into_iter()
         .map(|(role, list)| {
@@ -162,7 +162,7 @@ pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
         .collect();
     json!({
         "machine": rt.machine,
-        "rate_hz": rt.rate_hz,
+        "rate_hz": rt.rate.hz(),
         "robots": robots(rt).len(),
         "wall_seconds": rt.outcome.facts.wall_s,
         "settings": {"requested": rt.requested, "applied": applied},

@@ -36,7 +36,7 @@ pub fn cost_figure(path: &Path, rt: &Realtime, lockstep: &[MetricsRow]) -> Resul
     let (top, bottom) = root.split_vertically(580);
     let tops = top.split_evenly((1, 3));
     let bottoms = bottom.split_evenly((1, 2));
-    let hz = rt.rate_hz;
+    let hz = rt.rate.hz();
     let lateness: Vec<Curve> = [
         curve("robots, merged", COVEY, false, &rt.lateness),
         curve("floor: bare threads, merged", FLOOR, false, &rt.floor),

@@ -63,7 +63,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoOutcome, String> {
     let swarm_dir = opts.out.join("swarm");
     let run_opts = RunOptions {
         mode: Mode::Lockstep,
-        rate_hz: None,
+        rate: None,
         out: swarm_dir.clone(),
         figures: true,
         quiet: opts.quiet,

@@ -11,7 +11,7 @@ use covey_node::clock::Periodic;
 use covey_node::counters::{LoopHistograms, NanosHistogram};
 use covey_node::rt::{Priority, RtApplied, RtSettings};
 use covey_node::scenario::Scenario;
-use covey_node::spec::RoleSettings;
+use covey_node::spec::{Period, RoleSettings};
 use covey_node::Mode;
 use covey_runtime::swarm::gather::RunOutcome;
 use covey_runtime::swarm::launcher::{self, LaunchSettings, RunOptions};
@@ -38,7 +38,7 @@ pub struct Latency {
 #[derive(Debug)]
 pub struct Realtime {
     pub outcome: RunOutcome,
-    pub rate_hz: f64,
+    pub rate: Period,
     /// The settings asked for, per role (the floor thread asks for the robots').
     pub requested: RoleSettings,
     /// The robots' wake-up lateness, merged over robots and corrected for coordinated omission
@@ -85,9 +85,10 @@ pub fn run(
         oracle: periodic_settings(),
         discovery: periodic_settings(),
     };
+    let rate = Period::from_hz(RATE_HZ).map_err(|e| e.to_string())?;
     let opts = RunOptions {
         mode: Mode::Realtime,
-        rate_hz: Some(RATE_HZ),
+        rate: Some(rate),
         out: out.to_path_buf(),
         figures: false,
         quiet,
@@ -102,7 +103,7 @@ pub fn run(
     // The floor: one bare thread per robot, each half a slot after its robot (robot i wakes at
     // i/n of the period), so it has as many wake-ups as the robots, each in a phase no robot
     // uses, never queued behind a robot waking with it.
-    let period_ns = (1e9 / RATE_HZ).round() as u64;
+    let period_ns = rate.ns();
     let n = scenario.robots().max(1) as u64;
     let clocks: Vec<Periodic> = (0..n)
         .map(|i| Periodic { start_ns: swarm.start_ns + (2 * i + 1) * period_ns / (2 * n), period_ns })
@@ -147,7 +148,7 @@ pub fn run(
     env.cleanup();
     Ok(Realtime {
         outcome,
-        rate_hz: RATE_HZ,
+        rate,
         requested,
         lateness,
         floor,

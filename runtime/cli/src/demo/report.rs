@@ -199,7 +199,7 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
     let robots = cost::robots(rt).len();
     let rows = &rt.outcome.report.rows;
     let t_end = rows.last().map_or(0.0, |r| r.t);
-    let period_ns = (1e9 / rt.rate_hz).round() as u64;
+    let period_ns = rt.rate.ns();
     let mut t = String::new();
     let _ = writeln!(t, "{COST_HEADING}\n");
     let _ = writeln!(
@@ -210,7 +210,7 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
          priority and did nothing else: the floor any periodic loop on this machine can reach, with as many \
          wake-ups as the robots. Then covey's state sample (336 bytes) went back and forth between \
          two processes, over covey's layers and over bare iceoryx2, for up to 1 s per case.\n",
-        rt.rate_hz
+        rt.rate.hz()
     );
     let _ = writeln!(t, "{}", machine_text(rt));
     let _ = writeln!(t, "{}", settings_text(rt));
