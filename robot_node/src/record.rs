@@ -1,5 +1,7 @@
 //! A robot's trajectory record, `robot-<id>.csv`: `step,x,y,a0,...` per completed step, and read
-//! back by a restarted robot.
+//! back by a restarted robot. Written and read by the `csv` crate through covey-node's
+//! [`csv_text`](covey_node::csv_text) rows (numbers as `{}` writes them, the bytes gather merges
+//! into a lockstep run's trajectory.csv).
 //!
 //! The control loop never touches the disk: it hands fixed-size lines (and heartbeats) to a
 //! writer thread through a bounded crossbeam channel allocated at start-up, and that thread formats and
@@ -8,10 +10,11 @@
 //! every 30 s (the dirty-page expiry).
 
 use covey_core::{ParamVector, Point, RobotState, MAX_BASIS};
+use covey_node::csv_text::{header_with_estimate, Num, Nums, RecordLine, RecordRow, RECORD_COLUMNS};
 use covey_node::heartbeat::{Heartbeat, HeartbeatWriter};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// Lines the loop may be ahead of the disk before `write` waits (80 s at 50 Hz).
@@ -50,16 +53,12 @@ impl Record {
     /// # Errors
     /// The file cannot be created or written.
     pub fn create(path: &Path, basis_len: usize) -> std::io::Result<Self> {
-        let mut out = BufWriter::new(File::create(path)?);
-        write!(out, "step,x,y")?;
-        for j in 0..basis_len {
-            write!(out, ",a{j}")?;
-        }
-        writeln!(out)?;
+        let mut out = writer(File::create(path)?);
+        out.write_record(header_with_estimate(&RECORD_COLUMNS, basis_len))?;
         Self::spawn(out)
     }
 
-    fn spawn(out: BufWriter<File>) -> std::io::Result<Self> {
+    fn spawn(out: csv::Writer<File>) -> std::io::Result<Self> {
         let (tx, rx) = bounded(SPOOL_LINES);
         let worker =
             std::thread::Builder::new().name("record-writer".into()).spawn(move || write_loop(out, rx))?;
@@ -91,7 +90,7 @@ impl Record {
         }
         file.set_len(keep)?;
         file.seek(SeekFrom::End(0))?;
-        Self::spawn(BufWriter::new(file))
+        Self::spawn(writer(file))
     }
 
     /// Appends the state of `step`.
@@ -125,20 +124,22 @@ impl Drop for Record {
     }
 }
 
+/// The record's CSV writer (the header is written by [`Record::create`] only, not by an append).
+fn writer(file: File) -> csv::Writer<File> {
+    csv::WriterBuilder::new().has_headers(false).from_writer(file)
+}
+
 /// The writer thread: formats lines into the record, rewrites the beat file; the first error is
 /// kept and reported at the next flush.
-fn write_loop(mut out: BufWriter<File>, rx: Receiver<Spooled>) {
+fn write_loop(mut out: csv::Writer<File>, rx: Receiver<Spooled>) {
     let mut beats: Option<HeartbeatWriter> = None;
     let mut failed: Option<std::io::Error> = None;
     while let Ok(msg) = rx.recv() {
         let result = match msg {
-            Spooled::Line { step, x, y, len, a } => (|| {
-                write!(out, "{step},{x},{y}")?;
-                for v in &a[..len] {
-                    write!(out, ",{v}")?;
-                }
-                writeln!(out)
-            })(),
+            Spooled::Line { step, x, y, len, a } => {
+                let line = RecordLine { step, x: Num(x), y: Num(y), a: Nums(&a[..len]) };
+                out.serialize(line).map_err(std::io::Error::from)
+            }
             Spooled::Beat(beat) => match &mut beats {
                 Some(w) => w.write(&beat),
                 None => Ok(()),
@@ -186,30 +187,28 @@ pub fn last_state(path: &Path, basis_len: usize) -> Option<(u64, RobotState)> {
     if basis_len > MAX_BASIS {
         return None;
     }
-    let text = std::fs::read_to_string(path).ok()?;
-    let whole = &text[..text.rfind('\n')? + 1];
-    whole.lines().rev().find_map(|line| parse_line(line, basis_len))
+    let text = std::fs::read(path).ok()?;
+    let whole = &text[..text.iter().rposition(|&b| b == b'\n')? + 1];
+    let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(whole);
+    // The header is not a state; nor is a line that does not read as one.
+    reader.records().filter_map(|r| state_of(&r.ok()?, basis_len)).last()
 }
 
-fn parse_line(line: &str, basis_len: usize) -> Option<(u64, RobotState)> {
-    let mut fields = line.split(',');
-    let step: u64 = fields.next()?.parse().ok()?;
-    let x: f64 = fields.next()?.parse().ok()?;
-    let y: f64 = fields.next()?.parse().ok()?;
-    let mut estimate = ParamVector::zeros(basis_len);
-    for a in estimate.as_mut_slice() {
-        *a = fields.next()?.parse().ok()?;
-    }
-    if fields.next().is_some() {
+/// The state a record line holds, if it is one: a step, a finite position and `basis_len` finite
+/// estimates.
+fn state_of(record: &csv::StringRecord, basis_len: usize) -> Option<(u64, RobotState)> {
+    let row: RecordRow = record.deserialize(None).ok()?;
+    if row.a.len() != basis_len {
         return None;
     }
-    let state = RobotState { position: Point::new(x, y), estimate };
-    (state.position.is_finite() && state.estimate.is_finite()).then_some((step, state))
+    let state = RobotState { position: Point::new(row.x, row.y), estimate: ParamVector::from_slice(&row.a) };
+    (state.position.is_finite() && state.estimate.is_finite()).then_some((row.step, state))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
 
     fn scratch(name: &str) -> std::path::PathBuf {
         let dir = std::env::temp_dir().join(format!("covey-record-{}-{name}", std::process::id()));
@@ -256,6 +255,64 @@ mod tests {
         drop(r);
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "step,x,y,a0,a1\n");
         assert_eq!(last_state(&path, 2), None, "a header is not a state");
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn numbers_are_written_as_display_writes_them_and_read_back_to_the_same_bits() {
+        let path = scratch("round-trip");
+        let awkward = RobotState {
+            position: Point::new(5e-324, -0.0),
+            estimate: ParamVector::from_slice(&[1e21, 0.30000000000000004, 1e-7]),
+        };
+        let mut r = Record::create(&path, 3).unwrap();
+        r.write(0, &awkward).unwrap();
+        r.write(1, &RobotState { position: Point::new(0.5, 1.0), ..awkward }).unwrap();
+        r.flush().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let display = |k: u64, s: &RobotState| {
+            let mut fields = vec![k.to_string(), s.position.x.to_string(), s.position.y.to_string()];
+            fields.extend(s.estimate.as_slice().iter().map(f64::to_string));
+            fields.join(",") + "\n"
+        };
+        let second = RobotState { position: Point::new(0.5, 1.0), ..awkward };
+        assert_eq!(text, format!("step,x,y,a0,a1,a2\n{}{}", display(0, &awkward), display(1, &second)));
+        assert!(text.contains(",1000000000000000000000,0.30000000000000004,0.0000001\n"), "{text}");
+        let (step, back) = last_state(&path, 3).unwrap();
+        assert_eq!(step, 1);
+        let bits = |s: &RobotState| {
+            [s.position.x, s.position.y]
+                .iter()
+                .chain(s.estimate.as_slice())
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&back), bits(&second));
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn corrupt_lines_are_not_states_and_the_last_good_one_is_taken() {
+        let path = scratch("corrupt");
+        let good = "step,x,y,a0\n3,0.25,0.5,0.1\n";
+        let bad: [&[u8]; 8] = [
+            b"4,0.3,0.5\n",
+            b"4,0.3,0.5,0.1,0.2\n",
+            b"x,0.3,0.5,0.1\n",
+            b"4,0.3,nope,0.1\n",
+            b"4,inf,0.5,0.1\n",
+            b"4,\"0.3\n5,1\",0.5\n",
+            b"4,\xff,0.5,0.1\n",
+            b"\n\n",
+        ];
+        for bad in bad {
+            std::fs::write(&path, [good.as_bytes(), bad].concat()).unwrap();
+            let last = last_state(&path, 1).map(|(k, s)| (k, s.position.x));
+            assert_eq!(last, Some((3, 0.25)), "after {:?}", String::from_utf8_lossy(bad));
+        }
+        std::fs::write(&path, "garbage without a newline").unwrap();
+        assert_eq!(last_state(&path, 1), None);
+        assert_eq!(last_state(&path, MAX_BASIS + 1), None, "more than a controller holds");
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 }

@@ -1,13 +1,13 @@
 //! `covey simulate` and `covey paper`: run scenarios in process and write their outputs.
 
-use crate::output::{self, metrics_json, OutputError, Recorder};
+use crate::history::MetricsRow;
+use crate::output::{self, sorted_keys, MetricsJson, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries, TrajectoryFigure};
 use crate::progress::Progress;
-use crate::history::MetricsRow;
 use crate::simulate::{SimulationError, Simulator};
 use covey_core::{Point, SwarmMetrics};
-use covey_node::scenario::Scenario;
-use std::fmt;
+use covey_node::scenario::{Scenario, ScenarioFile};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -22,39 +22,14 @@ pub struct SimulateOptions {
 }
 
 /// A run failed after it started; what was written so far stays on disk.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    Output(OutputError),
-    Simulation(SimulationError),
-    Plot(PlotError),
-}
-
-impl fmt::Display for RunError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            RunError::Output(e) => e.fmt(f),
-            RunError::Simulation(e) => write!(f, "the simulation stopped {e}"),
-            RunError::Plot(e) => e.fmt(f),
-        }
-    }
-}
-
-impl std::error::Error for RunError {}
-
-impl From<OutputError> for RunError {
-    fn from(e: OutputError) -> Self {
-        RunError::Output(e)
-    }
-}
-impl From<SimulationError> for RunError {
-    fn from(e: SimulationError) -> Self {
-        RunError::Simulation(e)
-    }
-}
-impl From<PlotError> for RunError {
-    fn from(e: PlotError) -> Self {
-        RunError::Plot(e)
-    }
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error("the simulation stopped {0}")]
+    Simulation(#[from] SimulationError),
+    #[error(transparent)]
+    Plot(#[from] PlotError),
 }
 
 /// What a finished simulation leaves for reports and comparisons.
@@ -166,23 +141,47 @@ pub fn trajectory_figure(
     )
 }
 
-fn summary_json(scenario: &Scenario, r: &SimulationReport) -> serde_json::Value {
-    let initial = r.rows.first().map(|row| metrics_json(&row.metrics));
-    serde_json::json!({
-        "covey_version": env!("CARGO_PKG_VERSION"),
-        "command": "simulate",
-        "scenario": scenario.file,
-        "robots": scenario.robots(),
-        "basis_functions": scenario.basis.len(),
-        "dt": scenario.params.dt,
-        "steps": r.steps,
-        "simulated_seconds": scenario.time_of(r.steps),
-        "initial_metrics": initial,
-        "final_metrics": metrics_json(&r.final_metrics),
-        "compute_seconds": r.compute_seconds,
-        "steps_per_second": r.steps_per_second(),
-        "files": r.files.iter().filter_map(|p| p.file_name()).map(|f| f.to_string_lossy().into_owned()).collect::<Vec<_>>(),
-    })
+/// `summary.json` of `covey simulate`. Fields in alphabetical order, the order the file has
+/// always had (it was a `json!` document, whose keys serde_json sorts); no document fixes another.
+#[derive(Debug, Serialize)]
+pub struct SimulateSummary<'a> {
+    pub basis_functions: usize,
+    pub command: &'static str,
+    pub compute_seconds: f64,
+    pub covey_version: &'static str,
+    pub dt: f64,
+    pub files: Vec<String>,
+    pub final_metrics: MetricsJson,
+    pub initial_metrics: Option<MetricsJson>,
+    pub robots: usize,
+    #[serde(serialize_with = "sorted_keys")]
+    pub scenario: &'a ScenarioFile,
+    pub simulated_seconds: f64,
+    pub steps: u64,
+    pub steps_per_second: f64,
+}
+
+/// The names of `files`, as the summaries list them.
+pub fn file_names(files: &[PathBuf]) -> Vec<String> {
+    files.iter().filter_map(|p| p.file_name()).map(|f| f.to_string_lossy().into_owned()).collect()
+}
+
+fn summary_json<'a>(scenario: &'a Scenario, r: &SimulationReport) -> SimulateSummary<'a> {
+    SimulateSummary {
+        basis_functions: scenario.basis.len(),
+        command: "simulate",
+        compute_seconds: r.compute_seconds,
+        covey_version: env!("CARGO_PKG_VERSION"),
+        dt: scenario.params.dt,
+        files: file_names(&r.files),
+        final_metrics: MetricsJson::from(&r.final_metrics),
+        initial_metrics: r.rows.first().map(|row| MetricsJson::from(&row.metrics)),
+        robots: scenario.robots(),
+        scenario: &scenario.file,
+        simulated_seconds: scenario.time_of(r.steps),
+        steps: r.steps,
+        steps_per_second: r.steps_per_second(),
+    }
 }
 
 /// The paper's comparison: both runs on the same axes (Figs. 4-7) into `dir`.
@@ -194,4 +193,68 @@ pub fn comparison_figures(dir: &Path, reports: &[&SimulationReport]) -> Result<V
     let runs: Vec<RunSeries<'_>> =
         reports.iter().map(|r| RunSeries { label: r.name.as_str(), metrics: &r.rows }).collect();
     Ok(plot::metric_figures(dir, &runs)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use covey_core::GraphError;
+    use covey_node::scenario::{load_preset, Overrides};
+
+    fn report(scenario: &Scenario) -> SimulationReport {
+        let metrics = SwarmMetrics { parameter_error: 2.5, ..SwarmMetrics::default() };
+        SimulationReport {
+            name: scenario.name.clone(),
+            out: PathBuf::from("out"),
+            steps: 40,
+            final_metrics: metrics,
+            compute_seconds: 0.0,
+            rows: vec![MetricsRow { step: 0, t: 0.0, metrics }],
+            paths: Vec::new(),
+            final_cells: Vec::new(),
+            files: vec![PathBuf::from("out/trajectory.csv"), PathBuf::from("out/summary.json")],
+        }
+    }
+
+    #[test]
+    fn the_summary_has_its_fields_in_the_order_it_always_had() {
+        let scenario = Scenario::new(load_preset("paper-consensus").unwrap(), Overrides::default()).unwrap();
+        let summary = summary_json(&scenario, &report(&scenario));
+        let text = serde_json::to_string_pretty(&summary).unwrap();
+        // A `serde_json::Value` sorts its keys: the struct writes every level in that order.
+        let value = serde_json::to_value(&summary).unwrap();
+        assert_eq!(text, serde_json::to_string_pretty(&value).unwrap());
+        let keys: Vec<&str> = value.as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(
+            keys,
+            [
+                "basis_functions",
+                "command",
+                "compute_seconds",
+                "covey_version",
+                "dt",
+                "files",
+                "final_metrics",
+                "initial_metrics",
+                "robots",
+                "scenario",
+                "simulated_seconds",
+                "steps",
+                "steps_per_second"
+            ]
+        );
+        assert_eq!(value["files"], serde_json::json!(["trajectory.csv", "summary.json"]));
+        assert_eq!(value["steps_per_second"], serde_json::Value::Null, "no compute time: infinite, null");
+        assert_eq!(value["initial_metrics"]["param_err"], 2.5);
+        assert_eq!(value["scenario"]["robots"]["count"], scenario.robots());
+    }
+
+    #[test]
+    fn a_stopped_simulation_reads_as_a_sentence() {
+        let e = RunError::from(SimulationError::Graph {
+            step: 3,
+            source: GraphError::NonFinitePosition { robot: 1 },
+        });
+        assert!(e.to_string().starts_with("the simulation stopped at step 3: "), "{e}");
+    }
 }

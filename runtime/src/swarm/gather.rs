@@ -3,16 +3,18 @@
 //! counters (processes.csv) and the membership events.
 
 use super::processes::ExitRecord;
-use crate::output::{metrics_json, write_json, OutputError, Recorder};
+use super::summary::{write_processes_csv, RobotTotals, RunSummary};
+use crate::output::{write_json, MetricsJson, OutputError, Recorder};
 use crate::plot::{self, PlotError, RunSeries};
-use crate::report::{trajectory_figure, SimulationReport};
+use crate::report::{file_names, trajectory_figure, SimulationReport};
 use crate::simulate::{cells_of, swarm_metrics};
 use covey_core::{Controller, ParamVector, Point, RobotState, SwarmMetrics};
 use covey_node::counters::ProcessCounters;
+use covey_node::csv_text::RecordRow;
 use covey_node::membership::{read_events, MembershipEvent};
 use covey_node::scenario::Scenario;
 use covey_node::{Mode, RunSpec};
-use std::fmt;
+use serde::Deserialize;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
@@ -45,36 +47,19 @@ pub struct RunOutcome {
 }
 
 /// Why the results could not be gathered.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum GatherError {
-    Read { path: PathBuf, message: String },
-    Output(OutputError),
-    Plot(PlotError),
+    #[error("cannot read {}: {source}", .path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    /// A robot's record holds a line that is not a state (`line` counts from 1, the header's).
+    #[error("cannot read {}: line {line}: {why}", .path.display())]
+    Corrupt { path: PathBuf, line: u64, why: &'static str },
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    #[error("cannot compute the run's metrics: {0}")]
     Metrics(String),
-}
-
-impl fmt::Display for GatherError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            GatherError::Read { path, message } => write!(f, "cannot read {}: {message}", path.display()),
-            GatherError::Output(e) => e.fmt(f),
-            GatherError::Plot(e) => e.fmt(f),
-            GatherError::Metrics(e) => write!(f, "cannot compute the run's metrics: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for GatherError {}
-
-impl From<OutputError> for GatherError {
-    fn from(e: OutputError) -> Self {
-        GatherError::Output(e)
-    }
-}
-impl From<PlotError> for GatherError {
-    fn from(e: PlotError) -> Self {
-        GatherError::Plot(e)
-    }
 }
 
 /// One robot's record: its state at each step it completed, in order.
@@ -82,34 +67,38 @@ fn read_record(path: &Path, m: usize) -> Result<Vec<(u64, RobotState)>, GatherEr
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(GatherError::Read { path: path.to_path_buf(), message: e.to_string() }),
+        Err(source) => return Err(GatherError::Read { path: path.to_path_buf(), source }),
     };
-    let bad = |line: usize, why: &str| GatherError::Read {
-        path: path.to_path_buf(),
-        message: format!("line {line}: {why}"),
-    };
+    let corrupt = |line: u64, why| GatherError::Corrupt { path: path.to_path_buf(), line, why };
+    let line_of = |p: Option<&csv::Position>| p.map_or(0, csv::Position::line);
+    let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(text.as_bytes());
+    let mut records = reader.records().peekable();
     let mut rows = Vec::new();
-    for (n, line) in text.lines().enumerate().skip(1) {
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != 3 + m {
+    while let Some(record) = records.next() {
+        let record = record.map_err(|e| corrupt(line_of(e.position()), "not text"))?;
+        let line = line_of(record.position());
+        if record.len() != 3 + m {
             // A robot killed mid-write leaves a partial last line; anything else is corruption.
-            if n + 1 == text.lines().count() {
+            if records.peek().is_none() {
                 break;
             }
-            return Err(bad(n + 1, "wrong number of fields"));
+            return Err(corrupt(line, "wrong number of fields"));
         }
-        let step: u64 = fields[0].parse().map_err(|_| bad(n + 1, "bad step"))?;
-        let nums: Result<Vec<f64>, _> = fields[1..].iter().map(|f| f.parse::<f64>()).collect();
-        let nums = nums.map_err(|_| bad(n + 1, "bad number"))?;
-        rows.push((
-            step,
-            RobotState {
-                position: Point::new(nums[0], nums[1]),
-                estimate: ParamVector::from_slice(&nums[2..]),
-            },
-        ));
+        let row: RecordRow = record.deserialize(None).map_err(|e| match e.kind() {
+            csv::ErrorKind::Deserialize { err, .. } if err.field() == Some(0) => corrupt(line, "bad step"),
+            _ => corrupt(line, "bad number"),
+        })?;
+        let state =
+            RobotState { position: Point::new(row.x, row.y), estimate: ParamVector::from_slice(&row.a) };
+        rows.push((row.step, state));
     }
     Ok(rows)
+}
+
+/// The step column of a robot's record.
+#[derive(Deserialize)]
+struct StepField {
+    step: u64,
 }
 
 /// The last step robot `id` has recorded so far (for progress), read from the file's tail.
@@ -120,9 +109,17 @@ pub fn progress_of(spec: &RunSpec, id: u32) -> u64 {
     if f.seek(SeekFrom::Start(from)).is_err() {
         return 0;
     }
-    let mut tail = String::new();
-    let _ = f.read_to_string(&mut tail);
-    tail.lines().rev().filter_map(|l| l.split(',').next()?.parse::<u64>().ok()).next().unwrap_or(0)
+    let mut tail = Vec::new();
+    let _ = f.read_to_end(&mut tail);
+    last_step(&tail, from == 0).unwrap_or(0)
+}
+
+/// The last step in `tail`, the end of a record (`whole` if it is the whole file; otherwise it
+/// starts inside a line, which is not read).
+fn last_step(tail: &[u8], whole: bool) -> Option<u64> {
+    let start = if whole { 0 } else { tail.iter().position(|&b| b == b'\n').map_or(tail.len(), |i| i + 1) };
+    let mut reader = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(&tail[start..]);
+    reader.deserialize::<StepField>().filter_map(Result::ok).last().map(|s| s.step)
 }
 
 /// Merges the run's records and counters into `out`.
@@ -234,7 +231,7 @@ pub fn gather(
         )?);
     }
     let processes_csv = out.join("processes.csv");
-    write_processes_csv(&processes_csv, &counters, &facts)?;
+    write_processes_csv(&processes_csv, &facts.exits, &counters)?;
     report.files.push(processes_csv);
     let summary = out.join("summary.json");
     report.files.push(summary.clone());
@@ -243,101 +240,94 @@ pub fn gather(
     Ok(outcome)
 }
 
-fn write_processes_csv(
-    path: &Path,
-    counters: &[ProcessCounters],
-    facts: &RunFacts,
-) -> Result<(), OutputError> {
-    let mut text = String::from(
-        "process,pid,exit_code,signal,steps,samples_sent,samples_received,samples_rejected,samples_missed,deadline_misses,ticks_skipped,measurements_missing,oracle_errors,subscriptions,max_rss_kb,open_fds,wake_lateness_p50_ns,wake_lateness_p99_ns,wake_lateness_max_ns,data_age_p50_ns,data_age_p99_ns,data_age_max_ns\n",
-    );
-    let latest =
-        |e: &ExitRecord| !facts.exits.iter().any(|o| o.name == e.name && o.incarnation > e.incarnation);
-    for e in &facts.exits {
-        let (name, pid, code, sig) = (&e.name, &e.pid, &e.code, &e.signal);
-        // The counters on disk are those of a process's last incarnation.
-        let c = counters.iter().filter(|_| latest(e)).find(|c| {
-            let cname = c.robot.map_or(c.role.clone(), |r| format!("robot-{r}"));
-            &cname == name
-        });
-        let opt = |v: Option<i32>| v.map_or(String::new(), |v| v.to_string());
-        let row = match c {
-            Some(c) => format!(
-                "{name},{pid},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                opt(*code),
-                opt(*sig),
-                c.steps,
-                c.samples_sent,
-                c.samples_received,
-                c.rejected_total(),
-                c.samples_missed,
-                c.deadline_misses,
-                c.ticks_skipped,
-                c.measurements_missing,
-                c.oracle_errors,
-                c.subscriptions,
-                c.max_rss_kb,
-                c.open_fds,
-                c.wake_lateness.p50_ns,
-                c.wake_lateness.p99_ns,
-                c.wake_lateness.max_ns,
-                c.data_age.p50_ns,
-                c.data_age.p99_ns,
-                c.data_age.max_ns
-            ),
-            None => format!("{name},{pid},{},{},,,,,,,,,,,,,,,,,,\n", opt(*code), opt(*sig)),
-        };
-        text.push_str(&row);
+fn summary_json<'a>(scenario: &'a Scenario, o: &'a RunOutcome) -> RunSummary<'a> {
+    let (r, facts) = (&o.report, &o.facts);
+    RunSummary {
+        basis_functions: scenario.basis.len(),
+        command: "run",
+        connect_seconds: facts.connected_s,
+        covey_version: env!("CARGO_PKG_VERSION"),
+        dt: scenario.params.dt,
+        failed_processes: &o.failed,
+        files: file_names(&r.files),
+        final_metrics: MetricsJson::from(&r.final_metrics),
+        iceoryx2_prefix: &facts.prefix,
+        initial_metrics: r.rows.first().map(|row| MetricsJson::from(&row.metrics)),
+        interrupted: facts.interrupted,
+        leftover_resources: &facts.leftover_resources,
+        membership_events: &o.events,
+        mode: facts.mode,
+        processes: &o.counters,
+        rate_hz: facts.rate_hz,
+        resources_removed: facts.resources_removed,
+        robot_totals: RobotTotals::of(&o.counters),
+        robots: scenario.robots(),
+        scenario: &scenario.file,
+        simulated_seconds: scenario.time_of(r.steps),
+        steps: r.steps,
+        steps_per_second: if facts.wall_s > 0.0 { r.steps as f64 / facts.wall_s } else { 0.0 },
+        wall_seconds: facts.wall_s,
     }
-    std::fs::write(path, text).map_err(|source| OutputError { path: path.to_path_buf(), source })
 }
 
-fn summary_json(scenario: &Scenario, o: &RunOutcome) -> serde_json::Value {
-    let r = &o.report;
-    let robots: Vec<&ProcessCounters> = o.counters.iter().filter(|c| c.role == "robot").collect();
-    let sum = |f: fn(&ProcessCounters) -> u64| robots.iter().map(|c| f(c)).sum::<u64>();
-    let max_rss = robots.iter().map(|c| c.max_rss_kb).max().unwrap_or(0);
-    let mean_rss = if robots.is_empty() {
-        0
-    } else {
-        robots.iter().map(|c| c.max_rss_kb).sum::<u64>() / robots.len() as u64
-    };
-    serde_json::json!({
-        "covey_version": env!("CARGO_PKG_VERSION"),
-        "command": "run",
-        "mode": o.facts.mode,
-        "rate_hz": o.facts.rate_hz,
-        "scenario": scenario.file,
-        "robots": scenario.robots(),
-        "basis_functions": scenario.basis.len(),
-        "dt": scenario.params.dt,
-        "steps": r.steps,
-        "simulated_seconds": scenario.time_of(r.steps),
-        "initial_metrics": r.rows.first().map(|row| metrics_json(&row.metrics)),
-        "final_metrics": metrics_json(&r.final_metrics),
-        "connect_seconds": o.facts.connected_s,
-        "wall_seconds": o.facts.wall_s,
-        "steps_per_second": if o.facts.wall_s > 0.0 { r.steps as f64 / o.facts.wall_s } else { 0.0 },
-        "interrupted": o.facts.interrupted,
-        "iceoryx2_prefix": o.facts.prefix,
-        "resources_removed": o.facts.resources_removed,
-        "leftover_resources": o.facts.leftover_resources,
-        "failed_processes": o.failed,
-        "membership_events": o.events,
-        "robot_totals": {
-            "steps": sum(|c| c.steps),
-            "samples_sent": sum(|c| c.samples_sent),
-            "samples_received": sum(|c| c.samples_received),
-            "samples_rejected": sum(ProcessCounters::rejected_total),
-            "samples_missed": sum(|c| c.samples_missed),
-            "deadline_misses": sum(|c| c.deadline_misses),
-            "ticks_skipped": sum(|c| c.ticks_skipped),
-            "measurements_missing": sum(|c| c.measurements_missing),
-            "oracle_errors": sum(|c| c.oracle_errors),
-            "max_rss_kb": max_rss,
-            "mean_rss_kb": mean_rss,
-        },
-        "processes": o.counters,
-        "files": r.files.iter().filter_map(|p| p.file_name()).map(|f| f.to_string_lossy().into_owned()).collect::<Vec<_>>(),
-    })
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("covey-gather-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("robot-0.csv");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn clean(path: &Path) {
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_record_reads_back_to_its_states_and_a_partial_last_line_is_dropped() {
+        let path = record(
+            "good",
+            "step,x,y,a0,a1\n0,0.25,0.5,0.1,1000000000000000000000\n1,5e-324,-0,0.2,0.0000001\n2,0.3,0.",
+        );
+        let rows = read_record(&path, 2).unwrap();
+        let state = |x: f64, y: f64, a: [f64; 2]| RobotState {
+            position: Point::new(x, y),
+            estimate: ParamVector::from_slice(&a),
+        };
+        assert_eq!(rows, [(0, state(0.25, 0.5, [0.1, 1e21])), (1, state(5e-324, -0.0, [0.2, 1e-7]))]);
+        assert!(rows[1].1.position.y.is_sign_negative());
+        clean(&path);
+        let missing = std::env::temp_dir().join(format!("covey-gather-{}-none.csv", std::process::id()));
+        assert_eq!(read_record(&missing, 2).unwrap(), [], "a robot that never started recorded nothing");
+    }
+
+    #[test]
+    fn a_corrupt_record_is_a_one_line_error_naming_the_line() {
+        for (text, why) in [
+            ("step,x,y,a0\n0,0.25,0.5,0.1\n1,0.3,0.5\n2,0.3,0.5,0.1\n", "line 3: wrong number of fields"),
+            ("step,x,y,a0\n0,0.25,0.5,0.1\nx,0.3,0.5,0.1\n2,0.3,0.5,0.1\n", "line 3: bad step"),
+            ("step,x,y,a0\n0,0.25,0.5,0.1\n1,0.3,0.5,-\n2,0.3,0.5,0.1\n", "line 3: bad number"),
+            ("step,x,y,a0\n0,0.25,0.5,0.1\n1,\"0.3\",0.5,nan-ish\n", "line 3: bad number"),
+        ] {
+            let path = record("corrupt", text);
+            let e = read_record(&path, 1).unwrap_err().to_string();
+            assert_eq!(e, format!("cannot read {}: {why}", path.display()));
+            clean(&path);
+        }
+    }
+
+    #[test]
+    fn progress_is_the_last_step_of_the_tail() {
+        assert_eq!(last_step(b"step,x,y,a0\n0,0.1,0.2,0.3\n1,0.1,0.2,0.3\n", true), Some(1));
+        assert_eq!(
+            last_step(b"3,0.1,0.2,0.3\n41,0.1,0.2,0.3\n42,0.1", false),
+            Some(42),
+            "a partial line's step counts"
+        );
+        assert_eq!(last_step(b"7,0.1,0.2,0.3\n", false), None, "the first line of a tail is cut");
+        assert_eq!(last_step(b"step,x,y,a0\n", true), None);
+    }
 }

@@ -6,8 +6,11 @@ use covey_bench::case::{Transport, WakeMode};
 use covey_bench::stats::Summary;
 use covey_node::counters::{NanosHistogram, ProcessCounters};
 use covey_node::rt::RtApplied;
+use covey_node::spec::RoleSettings;
 use covey_runtime::history::MetricsRow;
-use serde_json::json;
+use covey_runtime::output::sorted_keys;
+use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// A distribution beside its baseline.
 #[derive(Clone, Debug)]
@@ -37,20 +40,38 @@ impl Comparison {
             })
             .collect()
     }
+}
 
-    fn json(&self) -> serde_json::Value {
-        let ratios: serde_json::Map<String, serde_json::Value> = PERCENTILES
-            .iter()
-            .zip(self.ratios())
-            .map(|((name, _), r)| (name.to_string(), json!(r)))
-            .collect();
-        json!({
-            "what": self.what,
-            "measured": {"label": self.measured_label, "percentiles": self.measured},
-            "baseline": {"label": self.baseline_label, "percentiles": self.baseline},
-            "ratio": ratios,
-        })
+impl From<Comparison> for ComparisonJson {
+    fn from(c: Comparison) -> Self {
+        let ratio = PERCENTILES.iter().map(|(name, _)| *name).zip(c.ratios()).collect();
+        ComparisonJson {
+            baseline: Side { label: c.baseline_label, percentiles: c.baseline },
+            measured: Side { label: c.measured_label, percentiles: c.measured },
+            ratio,
+            what: c.what,
+        }
     }
+}
+
+/// One comparison in `cost.json`. `cost.json`'s structs have their fields in alphabetical order,
+/// the order the file has always had (it was a `json!` document, whose keys serde_json sorts);
+/// no document fixes another.
+#[derive(Debug, Serialize)]
+pub struct ComparisonJson {
+    pub baseline: Side,
+    pub measured: Side,
+    /// measured / baseline by percentile name (null where there is no baseline).
+    pub ratio: BTreeMap<&'static str, Option<f64>>,
+    pub what: String,
+}
+
+/// A distribution with its label.
+#[derive(Debug, Serialize)]
+pub struct Side {
+    pub label: String,
+    #[serde(serialize_with = "sorted_keys")]
+    pub percentiles: Summary,
 }
 
 /// How many of `h`'s values are above `limit`.
@@ -143,57 +164,117 @@ pub fn at_time(rows: &[MetricsRow], t: f64, f: fn(&MetricsRow) -> f64) -> Option
         .map(f)
 }
 
-/// `cost.json`: everything the section shows, as numbers.
-pub fn json(rt: &Realtime, lockstep: &[MetricsRow]) -> serde_json::Value {
+/// `cost.json`: everything the section shows, as numbers. Alphabetical, as [`ComparisonJson`];
+/// the machine and the requested settings with their keys sorted too ([`sorted_keys`]).
+#[derive(Debug, Serialize)]
+pub struct CostJson<'a> {
+    pub comparisons: Vec<ComparisonJson>,
+    pub convergence: Convergence,
+    pub failures: &'a [String],
+    pub late_by_more_than_a_period: Late,
+    #[serde(serialize_with = "sorted_keys")]
+    pub machine: &'a covey_bench::schema::Machine,
+    pub rate_hz: f64,
+    pub robots: usize,
+    pub robots_without_histograms: &'a [u32],
+    pub samples: Samples,
+    pub settings: Settings<'a>,
+    pub steps_held: u64,
+    pub steps_without_measurement: u64,
+    pub wall_seconds: f64,
+}
+
+/// The realtime run's convergence beside the lockstep run's at the same time.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Convergence {
+    pub disagreement_end: Option<f64>,
+    pub lockstep_disagreement_at_t_end: Option<f64>,
+    pub lockstep_param_err_at_t_end: Option<f64>,
+    pub param_err_end: Option<f64>,
+    pub param_err_start: Option<f64>,
+    pub t_end: f64,
+}
+
+/// Wake-ups later than a period, robots' and floor's, and what the robots counted.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Late {
+    pub floor: u64,
+    pub floor_wake_ups: u64,
+    pub robot_deadline_misses_counted: u64,
+    pub robot_ticks_skipped: u64,
+    pub robot_wake_ups: u64,
+    pub robots: u64,
+}
+
+/// The robots' samples, summed.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Samples {
+    pub lost: u64,
+    pub received: u64,
+    pub rejected: u64,
+    pub sent: u64,
+}
+
+/// The real-time settings asked for, and what took effect by role.
+#[derive(Debug, Serialize)]
+pub struct Settings<'a> {
+    pub applied: BTreeMap<String, Vec<Applied>>,
+    #[serde(serialize_with = "sorted_keys")]
+    pub requested: &'a RoleSettings,
+}
+
+/// One description of what took effect, with how many processes had it.
+#[derive(Clone, Debug, Serialize)]
+pub struct Applied {
+    pub processes: usize,
+    pub settings: String,
+}
+
+/// `cost.json` of the realtime phase `rt`, `lockstep` the lockstep run's metric rows.
+pub fn json<'a>(rt: &'a Realtime, lockstep: &[MetricsRow]) -> CostJson<'a> {
     let rows = &rt.outcome.report.rows;
     let end_t = rows.last().map_or(0.0, |r| r.t);
     let period_ns = rt.rate.ns();
-    let applied: serde_json::Map<String, serde_json::Value> = applied(rt)
+    let applied = applied(rt)
         .into_iter()
         .map(|(role, list)| {
-            (
-                role,
-                json!(list
-                    .into_iter()
-                    .map(|(d, n)| json!({"settings": d, "processes": n}))
-                    .collect::<Vec<_>>()),
-            )
+            (role, list.into_iter().map(|(settings, processes)| Applied { processes, settings }).collect())
         })
         .collect();
-    json!({
-        "machine": rt.machine,
-        "rate_hz": rt.rate.hz(),
-        "robots": robots(rt).len(),
-        "wall_seconds": rt.outcome.facts.wall_s,
-        "settings": {"requested": rt.requested, "applied": applied},
-        "comparisons": comparisons(rt).iter().map(Comparison::json).collect::<Vec<_>>(),
-        "late_by_more_than_a_period": {
-            "robots": count_above(&rt.lateness, period_ns),
-            "robot_wake_ups": rt.lateness.len(),
-            "floor": count_above(&rt.floor, period_ns),
-            "floor_wake_ups": rt.floor.len(),
-            "robot_deadline_misses_counted": total(rt, |c| c.deadline_misses),
-            "robot_ticks_skipped": total(rt, |c| c.ticks_skipped),
+    CostJson {
+        comparisons: comparisons(rt).into_iter().map(ComparisonJson::from).collect(),
+        convergence: Convergence {
+            disagreement_end: rows.last().map(|r| r.metrics.disagreement),
+            lockstep_disagreement_at_t_end: at_time(lockstep, end_t, |r| r.metrics.disagreement),
+            lockstep_param_err_at_t_end: at_time(lockstep, end_t, |r| r.metrics.parameter_error),
+            param_err_end: rows.last().map(|r| r.metrics.parameter_error),
+            param_err_start: rows.first().map(|r| r.metrics.parameter_error),
+            t_end: end_t,
         },
-        "samples": {
-            "sent": total(rt, |c| c.samples_sent),
-            "received": total(rt, |c| c.samples_received),
-            "lost": total(rt, |c| c.samples_missed),
-            "rejected": total(rt, ProcessCounters::rejected_total),
+        failures: &rt.failures,
+        late_by_more_than_a_period: Late {
+            floor: count_above(&rt.floor, period_ns),
+            floor_wake_ups: rt.floor.len(),
+            robot_deadline_misses_counted: total(rt, |c| c.deadline_misses),
+            robot_ticks_skipped: total(rt, |c| c.ticks_skipped),
+            robot_wake_ups: rt.lateness.len(),
+            robots: count_above(&rt.lateness, period_ns),
         },
-        "steps_without_measurement": total(rt, |c| c.measurements_missing),
-        "steps_held": total(rt, |c| c.steps_held),
-        "convergence": {
-            "t_end": end_t,
-            "param_err_start": rows.first().map(|r| r.metrics.parameter_error),
-            "param_err_end": rows.last().map(|r| r.metrics.parameter_error),
-            "disagreement_end": rows.last().map(|r| r.metrics.disagreement),
-            "lockstep_param_err_at_t_end": at_time(lockstep, end_t, |r| r.metrics.parameter_error),
-            "lockstep_disagreement_at_t_end": at_time(lockstep, end_t, |r| r.metrics.disagreement),
+        machine: &rt.machine,
+        rate_hz: rt.rate.hz(),
+        robots: robots(rt).len(),
+        robots_without_histograms: &rt.missing,
+        samples: Samples {
+            lost: total(rt, |c| c.samples_missed),
+            received: total(rt, |c| c.samples_received),
+            rejected: total(rt, ProcessCounters::rejected_total),
+            sent: total(rt, |c| c.samples_sent),
         },
-        "robots_without_histograms": rt.missing,
-        "failures": rt.failures,
-    })
+        settings: Settings { applied, requested: &rt.requested },
+        steps_held: total(rt, |c| c.steps_held),
+        steps_without_measurement: total(rt, |c| c.measurements_missing),
+        wall_seconds: rt.outcome.facts.wall_s,
+    }
 }
 
 /// `12345` -> `12,345`.
