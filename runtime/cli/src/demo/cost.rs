@@ -347,4 +347,57 @@ mod tests {
         let none = Comparison { baseline: Summary::default(), ..c };
         assert_eq!(none.ratios(), vec![None; 4]);
     }
+
+    #[test]
+    fn cost_documents_keep_their_alphabetical_order_at_every_level() {
+        let s = |v: u64| Summary {
+            count: 10,
+            p50_ns: v,
+            p90_ns: v,
+            p99_ns: v,
+            p999_ns: v,
+            p9999_ns: v,
+            max_ns: v,
+        };
+        let c = Comparison {
+            what: "x".into(),
+            measured_label: "a".into(),
+            measured: s(30),
+            baseline_label: "b".into(),
+            baseline: Summary::default(),
+        };
+        let json = ComparisonJson::from(c);
+        let text = serde_json::to_string(&json).unwrap();
+        // A `serde_json::Value` sorts its keys, as the `json!` document it replaces did.
+        let value = serde_json::to_value(&json).unwrap();
+        assert_eq!(text, value.to_string());
+        assert_eq!(value["ratio"], serde_json::json!({"max": null, "p50": null, "p99": null, "p99.9": null}));
+        assert_eq!(value["measured"]["percentiles"]["p999_ns"], 30);
+        let late = Late {
+            floor: 1,
+            floor_wake_ups: 2,
+            robot_deadline_misses_counted: 3,
+            robot_ticks_skipped: 4,
+            robot_wake_ups: 5,
+            robots: 6,
+        };
+        let samples = Samples { lost: 1, received: 2, rejected: 3, sent: 4 };
+        let conv = Convergence {
+            disagreement_end: None,
+            lockstep_disagreement_at_t_end: Some(1.0),
+            lockstep_param_err_at_t_end: Some(2.0),
+            param_err_end: None,
+            param_err_start: Some(3.0),
+            t_end: 4.0,
+        };
+        for text in [
+            serde_json::to_string(&late).unwrap(),
+            serde_json::to_string(&samples).unwrap(),
+            serde_json::to_string(&conv).unwrap(),
+            serde_json::to_string(&Applied { processes: 2, settings: "s".into() }).unwrap(),
+        ] {
+            let sorted = serde_json::from_str::<serde_json::Value>(&text).unwrap().to_string();
+            assert_eq!(text, sorted);
+        }
+    }
 }
