@@ -149,16 +149,13 @@ impl<'s> Simulator<'s> {
         let n = states.len();
         let chunk = chunk_len(n, self.workers.len());
         let mut metrics = vec![None; n];
-        let result: Result<(), StepError> = std::thread::scope(|scope| {
-            let mut handles = Vec::new();
-            let mut inline = None;
-            let work = self
-                .workers
-                .iter_mut()
-                .zip(self.evaluations.chunks_mut(chunk).zip(metrics.chunks_mut(chunk)))
-                .enumerate();
-            for (w, (ctl, (evals, mets))) in work {
-                let job = move || -> Result<(), StepError> {
+        let jobs = self
+            .workers
+            .iter_mut()
+            .zip(self.evaluations.chunks_mut(chunk).zip(metrics.chunks_mut(chunk)))
+            .enumerate()
+            .map(move |(w, (ctl, (evals, mets)))| {
+                move || -> Result<(), StepError> {
                     let mut nbs = Vec::new();
                     for (off, (e, mt)) in evals.iter_mut().zip(mets.iter_mut()).enumerate() {
                         let i = w * chunk + off;
@@ -168,19 +165,9 @@ impl<'s> Simulator<'s> {
                         *e = Some(eval);
                     }
                     Ok(())
-                };
-                // Worker 0 runs on this thread after the others have been started.
-                if n >= PARALLEL_THRESHOLD && w > 0 {
-                    handles.push(scope.spawn(job));
-                } else {
-                    inline = Some(job);
                 }
-            }
-            let mine = inline.map_or(Ok(()), |mut job| job());
-            let others = handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"));
-            mine.and(others)
-        });
-        result.map_err(|source| SimulationError::Step { step, source })?;
+            });
+        fork_join(jobs).map_err(|source| SimulationError::Step { step, source })?;
         self.robot_metrics.clear();
         self.robot_metrics.extend(metrics.into_iter().map(|m| m.expect("every robot was evaluated")));
         Ok(SwarmMetrics::from_robots(&self.robot_metrics))
@@ -195,20 +182,17 @@ impl<'s> Simulator<'s> {
         let (graph, states) = (&self.graph, &self.states);
         let n = states.len();
         let chunk = chunk_len(n, self.workers.len());
-        let result: Result<(), StepError> = std::thread::scope(|scope| {
-            let mut handles = Vec::new();
-            let mut inline = None;
-            let work = self
-                .workers
-                .iter_mut()
-                .zip(
-                    self.next
-                        .chunks_mut(chunk)
-                        .zip(self.adaptation.chunks_mut(chunk).zip(self.evaluations.chunks(chunk))),
-                )
-                .enumerate();
-            for (w, (ctl, (next, (adapt, evals)))) in work {
-                let job = move || -> Result<(), StepError> {
+        let jobs = self
+            .workers
+            .iter_mut()
+            .zip(
+                self.next
+                    .chunks_mut(chunk)
+                    .zip(self.adaptation.chunks_mut(chunk).zip(self.evaluations.chunks(chunk))),
+            )
+            .enumerate()
+            .map(move |(w, (ctl, (next, (adapt, evals))))| {
+                move || -> Result<(), StepError> {
                     let mut nbs = Vec::new();
                     for (off, ((nx, ad), ev)) in next.iter_mut().zip(adapt.iter_mut()).zip(evals).enumerate()
                     {
@@ -220,25 +204,34 @@ impl<'s> Simulator<'s> {
                         *nx = ctl.advance(i as u32, t, own, eval, ad, &nbs, phi)?.next;
                     }
                     Ok(())
-                };
-                // Worker 0 runs on this thread after the others have been started.
-                if n >= PARALLEL_THRESHOLD && w > 0 {
-                    handles.push(scope.spawn(job));
-                } else {
-                    inline = Some(job);
                 }
-            }
-            let mine = inline.map_or(Ok(()), |mut job| job());
-            let others = handles.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"));
-            mine.and(others)
-        });
-        result.map_err(|source| SimulationError::Step { step, source })?;
+            });
+        fork_join(jobs).map_err(|source| SimulationError::Step { step, source })?;
         std::mem::swap(&mut self.states, &mut self.next);
         self.step += 1;
         Ok(())
     }
 }
 
+/// The scoped fork-join of a step's two passes: the first job (worker 0's chunk) runs on this
+/// thread once the others are started on threads of their own, and every job is joined before it
+/// returns. The first error wins: this thread's, then the others' in worker order.
+fn fork_join<J>(jobs: impl IntoIterator<Item = J>) -> Result<(), StepError>
+where
+    J: FnOnce() -> Result<(), StepError> + Send,
+{
+    std::thread::scope(|scope| {
+        let mut jobs = jobs.into_iter();
+        let Some(mine) = jobs.next() else { return Ok(()) };
+        let others: Vec<_> = jobs.map(|job| scope.spawn(job)).collect();
+        let mine = mine();
+        let others = others.into_iter().try_for_each(|h| h.join().expect("a simulator worker panicked"));
+        mine.and(others)
+    })
+}
+
+/// Robots per worker: all of them in one chunk (one job, on this thread) below
+/// [`PARALLEL_THRESHOLD`].
 fn chunk_len(n: usize, workers: usize) -> usize {
     if n < PARALLEL_THRESHOLD {
         n.max(1)
