@@ -16,7 +16,11 @@
 //!    `c_j = min(dt zeta d, Gamma_j^-1)` the explicit part of the own-degree consensus term, below),
 //!    a^(k+1) is the solution of the box-constrained problem
 //!    `a >= a_min,  S a - rhs = mu,  mu >= 0,  mu_j (a_j - a_min) = 0`,
-//!    i.e. the minimiser of `1/2 a^T S a - rhs^T a` over the box (`crate::projection`).
+//!    i.e. the minimiser of `1/2 a^T S a - rhs^T a` over the box (`crate::projection`), found
+//!    from a^(k) as a warm start: its entries at a_min are the first bound set, so a step whose
+//!    bound set does not change is one Cholesky solve of the free block. The minimiser does not
+//!    depend on the start (the problem is strictly convex), only on step k's state, which the
+//!    simulator, a robot process and the firmware all hold, so their steps agree to the bit.
 //! 5. `p(k+1) = p(k) + dt u`.
 //!
 //! # Why step 4 is the projected law
