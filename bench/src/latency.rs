@@ -26,9 +26,10 @@ const ANSWER_TIMEOUT_NS: u64 = 200_000_000;
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 const FINISH_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// How many samples, for how long at most (`settings.ping_pong` of `bench.json`).
+/// A ping-pong's budget: how many round trips, for how long at most, after how many warm-up
+/// ones (`settings.ping_pong` of `bench.json`).
 #[derive(Clone, Copy, Debug, serde::Serialize)]
-pub struct Budget {
+pub struct PingPongBudget {
     pub samples: u64,
     pub max_seconds: f64,
     /// Round trips before measuring (connections set up, caches warm).
@@ -60,7 +61,7 @@ pub fn ping_pong(
     env: &Env,
     transport: Transport,
     wake: WakeMode,
-    budget: Budget,
+    budget: PingPongBudget,
 ) -> Result<PingPong, BenchError> {
     let prefix = env.prefix();
     let place = Place { prefix: prefix.clone(), sock_dir: env.sock_dir.clone() };
@@ -85,7 +86,7 @@ fn ping_pong_on(
     place: &Place,
     transport: Transport,
     wake: WakeMode,
-    budget: Budget,
+    budget: PingPongBudget,
 ) -> Result<PingPong, BenchError> {
     let mut rx = Rx::open(place, &RxSpec { transport, wake, own: 0, from: 1, yield_on_miss: false })?;
     let spec = PeerSpec {
@@ -232,7 +233,7 @@ fn fanout_on(
 ///
 /// # Errors
 /// The run was interrupted.
-pub fn crossbeam(env: &Env, wake: WakeMode, budget: Budget) -> Result<PingPong, BenchError> {
+pub fn crossbeam(env: &Env, wake: WakeMode, budget: PingPongBudget) -> Result<PingPong, BenchError> {
     use crossbeam_channel::{bounded, TryRecvError};
     let (ping_tx, ping_rx) = bounded::<RobotStateSample>(16);
     let (pong_tx, pong_rx) = bounded::<RobotStateSample>(16);

@@ -7,11 +7,11 @@
 //! Run the benchmarks with `cargo bench -p covey-bench`; the figures and the machine they were
 //! measured on are in `docs/BENCHMARKS.md`.
 //!
-//! The crate is also `covey bench` ([`suite::run`]): consensus-messaging latency (one way, round
-//! trip, fanned out), timestep jitter, data age and the lockstep tick rate, idle and under a
-//! realtime swarm, side by side with baselines (bare iceoryx2, Unix and UDP sockets, a crossbeam
-//! channel, a bare periodic thread, cyclictest). Its peer processes are [`peer::run`]
-//! (`covey bench-peer`).
+//! The crate is also `covey bench` ([`suite::measure_all`]): consensus-messaging latency (one
+//! way, round trip, fanned out), timestep jitter, data age and the lockstep tick rate, idle and
+//! under a realtime swarm, side by side with baselines (bare iceoryx2, Unix and UDP sockets, a
+//! crossbeam channel, a bare periodic thread, cyclictest). Its peer processes are
+//! [`peer::play_role`] (`covey bench-peer`).
 
 pub mod case;
 pub mod children;

@@ -77,11 +77,12 @@ pub struct PeerReport {
     pub error: Option<String>,
 }
 
-/// Runs a peer from its JSON spec; the report goes to stdout.
+/// Plays the role its JSON spec names (pong, fan-out receiver, robot loop, idle neighbours) until
+/// it is done or stopped; the report goes to stdout.
 ///
 /// # Errors
 /// The spec is not valid JSON of a [`PeerSpec`], or stdout is closed.
-pub fn run(spec_json: &str) -> Result<(), BenchError> {
+pub fn play_role(spec_json: &str) -> Result<(), BenchError> {
     let spec: PeerSpec = serde_json::from_str(spec_json)
         .map_err(|e| BenchError::BadSetting(format!("the peer spec is not valid: {e}")))?;
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);

@@ -4,7 +4,7 @@
 //! (off in this workspace, where a `Value`'s keys come out sorted) plays no part.
 
 use crate::case::Case;
-use crate::latency::Budget;
+use crate::latency::PingPongBudget;
 use crate::load::LoadFacts;
 use covey_node::check::Check;
 use covey_node::procfs;
@@ -88,7 +88,7 @@ pub struct Settings {
     pub loads: Vec<usize>,
     /// The rate of each load's swarm (`None` for the idle load).
     pub load_rates_hz: Vec<Option<f64>>,
-    pub ping_pong: Budget,
+    pub ping_pong: PingPongBudget,
     pub fanout: Fanout,
     pub jitter: Jitter,
     pub lockstep: Vec<Lockstep>,
@@ -162,7 +162,7 @@ mod tests {
             quick: true,
             loads: vec![0],
             load_rates_hz: vec![None],
-            ping_pong: Budget { samples: 10, max_seconds: 0.1, warmup: 1 },
+            ping_pong: PingPongBudget { samples: 10, max_seconds: 0.1, warmup: 1 },
             fanout: Fanout { receivers: vec![6], samples: 20, interval_ns: 1_000_000 },
             jitter: Jitter {
                 rates_hz: vec![100.0],

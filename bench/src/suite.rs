@@ -4,7 +4,7 @@ use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::env::Env;
 use crate::error::BenchError;
 use crate::jitter::{self, Swarm};
-use crate::latency::{self, Budget};
+use crate::latency::{self, PingPongBudget};
 use crate::load::{self, Load, LoadFacts};
 use crate::report::{self, Measured};
 use crate::schema::Target;
@@ -47,7 +47,7 @@ pub struct BenchOptions {
 #[derive(Clone, Debug)]
 struct Plan {
     loads: Vec<usize>,
-    ping: Budget,
+    ping: PingPongBudget,
     fanouts: Vec<u32>,
     fanout_samples: u64,
     jitter_seconds: f64,
@@ -63,7 +63,7 @@ impl Plan {
         if o.quick {
             Plan {
                 loads,
-                ping: Budget { samples: 2_000, max_seconds: 0.3, warmup: 50 },
+                ping: PingPongBudget { samples: 2_000, max_seconds: 0.3, warmup: 50 },
                 fanouts: vec![6],
                 fanout_samples: 200,
                 jitter_seconds: 2.0,
@@ -72,7 +72,7 @@ impl Plan {
         } else {
             Plan {
                 loads,
-                ping: Budget { samples: 50_000, max_seconds: 3.0, warmup: 500 },
+                ping: PingPongBudget { samples: 50_000, max_seconds: 3.0, warmup: 500 },
                 fanouts: vec![6, 12],
                 fanout_samples: 2_000,
                 jitter_seconds: 15.0,
@@ -332,11 +332,12 @@ impl Runner<'_> {
     }
 }
 
-/// Runs the whole bench and writes its outputs into `opts.out`.
+/// Measures every case of the bench (idle and under each load) and writes the outputs into
+/// `opts.out`.
 ///
 /// # Errors
 /// Bad settings, an unwritable output folder, an interruption, or outputs that cannot be written.
-pub fn run(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
+pub fn measure_all(opts: &BenchOptions) -> Result<BenchOutcome, BenchError> {
     opts.validate()?;
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let stop = Arc::new(AtomicBool::new(false));

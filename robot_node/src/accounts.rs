@@ -14,7 +14,7 @@ pub type Answer = Option<Result<f64, MeasurementStatus>>;
 /// A robot's accounts.
 pub struct Accounts {
     pub counters: ProcessCounters,
-    /// Charges the loop's allocations to the parts of a step.
+    /// Charges the loop's allocations to the phases of a step.
     pub meter: AllocMeter,
     lateness: NanosHistogram,
     worst_wakes: WorstWakes,

@@ -45,4 +45,4 @@ mod watch;
 
 pub use alloc_count::{thread_allocations, CountingAllocator};
 pub use error::RobotError;
-pub use process::{run, RobotArgs};
+pub use process::{join_run, RobotArgs};

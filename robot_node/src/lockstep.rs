@@ -1,12 +1,12 @@
 //! The lockstep loop: step k+1 from the states of step k and the graph of epoch k, exactly as the
 //! simulator computes it. A lockstep robot never holds: it waits for what its step needs.
 //!
-//! Nothing in it allocates per step: every part is charged to the allocation meter, so that a
+//! Nothing in it allocates per step: every phase is charged to the allocation meter, so that a
 //! step that does allocate says where.
 
 use crate::error::RobotError;
 use crate::robot::Robot;
-use crate::watch::{charged, Part};
+use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::monotonic_ns;
 use std::time::Duration;
@@ -28,38 +28,38 @@ impl Robot {
         self.acc.meter.start();
         for k in 0..steps {
             // 1. The graph of epoch k (built from everyone's positions of step k).
-            charged!(self.acc.meter, Part::Graph, self.await_graph(k))?;
+            charged!(self.acc.meter, Phase::Graph, self.await_graph(k))?;
             // 2. A subscription to each neighbour it names (new ones from the opener thread).
-            charged!(self.acc.meter, Part::Subscriptions, self.await_subscriptions(k))?;
+            charged!(self.acc.meter, Phase::Subscriptions, self.await_subscriptions(k))?;
             // 3. Their states of step k; one that died after the graph was built is left out.
-            if !charged!(self.acc.meter, Part::Neighbours, self.await_neighbours(k))? {
+            if !charged!(self.acc.meter, Phase::Neighbours, self.await_neighbours(k))? {
                 self.acc.counters.samples_missed += 1;
             }
             // 4. phi(p(k)) from the oracle.
-            let measurement = charged!(self.acc.meter, Part::Oracle, self.await_measurement(k))?;
+            let measurement = charged!(self.acc.meter, Phase::Oracle, self.await_measurement(k))?;
             // 5. The step.
-            let out = charged!(self.acc.meter, Part::Controller, {
+            let out = charged!(self.acc.meter, Phase::Controller, {
                 let t = self.scenario.time_of(k);
                 let neighbours = self.hood.take_states(Some(k));
                 self.law.step(self.id, t, &state, neighbours, measurement)
             })?;
-            charged!(self.acc.meter, Part::Record, self.record.write(k, &state))?;
+            charged!(self.acc.meter, Phase::Record, self.record.write(k, &state))?;
             self.acc.counters.steps += 1;
             state = out.next;
             // 6. Step k+1 out: the state, discovery woken, the next question to the oracle.
             let next = k + 1;
             charged!(
                 self.acc.meter,
-                Part::Publish,
+                Phase::Publish,
                 self.publish(next, &state, out.control, measurement.is_some())
             )?;
-            charged!(self.acc.meter, Part::Notify, self.ports.notify_discovery());
-            charged!(self.acc.meter, Part::Oracle, {
+            charged!(self.acc.meter, Phase::Notify, self.ports.notify_discovery());
+            charged!(self.acc.meter, Phase::Oracle, {
                 if next < steps {
                     self.ports.request(next, state.position, &mut self.acc)?;
                 }
             });
-            charged!(self.acc.meter, Part::Watch, self.beat(next, false));
+            charged!(self.acc.meter, Phase::Watch, self.beat(next, false));
         }
         self.end(steps, &state)
     }
@@ -99,7 +99,7 @@ impl Robot {
     /// Waits until every neighbour's state of step `k` is in; false if one did not come in time.
     fn await_neighbours(&mut self, k: u64) -> Result<bool, RobotError> {
         self.wait_until(NEIGHBOUR_WAIT, |r| {
-            charged!(r.acc.meter, Part::Iceoryx2Connections, r.hood.update_connections());
+            charged!(r.acc.meter, Phase::Iceoryx2Connections, r.hood.update_connections());
             r.hood.drain(&mut r.acc.counters);
             r.hood.all_at(k)
         })

@@ -1,11 +1,11 @@
 //! A robot's iceoryx2 ports apart from its neighbour subscriptions: its state publisher, the
 //! oracle's client, the graph subscriber and the wake events. Each call charges what iceoryx2
-//! allocates inside it to the meter's iceoryx2 parts, so that covey's own count stays at zero.
+//! allocates inside it to the meter's iceoryx2 phases, so that covey's own count stays at zero.
 
 use crate::accounts::{Accounts, Answer};
 use crate::error::{link_err, RobotError};
 use crate::graph::{GraphView, Offer};
-use crate::watch::{charged, Part};
+use crate::watch::{charged, Phase};
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier};
@@ -76,15 +76,15 @@ impl Ports {
     pub fn publish(&mut self, mut sample: RobotStateSample, acc: &mut Accounts) -> Result<(), RobotError> {
         sample.sequence = self.sequence;
         self.sequence += 1;
-        charged!(acc.meter, Part::Iceoryx2Connections, {
+        charged!(acc.meter, Phase::Iceoryx2Connections, {
             let _ = self.publisher.update_connections();
         });
-        let loaned = charged!(acc.meter, Part::Iceoryx2Loan, self.publisher.loan_uninit());
+        let loaned = charged!(acc.meter, Phase::Iceoryx2Loan, self.publisher.loan_uninit());
         let loaned = loaned.map_err(|e| link_err("a state sample", e))?;
         sample.publish_time_ns = monotonic_ns();
         let sample = loaned.write_payload(sample);
         // `send` connects, inside iceoryx2, a subscriber that appeared since the call above.
-        let sent = charged!(acc.meter, Part::Iceoryx2Connections, sample.send());
+        let sent = charged!(acc.meter, Phase::Iceoryx2Connections, sample.send());
         sent.map_err(|e| link_err("a state sample", e))?;
         acc.counters.samples_sent += 1;
         Ok(())
@@ -102,13 +102,13 @@ impl Ports {
     /// The transport refused the request.
     pub fn request(&mut self, step: u64, p: Point, acc: &mut Accounts) -> Result<(), RobotError> {
         self.pending = None;
-        charged!(acc.meter, Part::Iceoryx2Connections, {
+        charged!(acc.meter, Phase::Iceoryx2Connections, {
             let _ = self.oracle.update_connections();
         });
-        let loaned = charged!(acc.meter, Part::Iceoryx2Loan, self.oracle.loan_uninit());
+        let loaned = charged!(acc.meter, Phase::Iceoryx2Loan, self.oracle.loan_uninit());
         let request = loaned.map_err(|e| link_err("a measurement request", e))?;
         let request = request.write_payload(MeasurementRequest::new(self.id, step, [p.x, p.y]));
-        let sent = charged!(acc.meter, Part::Iceoryx2Connections, request.send());
+        let sent = charged!(acc.meter, Phase::Iceoryx2Connections, request.send());
         let pending = sent.map_err(|e| link_err("a measurement request", e))?;
         if self.lockstep {
             let _ = self.oracle_wake.notify();
@@ -125,7 +125,7 @@ impl Ports {
         }
         // iceoryx2's: after the oracle was restarted, taking a response sets up the connection
         // to the new server (and allocates).
-        let r = charged!(acc.meter, Part::Iceoryx2Connections, {
+        let r = charged!(acc.meter, Phase::Iceoryx2Connections, {
             pending.receive().ok().flatten().map(|response| *response.payload())
         })?;
         self.pending = None;
@@ -139,7 +139,7 @@ impl Ports {
     /// Offers every graph that arrived to `view`; a bad header is counted, and so is a taken
     /// graph that cut this robot's neighbour list.
     pub fn receive_graphs(&mut self, view: &mut GraphView, acc: &mut Accounts) {
-        charged!(acc.meter, Part::Iceoryx2Connections, {
+        charged!(acc.meter, Phase::Iceoryx2Connections, {
             let _ = self.graph.update_connections();
         });
         while let Ok(Some(sample)) = self.graph.receive() {

@@ -45,13 +45,13 @@ pub struct RobotArgs<'a> {
 /// Heartbeats of a lockstep robot: every this many steps.
 const LOCKSTEP_BEAT_STEPS: u64 = 100;
 
-/// Runs robot `args.id` of the run described by `args.spec` until its last step or a stop
-/// request.
+/// Joins the run described by `args.spec` as robot `args.id` and steps with it until its last
+/// step or a stop request.
 ///
 /// # Errors
 /// The spec is unusable, a port cannot be opened, the oracle or discovery cannot be reached
 /// within the connect timeout, the handshake fails, or a step fails.
-pub fn run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
+pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
     let id = args.id;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {

@@ -3,13 +3,13 @@
 //! answer), record, hold or step (`decide`), publish and ask the oracle again, then tend the
 //! subscriptions and the heartbeat off the control path.
 //!
-//! Nothing in it allocates per tick: every part is charged to the allocation meter, so that a
+//! Nothing in it allocates per tick: every phase is charged to the allocation meter, so that a
 //! tick that does allocate says where.
 
 use crate::decide::{catch_up, hold_or_step, joining_tick, stale_after_ns, Decision, View};
 use crate::error::RobotError;
 use crate::robot::Robot;
-use crate::watch::{charged, Part};
+use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::{monotonic_ns, Periodic};
 
@@ -45,7 +45,7 @@ impl Robot {
                 return Err(RobotError::Interrupted);
             }
             // 1. Wake at the deadline; periods already past are skipped, not replayed.
-            let wake = charged!(self.acc.meter, Part::Wait, {
+            let wake = charged!(self.acc.meter, Phase::Wait, {
                 let late = clock.wait(tick);
                 self.acc.woke(clock.deadline(tick), late);
                 let wake = catch_up(tick, late, period_ns, steps);
@@ -56,14 +56,14 @@ impl Robot {
                 wake
             });
             tick = wake.tick;
-            charged!(self.acc.meter, Part::Watch, self.acc.watch(wake.overrun, self.id, tick));
+            charged!(self.acc.meter, Phase::Watch, self.acc.watch(wake.overrun, self.id, tick));
             // 2. What arrived: the newest graph and who it names, the neighbours' states.
-            charged!(self.acc.meter, Part::Graph, {
+            charged!(self.acc.meter, Phase::Graph, {
                 self.ports.receive_graphs(&mut self.graph, &mut self.acc);
                 self.hood.take_ids(&self.graph, self.id, &mut self.acc.counters);
             });
-            charged!(self.acc.meter, Part::Iceoryx2Connections, self.hood.update_connections());
-            let now = charged!(self.acc.meter, Part::Neighbours, {
+            charged!(self.acc.meter, Phase::Iceoryx2Connections, self.hood.update_connections());
+            let now = charged!(self.acc.meter, Phase::Neighbours, {
                 self.hood.drain(&mut self.acc.counters);
                 let now = monotonic_ns();
                 for age in self.hood.ages(now) {
@@ -73,13 +73,13 @@ impl Robot {
             });
             // The request went out a tick ago; a late answer is not waited for (that would make
             // a late tick later still): the step runs without it and it is counted.
-            let measurement = charged!(self.acc.meter, Part::Oracle, {
+            let measurement = charged!(self.acc.meter, Phase::Oracle, {
                 let answer = self.ports.poll_measurement(tick, &mut self.acc);
                 self.acc.measurement(answer)
             });
-            charged!(self.acc.meter, Part::Record, self.record.write(tick, &state))?;
+            charged!(self.acc.meter, Phase::Record, self.record.write(tick, &state))?;
             // 3. Hold or step, on the newest states of the neighbours the graph names.
-            let (next, control) = charged!(self.acc.meter, Part::Controller, {
+            let (next, control) = charged!(self.acc.meter, Phase::Controller, {
                 let t = self.scenario.time_of(tick);
                 let named = self.hood.named();
                 let neighbours = self.hood.take_states(None);
@@ -104,16 +104,16 @@ impl Robot {
             self.acc.counters.steps += 1;
             // 4. Tick k+1 out: the state, and the question for phi(p(k+1)).
             let measured = measurement.is_some();
-            charged!(self.acc.meter, Part::Publish, self.publish(tick + 1, &state, control, measured))?;
+            charged!(self.acc.meter, Phase::Publish, self.publish(tick + 1, &state, control, measured))?;
             charged!(
                 self.acc.meter,
-                Part::Oracle,
+                Phase::Oracle,
                 self.ports.request(tick + 1, state.position, &mut self.acc)
             )?;
             self.acc.tick_work(monotonic_ns().saturating_sub(clock.deadline(tick) + wake.late_ns));
             // 5. Off the control path: subscriptions dropped, asked for and taken, the heartbeat.
-            charged!(self.acc.meter, Part::Subscriptions, self.tend_subscriptions(tick));
-            charged!(self.acc.meter, Part::Watch, self.beat(tick, false));
+            charged!(self.acc.meter, Phase::Subscriptions, self.tend_subscriptions(tick));
+            charged!(self.acc.meter, Phase::Watch, self.beat(tick, false));
             tick += 1;
         }
         self.end(steps, &state)

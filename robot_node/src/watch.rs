@@ -65,9 +65,10 @@ impl Watchdog {
     }
 }
 
-/// The parts of a control step whose allocations are told apart.
+/// The phases of a control step whose allocations are told apart (the iceoryx2 ones nest inside
+/// the others); `loop_allocations_by_part` in the counters, by their names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Part {
+pub enum Phase {
     /// Waiting for the deadline, the wake event or the next sample (clock, iceoryx2 event).
     Wait,
     /// Receiving the graph (iceoryx2 subscriber).
@@ -101,31 +102,31 @@ pub enum Part {
     Iceoryx2Connections,
 }
 
-/// Parts whose allocations happen inside iceoryx2, reported apart from `loop_allocations`.
-const ICEORYX2: [Part; 2] = [Part::Iceoryx2Loan, Part::Iceoryx2Connections];
+/// Phases whose allocations happen inside iceoryx2, reported apart from `loop_allocations`.
+const ICEORYX2: [Phase; 2] = [Phase::Iceoryx2Loan, Phase::Iceoryx2Connections];
 
-const PARTS: [(Part, &str); 12] = [
-    (Part::Wait, "wait"),
-    (Part::Graph, "graph"),
-    (Part::Neighbours, "neighbours"),
-    (Part::Oracle, "oracle"),
-    (Part::Controller, "controller"),
-    (Part::Record, "record"),
-    (Part::Publish, "publish"),
-    (Part::Notify, "notify"),
-    (Part::Subscriptions, "subscriptions"),
-    (Part::Watch, "watch"),
-    (Part::Iceoryx2Loan, "iceoryx2 loan"),
-    (Part::Iceoryx2Connections, "iceoryx2 connections"),
+const PHASES: [(Phase, &str); 12] = [
+    (Phase::Wait, "wait"),
+    (Phase::Graph, "graph"),
+    (Phase::Neighbours, "neighbours"),
+    (Phase::Oracle, "oracle"),
+    (Phase::Controller, "controller"),
+    (Phase::Record, "record"),
+    (Phase::Publish, "publish"),
+    (Phase::Notify, "notify"),
+    (Phase::Subscriptions, "subscriptions"),
+    (Phase::Watch, "watch"),
+    (Phase::Iceoryx2Loan, "iceoryx2 loan"),
+    (Phase::Iceoryx2Connections, "iceoryx2 connections"),
 ];
 
-/// Evaluates `$body` and charges what it allocated (and no part inside it claimed) to `$part` on
-/// the meter `$meter`: `charged!(acc.meter, Part::Record, record.write(k, &state))`.
+/// Evaluates `$body` and charges what it allocated (and no phase inside it claimed) to `$phase` on
+/// the meter `$meter`: `charged!(acc.meter, Phase::Record, record.write(k, &state))`.
 macro_rules! charged {
-    ($meter:expr, $part:expr, $body:expr) => {{
+    ($meter:expr, $phase:expr, $body:expr) => {{
         let mark = $meter.mark();
         let out = $body;
-        $meter.charge($part, mark);
+        $meter.charge($phase, mark);
         out
     }};
 }
@@ -138,14 +139,14 @@ pub struct Mark {
     charged: u64,
 }
 
-/// Counts the control thread's allocations over the loop and charges them to the parts of the
-/// step (one thread-local read per part; nothing if the process does not count). Charges nest:
-/// a part charged inside another is not charged to the outer one as well.
+/// Counts the control thread's allocations over the loop and charges them to the phases of the
+/// step (one thread-local read per phase; nothing if the process does not count). Charges nest:
+/// a phase charged inside another is not charged to the outer one as well.
 #[derive(Debug, Clone, Default)]
 pub struct AllocMeter {
     start: Option<u64>,
     end: Option<u64>,
-    by_part: [u64; PARTS.len()],
+    by_phase: [u64; PHASES.len()],
     charged: u64,
 }
 
@@ -158,20 +159,20 @@ impl AllocMeter {
 
     /// Starts the counted region (what was charged before is forgotten).
     pub fn start(&mut self) {
-        self.by_part = [0; PARTS.len()];
+        self.by_phase = [0; PHASES.len()];
         self.charged = 0;
         self.start = thread_allocations();
     }
 
-    /// Charges what was allocated since `mark` (and not charged to a part inside) to `part`.
+    /// Charges what was allocated since `mark` (and not charged to a phase inside) to `phase`.
     #[inline]
-    pub fn charge(&mut self, part: Part, mark: Mark) {
+    pub fn charge(&mut self, phase: Phase, mark: Mark) {
         let now = thread_allocations().unwrap_or(0);
         let inner = self.charged - mark.charged;
         let own = (now - mark.at).saturating_sub(inner);
         if own > 0 {
-            let i = PARTS.iter().position(|(p, _)| *p == part).unwrap_or(0);
-            self.by_part[i] += own;
+            let i = PHASES.iter().position(|(p, _)| *p == phase).unwrap_or(0);
+            self.by_phase[i] += own;
             self.charged += own;
         }
     }
@@ -184,24 +185,24 @@ impl AllocMeter {
     }
 
     /// Writes the loop's allocations into `counters`: `loop_allocations` (covey's own, everything
-    /// but the iceoryx2 parts), `loop_allocations_iceoryx2`, and by part where any.
+    /// but the iceoryx2 phases), `loop_allocations_iceoryx2`, and by phase where any.
     pub fn report(&self, counters: &mut ProcessCounters) {
         let (Some(start), Some(end)) = (self.start, self.end) else { return };
         let total = end - start;
         let inside: u64 = ICEORYX2
             .iter()
-            .map(|part| self.by_part[PARTS.iter().position(|(p, _)| p == part).unwrap_or(0)])
+            .map(|phase| self.by_phase[PHASES.iter().position(|(p, _)| p == phase).unwrap_or(0)])
             .sum();
         counters.loop_allocations = Some(total - inside);
         counters.loop_allocations_iceoryx2 = Some(inside);
         counters.startup_allocations = Some(start);
         let mut by: BTreeMap<String, u64> = BTreeMap::new();
-        for (i, (_, name)) in PARTS.iter().enumerate() {
-            if self.by_part[i] > 0 {
-                by.insert((*name).to_string(), self.by_part[i]);
+        for (i, (_, name)) in PHASES.iter().enumerate() {
+            if self.by_phase[i] > 0 {
+                by.insert((*name).to_string(), self.by_phase[i]);
             }
         }
-        let charged: u64 = self.by_part.iter().sum();
+        let charged: u64 = self.by_phase.iter().sum();
         if total > charged {
             by.insert("other".to_string(), total - charged);
         }
@@ -289,22 +290,22 @@ mod tests {
     }
 
     #[test]
-    fn the_meter_charges_allocations_to_their_part() {
+    fn the_meter_charges_allocations_to_their_phase() {
         let mut m = AllocMeter::default();
         m.start();
         let outer = m.mark();
         let v = std::hint::black_box(vec![1u8; 16]);
         let inner = m.mark();
         let w = std::hint::black_box(vec![2u8; 16]);
-        m.charge(Part::Iceoryx2Loan, inner);
-        m.charge(Part::Publish, outer);
+        m.charge(Phase::Iceoryx2Loan, inner);
+        m.charge(Phase::Publish, outer);
         m.stop();
         drop((v, w));
         let mut c = ProcessCounters::default();
         m.report(&mut c);
         let by = &c.loop_allocations_by_part;
         assert_eq!(by.get("iceoryx2 loan"), Some(&1), "{by:?}");
-        assert_eq!(by.get("publish"), Some(&1), "the inner part is not charged twice: {by:?}");
+        assert_eq!(by.get("publish"), Some(&1), "the inner phase is not charged twice: {by:?}");
         assert_eq!(c.loop_allocations, Some(1), "covey's own: the outer vec");
         assert_eq!(c.loop_allocations_iceoryx2, Some(1));
     }

@@ -43,7 +43,7 @@ pub enum OracleError {
 ///
 /// # Errors
 /// The spec cannot be read or the server cannot be opened.
-pub fn run(spec_path: &Path) -> Result<(), OracleError> {
+pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;

@@ -45,7 +45,7 @@ pub fn run(args: BenchArgs) -> Result<(), Failure> {
         quiet: args.quiet,
         exe,
     };
-    let outcome = suite::run(&opts).map_err(failure)?;
+    let outcome = suite::measure_all(&opts).map_err(failure)?;
     let met = outcome.targets.iter().filter(|t| t.check.ok).count();
     println!("covey bench: {} cases; targets met {met} of {}", outcome.cases.len(), outcome.targets.len());
     for t in outcome.targets.iter().filter(|t| !t.check.ok) {
@@ -65,5 +65,5 @@ pub fn run(args: BenchArgs) -> Result<(), Failure> {
 }
 
 pub fn peer(spec: &str) -> Result<(), Failure> {
-    covey_bench::peer::run(spec).map_err(failure)
+    covey_bench::peer::play_role(spec).map_err(failure)
 }

@@ -306,7 +306,7 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         exe,
         external_robots: args.external_robots,
     };
-    let outcome = launcher::run(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
+    let outcome = launcher::run_and_gather(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
     let r = &outcome.report;
     print_report(r);
     let robots: Vec<_> = outcome.counters.iter().filter(|c| c.role == "robot").collect();
@@ -446,10 +446,10 @@ fn main() -> ExitCode {
         Command::Soak(a) => soak::run(a),
         Command::Rehearse(a) => rehearse::run(a),
         Command::Robot { spec, id, incarnation } => {
-            role(covey_robot::run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
+            role(covey_robot::join_run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
         }
-        Command::Oracle { spec } => role(covey_oracle::run(&spec)),
-        Command::Discovery { spec, incarnation } => role(covey_discovery::run(&spec, incarnation)),
+        Command::Oracle { spec } => role(covey_oracle::serve_measurements(&spec)),
+        Command::Discovery { spec, incarnation } => role(covey_discovery::serve_graph(&spec, incarnation)),
         Command::Bench(a) => bench::run(a),
         Command::BenchPeer { spec } => bench::peer(&spec),
     };

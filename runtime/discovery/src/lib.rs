@@ -6,7 +6,7 @@
 //! robot is woken. Realtime: the graph of the newest positions is republished once a period of
 //! the run's rate (the robots' `rate_hz`).
 //!
-//! - `process`: [`run`], the start-up (the spec, the ports, one member per robot) and the end;
+//! - `process`: [`serve_graph`], the start-up (the spec, the ports, one member per robot) and the end;
 //! - `state`: what discovery holds (each robot's recent states and membership, the ports);
 //! - `membership`: taking the robots' samples, joins, leaves and the liveness check;
 //! - `graph`: building, publishing the graph, and the heartbeat that reports it;
@@ -23,4 +23,4 @@ mod process;
 mod state;
 
 pub use error::DiscoveryError;
-pub use process::run;
+pub use process::serve_graph;

@@ -15,11 +15,13 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-/// Runs discovery for the run described by `spec_path`.
+/// Serves the neighbour graph to the run described by `spec_path`: follows every robot, publishes
+/// the graph (lockstep: each epoch once every live robot's state is in; realtime: once a
+/// period) and tells who left and joined, until a stop request or the lockstep's last step.
 ///
 /// # Errors
 /// The spec cannot be read, a port cannot be opened, or a live robot stalls the lockstep.
-pub fn run(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
+pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;

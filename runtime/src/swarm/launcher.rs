@@ -98,11 +98,12 @@ impl Default for LaunchSettings {
     }
 }
 
-/// Runs `scenario` as a swarm of processes and writes the outputs into `opts.out`.
+/// Runs `scenario` as a swarm of processes to its end (supervised with the default policy) and
+/// gathers the outputs into `opts.out`.
 ///
 /// # Errors
 /// A process could not start or get ready, or the results could not be gathered and written.
-pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchError> {
+pub fn run_and_gather(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchError> {
     let mut swarm = launch(scenario, opts, &LaunchSettings::default())?;
     let run_started = Instant::now();
     let mut supervisor = Supervisor::new(SupervisorOptions::default(), &swarm);

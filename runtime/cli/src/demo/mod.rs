@@ -70,7 +70,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoOutcome, String> {
         exe: exe.clone(),
         external_robots: Vec::new(),
     };
-    let outcome = launcher::run(&consensus, &run_opts).map_err(|e| e.to_string())?;
+    let outcome = launcher::run_and_gather(&consensus, &run_opts).map_err(|e| e.to_string())?;
 
     say(2, "the same scenario in process, for the bit-for-bit check ...");
     let sim_opts =
@@ -111,7 +111,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoOutcome, String> {
             );
             let before_latency =
                 || say(5, "one-way latency of the state sample, covey against bare iceoryx2 ...");
-            let rt = realtime::run(sc, &opts.out.join("realtime"), &exe, opts.quiet, &before_latency)?;
+            let rt = realtime::measure(sc, &opts.out.join("realtime"), &exe, opts.quiet, &before_latency)?;
             let section = cost_outputs(&rt, &outcome, &opts.out)?;
             headline.push_str(&section_table(&section));
             text.push_str(&section);

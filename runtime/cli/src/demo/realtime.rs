@@ -5,7 +5,7 @@
 use covey_bench::case::{Transport, WakeMode};
 use covey_bench::env::{Env, FIFO_LEVEL};
 use covey_bench::jitter::{self, LoopResult};
-use covey_bench::latency::{self, Budget, PingPong};
+use covey_bench::latency::{self, PingPong, PingPongBudget};
 use covey_core::{NeighbourGraph, Point};
 use covey_node::clock::Periodic;
 use covey_node::counters::{LoopHistograms, NanosHistogram};
@@ -24,7 +24,7 @@ use std::time::Instant;
 pub const RATE_HZ: f64 = 100.0;
 
 /// Each ping-pong: this many round trips or this long, whichever ends first, after a warm-up.
-const PING_BUDGET: Budget = Budget { samples: 50_000, max_seconds: 1.0, warmup: 500 };
+const PING_BUDGET: PingPongBudget = PingPongBudget { samples: 50_000, max_seconds: 1.0, warmup: 500 };
 
 /// One ping-pong case of the phase.
 #[derive(Debug)]
@@ -66,11 +66,12 @@ fn periodic_settings() -> RtSettings {
     RtSettings { cpus: Vec::new(), priority: Priority::Fifo(FIFO_LEVEL), lock_memory: true }
 }
 
-/// Runs `scenario` in realtime into `out`, the floor beside it, then the ping-pongs.
+/// Measures the realtime phase: `scenario` in realtime into `out` with the floor beside it, then
+/// the ping-pongs.
 ///
 /// # Errors
 /// The swarm could not be started or gathered, or the run was interrupted.
-pub fn run(
+pub fn measure(
     scenario: &Scenario,
     out: &Path,
     exe: &Path,
