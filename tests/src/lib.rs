@@ -1,10 +1,15 @@
-//! Helpers for the end-to-end tests: find the built `covey` binary, run it, and give each test its
-//! own scratch folder that is removed afterwards.
+//! Helpers for the end-to-end tests: find the built `covey` binary, run it ([`covey`],
+//! [`spawn_covey`], or the usual form of a run through [`Covey`]), give each test its own scratch
+//! folder that is removed afterwards, judge refusals of bad input ([`assert_refused`],
+//! [`assert_edits_refused`]), find a run's processes and check that nothing of it is left.
 
 use covey_node::procfs;
+use std::ffi::OsStr;
+use std::fmt::Display;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
 
 /// The `covey` binary built beside this test executable (`target/<profile>/covey`).
 ///
@@ -27,8 +32,145 @@ pub fn covey_bin() -> PathBuf {
 ///
 /// # Panics
 /// If the process cannot be started.
-pub fn covey(args: &[&str], cwd: &Path) -> Output {
+pub fn covey<S: AsRef<OsStr>>(args: &[S], cwd: &Path) -> Output {
     Command::new(covey_bin()).args(args).current_dir(cwd).output().expect("covey starts")
+}
+
+/// `covey run` or `covey simulate` of a preset into an output folder, without figures or
+/// progress output: the form most tests start from. Flags are added by name
+/// (`.flag("rate-hz", 100)`) or by the shorthands for the common ones.
+#[derive(Debug, Clone)]
+pub struct Covey {
+    command: &'static str,
+    preset: String,
+    out: PathBuf,
+    flags: Vec<String>,
+}
+
+impl Covey {
+    /// `covey run`: the swarm as processes (lockstep unless [`Covey::mode`] says otherwise).
+    pub fn run(preset: &str, out: &Path) -> Covey {
+        Covey::new("run", preset, out)
+    }
+
+    /// `covey simulate`: the in-process simulator.
+    pub fn simulate(preset: &str, out: &Path) -> Covey {
+        Covey::new("simulate", preset, out)
+    }
+
+    fn new(command: &'static str, preset: &str, out: &Path) -> Covey {
+        Covey { command, preset: preset.to_string(), out: out.to_path_buf(), flags: Vec::new() }
+    }
+
+    /// Adds `--<name> <value>`.
+    pub fn flag(mut self, name: &str, value: impl Display) -> Covey {
+        self.flags.extend([format!("--{name}"), value.to_string()]);
+        self
+    }
+
+    /// `--mode lockstep|realtime`.
+    pub fn mode(self, mode: &str) -> Covey {
+        self.flag("mode", mode)
+    }
+
+    /// `--duration <seconds>`.
+    pub fn duration(self, seconds: impl Display) -> Covey {
+        self.flag("duration", seconds)
+    }
+
+    /// `--seed <seed>`.
+    pub fn seed(self, seed: impl Display) -> Covey {
+        self.flag("seed", seed)
+    }
+
+    fn args(&self) -> Vec<String> {
+        let mut args = vec![self.command.to_string(), "--preset".into(), self.preset.clone()];
+        args.extend(self.flags.iter().cloned());
+        args.extend([
+            "--out".into(),
+            self.out.display().to_string(),
+            "--no-figures".into(),
+            "--quiet".into(),
+        ]);
+        args
+    }
+
+    /// Runs it in `cwd` to the end.
+    ///
+    /// # Panics
+    /// If the process cannot be started.
+    pub fn output(&self, cwd: &Path) -> Output {
+        covey(&self.args(), cwd)
+    }
+
+    /// Runs it in `cwd` to the end and requires it to succeed.
+    ///
+    /// # Panics
+    /// If it cannot be started or fails (with its stderr).
+    pub fn succeeds(&self, cwd: &Path) -> Output {
+        let o = self.output(cwd);
+        assert!(o.status.success(), "covey {} failed: {}", self.command, stderr(&o));
+        o
+    }
+
+    /// Starts it in `cwd` without waiting for it (stdout and stderr piped).
+    ///
+    /// # Panics
+    /// If the process cannot be started.
+    pub fn spawn(&self, cwd: &Path) -> std::process::Child {
+        spawn_covey(&self.args(), cwd)
+    }
+}
+
+/// `o` is how covey refuses bad input: exit code 2, no panic, and one line on stderr,
+/// `error: ...`, that contains `expect` (the field, flag or file at fault).
+///
+/// # Panics
+/// If it is not; the message starts with `case`.
+pub fn assert_refused(case: &str, o: &Output, expect: &str) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{case}: exit code {:?}, stderr: {err}", o.status.code());
+    assert!(!err.contains("panicked"), "{case}: panicked: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{case}: error is not one line: {err}");
+    assert!(err.starts_with("error: "), "{case}: {err}");
+    assert!(err.contains(expect), "{case}: error does not name `{expect}`: {err}");
+}
+
+/// Each case `(name, (find, replace), expect)` edits `text` (its first `find` becomes
+/// `replace`), writes it into `dir` and gives it to `covey <command> <file> --out <out> --quiet`:
+/// every edit must be refused ([`assert_refused`]) without creating the output folder.
+///
+/// # Panics
+/// If `text` lacks a case's `find`, or a case is not refused so.
+pub fn assert_edits_refused(dir: &Scratch, command: &str, text: &str, cases: &[(&str, (&str, &str), &str)]) {
+    for (i, (case, (find, replace), expect)) in cases.iter().enumerate() {
+        assert!(text.contains(find), "{case}: the text to edit has no `{find}`");
+        let path = dir.join(&format!("case{i}.toml"));
+        std::fs::write(&path, text.replacen(find, replace, 1)).expect("the edited file is written");
+        let out = dir.join(&format!("out{i}"));
+        let args = [
+            OsStr::new(command),
+            path.as_os_str(),
+            OsStr::new("--out"),
+            out.as_os_str(),
+            OsStr::new("--quiet"),
+        ];
+        let o = covey(&args, dir.path());
+        assert_refused(case, &o, expect);
+        assert!(!out.exists(), "{case}: an output folder was created");
+    }
+}
+
+/// Waits until `ready()`, polling every 20 ms.
+///
+/// # Panics
+/// If that takes longer than `limit` (naming `what`), or `ready` panics.
+pub fn wait_for(what: &str, limit: Duration, mut ready: impl FnMut() -> bool) {
+    let until = Instant::now() + limit;
+    while !ready() {
+        assert!(Instant::now() < until, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// A scratch folder unique to one test, removed on drop.
@@ -95,7 +237,7 @@ pub fn stdout(o: &Output) -> String {
 ///
 /// # Panics
 /// If the process cannot be started.
-pub fn spawn_covey(args: &[&str], cwd: &Path) -> std::process::Child {
+pub fn spawn_covey<S: AsRef<OsStr>>(args: &[S], cwd: &Path) -> std::process::Child {
     Command::new(covey_bin())
         .args(args)
         .current_dir(cwd)
@@ -170,12 +312,14 @@ pub fn reap(child: &mut std::process::Child) {
 /// If that takes more than 30 s or the run ends first.
 pub fn wait_until_stepping(child: &mut std::process::Child, out: &Path, robot: u32, bytes: u64) {
     let record = out.join("processes").join(format!("robot-{robot}.csv"));
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    while std::fs::metadata(&record).map_or(0, |m| m.len()) < bytes {
-        assert!(std::time::Instant::now() < deadline, "robot {robot} never got going");
-        assert!(child.try_wait().expect("the run can be polled").is_none(), "the run ended early");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for(&format!("robot {robot} to get going"), Duration::from_secs(30), || {
+        let stepping = std::fs::metadata(&record).map_or(0, |m| m.len()) >= bytes;
+        assert!(
+            stepping || child.try_wait().expect("the run can be polled").is_none(),
+            "the run ended early"
+        );
+        stepping
+    });
 }
 
 /// The process of robot `robot` among the children of the launcher `launcher`.

@@ -1,7 +1,7 @@
 //! Invalid scenarios: one line on stderr naming the problem, exit code 2, never a panic, and
 //! nothing written.
 
-use covey_tests::{covey, stderr, Scratch};
+use covey_tests::{assert_edits_refused, assert_refused, covey, stderr, Scratch};
 
 const PRESET: &str = include_str!("../../presets/paper-consensus.toml");
 
@@ -84,50 +84,28 @@ const CASES: &[(&str, (&str, &str), &str)] = &[
     ),
 ];
 
-fn assert_clean_failure(case: &str, o: &std::process::Output, expect: &str) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{case}: exit code {:?}, stderr: {err}", o.status.code());
-    assert!(!err.contains("panicked"), "{case}: panicked: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{case}: error is not one line: {err}");
-    assert!(err.starts_with("error: "), "{case}: {err}");
-    assert!(err.contains(expect), "{case}: error does not name `{expect}`: {err}");
-}
-
 #[test]
 fn invalid_scenarios_fail_with_one_line_naming_the_field() {
-    let dir = Scratch::new("bad-input");
-    for (i, (case, (find, replace), expect)) in CASES.iter().enumerate() {
-        assert!(PRESET.contains(find), "{case}: the preset has no `{find}` to edit");
-        let text = PRESET.replacen(find, replace, 1);
-        let path = dir.join(&format!("case{i}.toml"));
-        std::fs::write(&path, text).unwrap();
-        let out = dir.join(&format!("out{i}"));
-        let o = covey(
-            &["simulate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"],
-            dir.path(),
-        );
-        assert_clean_failure(case, &o, expect);
-        assert!(!out.exists(), "{case}: an output folder was created for an invalid scenario");
-    }
+    assert_edits_refused(&Scratch::new("bad-input"), "simulate", PRESET, CASES);
 }
 
 #[test]
 fn missing_file_unknown_preset_and_bad_flags() {
     let dir = Scratch::new("bad-args");
     let o = covey(&["simulate", "no-such-file.toml"], dir.path());
-    assert_clean_failure("missing file", &o, "no-such-file.toml");
+    assert_refused("missing file", &o, "no-such-file.toml");
     let o = covey(&["simulate", "--preset", "paper-nothing"], dir.path());
-    assert_clean_failure("unknown preset", &o, "paper-consensus");
+    assert_refused("unknown preset", &o, "paper-consensus");
     let o = covey(&["simulate", "--preset", "paper-consensus", "--robots", "0"], dir.path());
-    assert_clean_failure("zero robots flag", &o, "robots.count");
+    assert_refused("zero robots flag", &o, "robots.count");
     let o = covey(&["simulate", "--preset", "paper-consensus", "--duration", "-1"], dir.path());
-    assert_clean_failure("negative duration flag", &o, "time.duration");
+    assert_refused("negative duration flag", &o, "time.duration");
     let o = covey(&["simulate", "--preset", "paper-consensus", "--duration", "NaN"], dir.path());
-    assert_clean_failure("NaN duration flag", &o, "time.duration");
+    assert_refused("NaN duration flag", &o, "time.duration");
     let o = covey(&["simulate"], dir.path());
     assert_eq!(o.status.code(), Some(2), "no scenario at all: {}", stderr(&o));
     let o = covey(&["convergence", "--preset", "paper-basic", "--dt", "0.01,-1"], dir.path());
-    assert_clean_failure("negative step", &o, "--dt");
+    assert_refused("negative step", &o, "--dt");
     let o = covey(&["convergence", "--preset", "paper-basic", "--dt", "0.5"], dir.path());
-    assert_clean_failure("step too long for k", &o, "controller.k");
+    assert_refused("step too long for k", &o, "controller.k");
 }

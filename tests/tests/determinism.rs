@@ -1,26 +1,10 @@
 //! The same scenario and seed give the same bytes; another seed gives other bytes.
 
-use covey_tests::{covey, stderr, Scratch};
+use covey_tests::{Covey, Scratch};
 
 fn simulate(dir: &Scratch, sub: &str, seed: &str) -> (Vec<u8>, Vec<u8>) {
     let out = dir.join(sub);
-    let o = covey(
-        &[
-            "simulate",
-            "--preset",
-            "paper-consensus",
-            "--duration",
-            "2",
-            "--seed",
-            seed,
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    Covey::simulate("paper-consensus", &out).duration(2).seed(seed).succeeds(dir.path());
     (std::fs::read(out.join("trajectory.csv")).unwrap(), std::fs::read(out.join("metrics.csv")).unwrap())
 }
 
@@ -42,25 +26,11 @@ fn thread_count_does_not_change_the_result() {
     let mut outputs = Vec::new();
     for threads in ["1", "2", "3"] {
         let out = dir.join(threads);
-        let o = covey(
-            &[
-                "simulate",
-                "--preset",
-                "paper-consensus",
-                "--robots",
-                "300",
-                "--duration",
-                "0.1",
-                "--threads",
-                threads,
-                "--out",
-                out.to_str().unwrap(),
-                "--no-figures",
-                "--quiet",
-            ],
-            dir.path(),
-        );
-        assert!(o.status.success(), "{}", stderr(&o));
+        Covey::simulate("paper-consensus", &out)
+            .flag("robots", 300)
+            .duration(0.1)
+            .flag("threads", threads)
+            .succeeds(dir.path());
         outputs.push(std::fs::read(out.join("trajectory.csv")).unwrap());
     }
     assert!(outputs[0] == outputs[1] && outputs[1] == outputs[2], "results depend on the thread count");

@@ -24,27 +24,12 @@ fn a_realtime_swarm_allocates_nothing_in_its_control_loops() {
     let out = dir.join("rt");
     let robots = 10;
     // 125 Hz for 9 s: 1125 steps per robot.
-    let o = covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--rate-hz",
-            "125",
-            "--duration",
-            "9",
-            "--robots",
-            &robots.to_string(),
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "covey run failed: {}", stderr(&o));
+    Covey::run("paper-consensus", &out)
+        .mode("realtime")
+        .flag("rate-hz", 125)
+        .duration(9)
+        .flag("robots", robots)
+        .succeeds(dir.path());
     for id in 0..robots {
         let c = robot_counters(&out, id);
         let steps = c["steps"].as_u64().unwrap();
@@ -88,23 +73,7 @@ fn lone_spec(dir: &Scratch, timeout_s: f64) -> (PathBuf, String) {
     let prefix = format!("cvy{}x{:08x}_", std::process::id(), 0x0e_b0_01u32);
     // Start from a real spec so the scenario is complete: one written by `covey run --duration 0.05`.
     let seed_out = dir.join("seed");
-    let o = covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--duration",
-            "0.05",
-            "--robots",
-            "4",
-            "--out",
-            seed_out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    Covey::run("paper-consensus", &seed_out).duration(0.05).flag("robots", 4).succeeds(dir.path());
     let mut spec = read_json(&seed_out.join("processes").join("run.json"));
     let lone = dir.join("lone");
     std::fs::create_dir_all(&lone).unwrap();
@@ -157,39 +126,17 @@ fn start_estimate(out: &Path, rate_hz: f64) -> u64 {
     time - (tick as f64 * 1e9 / rate_hz) as u64
 }
 
-fn wait_for(what: &str, limit: Duration, mut ready: impl FnMut() -> bool) {
-    let until = Instant::now() + limit;
-    while !ready() {
-        assert!(Instant::now() < until, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn a_killed_robot_restarted_with_a_new_incarnation_resumes_and_steps_again() {
     let dir = Scratch::new("restart");
     let out = dir.join("run");
     let rate = 50.0;
-    let mut launcher = spawn_covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--rate-hz",
-            "50",
-            "--duration",
-            "14",
-            "--robots",
-            "8",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let mut launcher = Covey::run("paper-consensus", &out)
+        .mode("realtime")
+        .flag("rate-hz", rate)
+        .duration(14)
+        .flag("robots", 8)
+        .spawn(dir.path());
     let victim_id = 3;
     wait_until_stepping(&mut launcher, &out, victim_id, 5_000);
     let processes = out.join("processes");

@@ -8,7 +8,7 @@
 //! without them the rehearsal fails with a message naming what is missing, and so does this test.
 
 use covey_runtime::rehearse::{mcu_export, mcu_target, Manifest};
-use covey_tests::{covey, read_json, stderr, stdout, Scratch};
+use covey_tests::{assert_edits_refused, assert_refused, covey, read_json, stderr, stdout, Scratch};
 use std::path::{Path, PathBuf};
 
 fn repo() -> PathBuf {
@@ -123,23 +123,10 @@ const BAD: &[(&str, (&str, &str), &str)] = &[
 fn invalid_mcu_sections_fail_with_one_line_naming_the_field() {
     let dir = Scratch::new("mcu-bad");
     let text = std::fs::read_to_string(manifest()).unwrap();
-    for (i, (case, (find, replace), expect)) in BAD.iter().enumerate() {
-        assert!(text.contains(find), "{case}: the manifest has no `{find}`");
-        let path = dir.join(&format!("m{i}.toml"));
-        std::fs::write(&path, text.replacen(find, replace, 1)).unwrap();
-        let out = dir.join(&format!("out{i}"));
-        let o =
-            covey(&["rehearse", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"], dir.path());
-        let err = stderr(&o);
-        assert_eq!(o.status.code(), Some(2), "{case}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{case}: not one line: {err}");
-        assert!(err.contains(expect), "{case}: does not name `{expect}`: {err}");
-        assert!(!out.exists(), "{case}: an output folder was created");
-    }
+    assert_edits_refused(&dir, "rehearse", &text, BAD);
     // Without [mcu] and without [budgets] there is nothing to rehearse.
     let path = dir.join("nothing.toml");
     std::fs::write(&path, text.split("[mcu]").next().unwrap()).unwrap();
     let o = covey(&["rehearse", path.to_str().unwrap(), "-q"], dir.path());
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("`budgets` is missing"), "{}", stderr(&o));
+    assert_refused("neither [mcu] nor [budgets]", &o, "`budgets` is missing");
 }

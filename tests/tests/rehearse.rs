@@ -2,7 +2,9 @@
 //! manifest with an impossible budget is a no-go (exit 1) that names exactly that budget, after
 //! bringing the swarm up in order, killing and restarting a robot, and tearing it all down.
 
-use covey_tests::{covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch};
+use covey_tests::{
+    assert_edits_refused, assert_refused, covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch,
+};
 
 const EXAMPLE: &str = include_str!("../../manifests/rehearsal-20.toml");
 
@@ -60,23 +62,9 @@ const BAD: &[(&str, (&str, &str), &str)] = &[
 #[test]
 fn invalid_manifests_fail_with_one_line_naming_the_field() {
     let dir = Scratch::new("bad-manifests");
-    for (i, (case, (find, replace), expect)) in BAD.iter().enumerate() {
-        assert!(EXAMPLE.contains(find), "{case}: the example has no `{find}`");
-        let path = dir.join(&format!("m{i}.toml"));
-        std::fs::write(&path, EXAMPLE.replacen(find, replace, 1)).unwrap();
-        let out = dir.join(&format!("out{i}"));
-        let o =
-            covey(&["rehearse", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"], dir.path());
-        let err = stderr(&o);
-        assert_eq!(o.status.code(), Some(2), "{case}: {err}");
-        assert!(!err.contains("panicked"), "{case}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{case}: not one line: {err}");
-        assert!(err.contains(expect), "{case}: does not name `{expect}`: {err}");
-        assert!(!out.exists(), "{case}: an output folder was created");
-    }
+    assert_edits_refused(&dir, "rehearse", EXAMPLE, BAD);
     let o = covey(&["rehearse", "no-such-manifest.toml"], dir.path());
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("no-such-manifest.toml"), "{}", stderr(&o));
+    assert_refused("missing manifest", &o, "no-such-manifest.toml");
 }
 
 #[test]

@@ -17,41 +17,25 @@ const ROGUE: u32 = 3;
 fn malformed_samples_and_requests_are_refused_and_counted() {
     let dir = Scratch::new("rogue");
     let out = dir.join("run");
-    let mut child = spawn_covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--duration",
-            "4",
-            "--external-robots",
-            "3",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let mut child = Covey::run("paper-consensus", &out)
+        .mode("realtime")
+        .duration(4)
+        .flag("external-robots", ROGUE)
+        .spawn(dir.path());
     let spec_path = out.join("processes").join("run.json");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !out.join("processes").join("discovery.ready").exists() {
-        assert!(Instant::now() < deadline, "the run never got its discovery service ready");
+    let started = Instant::now();
+    wait_for("the run's discovery service to be ready", Duration::from_secs(20), || {
         assert!(child.try_wait().unwrap().is_none(), "the run ended during start-up");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+        out.join("processes").join("discovery.ready").exists()
+    });
     let spec = RunSpec::load(&spec_path).unwrap();
     let scenario = spec.scenario().unwrap();
     let links = Links::open(&spec.prefix(), scenario.robots(), "robot-3").unwrap();
     let publisher = links.state_publisher(ROGUE).unwrap();
     // No second publisher on any robot's service: the rogue cannot speak for robot 5 once it runs.
     let ready5 = out.join("processes").join("robot-5.ready");
-    while !ready5.exists() {
-        assert!(Instant::now() < deadline, "robot 5 never got ready");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let left = Duration::from_secs(20).saturating_sub(started.elapsed());
+    wait_for("robot 5 to be ready", left, || ready5.exists());
     assert!(links.state_publisher(5).is_err(), "a second publisher was allowed on robot 5's service");
     let client = links.oracle_client().unwrap();
     let oracle_wake = links.oracle_waker().unwrap();
@@ -82,9 +66,9 @@ fn malformed_samples_and_requests_are_refused_and_counted() {
         }
         publisher.loan_uninit().unwrap().write_payload(s).send().unwrap();
     };
-    let started = Instant::now();
+    let sending = Instant::now();
     let mut step = 0;
-    while started.elapsed() < Duration::from_secs(3) {
+    while sending.elapsed() < Duration::from_secs(3) {
         send(None, step, 0);
         let (_, edit) = bad[(step % 6) as usize];
         send(Some(edit), step, 0);
@@ -123,22 +107,8 @@ fn malformed_samples_and_requests_are_refused_and_counted() {
     assert_eq!(ok.value, GaussianBasis::paper().phi(home, &truth));
     drop((client, publisher, links));
 
-    let status = child.wait().unwrap();
-    assert!(
-        status.success(),
-        "the run failed: {}",
-        String::from_utf8_lossy(
-            &child
-                .stderr
-                .take()
-                .map(|mut e| {
-                    let mut s = Vec::new();
-                    std::io::Read::read_to_end(&mut e, &mut s).unwrap();
-                    s
-                })
-                .unwrap_or_default()
-        )
-    );
+    let run = child.wait_with_output().unwrap();
+    assert!(run.status.success(), "the run failed: {}", stderr(&run));
 
     // Discovery and the rogue's neighbours dropped every bad sample, by reason.
     let summary = read_json(&out.join("summary.json"));

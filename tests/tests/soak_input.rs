@@ -1,7 +1,7 @@
 //! Invalid fault plans and soak flags: one line on stderr naming the problem, exit code 2, never
 //! a panic, and no process started (no output folder).
 
-use covey_tests::{covey, stderr, Scratch};
+use covey_tests::{assert_refused, covey, stderr, Scratch};
 
 /// (case, plan file text, text the error must contain)
 const PLANS: &[(&str, &str, &str)] = &[
@@ -43,14 +43,6 @@ const PLANS: &[(&str, &str, &str)] = &[
     ("negative restarts", "[restart]\nmax_restarts = -1\n", "max_restarts"),
 ];
 
-fn assert_clean_failure(case: &str, o: &std::process::Output, expect: &str) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{case}: exit code {:?}, stderr: {err}", o.status.code());
-    assert!(!err.contains("panicked"), "{case}: panicked: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{case}: error is not one line: {err}");
-    assert!(err.contains(expect), "{case}: error does not name `{expect}`: {err}");
-}
-
 #[test]
 fn invalid_fault_plans_fail_with_one_line_naming_the_problem() {
     let dir = Scratch::new("bad-plans");
@@ -73,7 +65,7 @@ fn invalid_fault_plans_fail_with_one_line_naming_the_problem() {
             ],
             dir.path(),
         );
-        assert_clean_failure(case, &o, expect);
+        assert_refused(case, &o, expect);
         assert!(!out.exists(), "{case}: an output folder was created for an invalid plan");
     }
 }
@@ -100,7 +92,7 @@ fn invalid_soak_flags_fail_with_one_line_naming_the_flag() {
         let mut args = vec!["soak", "--preset", "paper-consensus", "--duration", "30", "--out", &out_s, "-q"];
         args.extend_from_slice(extra);
         let o = covey(&args, dir.path());
-        assert_clean_failure(case, &o, expect);
+        assert_refused(case, &o, expect);
         assert!(!out.exists(), "{case}: an output folder was created");
     }
     let o = covey(&["soak", "--duration", "30"], dir.path());

@@ -2,52 +2,14 @@
 //! robot, realtime convergence, a robot killed mid-run, concurrent runs, clean teardown.
 
 use covey_tests::*;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-fn run_and_simulate(
-    dir: &Scratch,
-    preset: &str,
-    duration: &str,
-    seed: &str,
-) -> (std::path::PathBuf, std::path::PathBuf) {
+fn run_and_simulate(dir: &Scratch, preset: &str, duration: &str, seed: &str) -> (PathBuf, PathBuf) {
     let run_out = dir.join(&format!("run-{preset}-{seed}"));
     let sim_out = dir.join(&format!("sim-{preset}-{seed}"));
-    let r = covey(
-        &[
-            "run",
-            "--preset",
-            preset,
-            "--mode",
-            "lockstep",
-            "--duration",
-            duration,
-            "--seed",
-            seed,
-            "--out",
-            run_out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
-    assert!(r.status.success(), "covey run failed: {}", stderr(&r));
-    let s = covey(
-        &[
-            "simulate",
-            "--preset",
-            preset,
-            "--duration",
-            duration,
-            "--seed",
-            seed,
-            "--out",
-            sim_out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
-    assert!(s.status.success(), "covey simulate failed: {}", stderr(&s));
+    Covey::run(preset, &run_out).mode("lockstep").duration(duration).seed(seed).succeeds(dir.path());
+    Covey::simulate(preset, &sim_out).duration(duration).seed(seed).succeeds(dir.path());
     (run_out, sim_out)
 }
 
@@ -70,24 +32,11 @@ fn lockstep_runs_are_byte_identical_to_the_simulator() {
 fn every_robot_is_its_own_process_and_realtime_converges() {
     let dir = Scratch::new("realtime");
     let out = dir.join("rt");
-    let mut child = spawn_covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--rate-hz",
-            "100",
-            "--duration",
-            "8",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let mut child = Covey::run("paper-consensus", &out)
+        .mode("realtime")
+        .flag("rate-hz", 100)
+        .duration(8)
+        .spawn(dir.path());
     // While the run is up, the launcher has one child per robot (plus oracle and discovery).
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut most = 0;
@@ -126,22 +75,7 @@ fn a_robot_killed_mid_run_leaves_the_graph_within_a_second() {
     for mode in ["realtime", "lockstep"] {
         let out = dir.join(mode);
         let duration = if mode == "realtime" { "5" } else { "12" };
-        let mut child = spawn_covey(
-            &[
-                "run",
-                "--preset",
-                "paper-consensus",
-                "--mode",
-                mode,
-                "--duration",
-                duration,
-                "--out",
-                out.to_str().unwrap(),
-                "--no-figures",
-                "--quiet",
-            ],
-            dir.path(),
-        );
+        let mut child = Covey::run("paper-consensus", &out).mode(mode).duration(duration).spawn(dir.path());
         // Wait until robot 7 is stepping, then kill it.
         wait_until_stepping(&mut child, &out, 7, 20_000);
         let victim = robot_pid(&child, 7);
@@ -175,47 +109,14 @@ fn two_runs_at_the_same_time_do_not_interfere() {
     let mut children: Vec<_> = outs
         .iter()
         .zip(seeds)
-        .map(|(out, seed)| {
-            spawn_covey(
-                &[
-                    "run",
-                    "--preset",
-                    "paper-consensus",
-                    "--duration",
-                    "1.5",
-                    "--seed",
-                    seed,
-                    "--out",
-                    out.to_str().unwrap(),
-                    "--no-figures",
-                    "--quiet",
-                ],
-                dir.path(),
-            )
-        })
+        .map(|(out, seed)| Covey::run("paper-consensus", out).duration(1.5).seed(seed).spawn(dir.path()))
         .collect();
     for c in &mut children {
         assert!(c.wait().unwrap().success(), "a concurrent run failed");
     }
     for (out, seed) in outs.iter().zip(seeds) {
         let sim = dir.join(&format!("sim-{seed}"));
-        let s = covey(
-            &[
-                "simulate",
-                "--preset",
-                "paper-consensus",
-                "--duration",
-                "1.5",
-                "--seed",
-                seed,
-                "--out",
-                sim.to_str().unwrap(),
-                "--no-figures",
-                "--quiet",
-            ],
-            dir.path(),
-        );
-        assert!(s.status.success());
+        Covey::simulate("paper-consensus", &sim).duration(1.5).seed(seed).succeeds(dir.path());
         assert!(
             std::fs::read(out.join("trajectory.csv")).unwrap()
                 == std::fs::read(sim.join("trajectory.csv")).unwrap(),
@@ -232,22 +133,7 @@ fn two_runs_at_the_same_time_do_not_interfere() {
 fn sigterm_to_the_launcher_shuts_everything_down_cleanly() {
     let dir = Scratch::new("sigterm");
     let out = dir.join("run");
-    let mut child = spawn_covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--duration",
-            "60",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let mut child = Covey::run("paper-consensus", &out).mode("realtime").duration(60).spawn(dir.path());
     wait_until_stepping(&mut child, &out, 0, 10_000);
     let pids: Vec<u32> = children_of(child.id()).into_iter().map(|(p, _)| p).collect();
     assert_eq!(pids.len(), 22, "20 robots, the oracle and discovery");
@@ -304,22 +190,7 @@ fn resources_of_a_crashed_earlier_run_are_removed_at_start() {
 fn a_frozen_robot_goes_silent_rejoins_and_skips_the_periods_it_missed() {
     let dir = Scratch::new("sigstop");
     let out = dir.join("run");
-    let mut child = spawn_covey(
-        &[
-            "run",
-            "--preset",
-            "paper-consensus",
-            "--mode",
-            "realtime",
-            "--duration",
-            "6",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-figures",
-            "--quiet",
-        ],
-        dir.path(),
-    );
+    let mut child = Covey::run("paper-consensus", &out).mode("realtime").duration(6).spawn(dir.path());
     wait_until_stepping(&mut child, &out, 4, 10_000);
     let frozen = robot_pid(&child, 4);
     nix::sys::signal::kill(frozen, nix::sys::signal::SIGSTOP).unwrap();
