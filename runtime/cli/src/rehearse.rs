@@ -2,6 +2,7 @@
 
 use crate::Failure;
 use clap::Args;
+use covey_node::check::Figure;
 use covey_runtime::rehearse::{self, Manifest, RehearseOptions};
 use std::path::PathBuf;
 
@@ -33,29 +34,24 @@ pub fn run(args: RehearseArgs) -> Result<(), Failure> {
         deployment.scenario.robots(),
         if r.go { "GO" } else { "NO-GO" }
     );
+    // Figures as rehearsal.json has them (no padding: the columns have never been aligned).
+    let json = |f: &Figure| serde_json::to_string(f).expect("a figure serialises");
     for b in &r.budgets {
         println!(
-            "  {:<24} measured {:<14} limit {:<10} {}",
+            "  {:<24} measured {} limit {} {}",
             b.name,
-            b.measured,
-            b.limit,
+            json(&b.measured),
+            json(&b.limit),
             if b.ok { "ok" } else { "NO-GO" }
         );
     }
     for c in r.checks.iter().filter(|c| !c.ok) {
-        println!("  check {:<30} measured {:<12} limit {:<8} NO-GO", c.name, c.measured, c.limit);
+        println!("  check {:<30} measured {} limit {} NO-GO", c.name, json(&c.measured), json(&c.limit));
     }
     println!("report: {}", out.join("rehearsal.md").display());
     if r.go {
         Ok(())
     } else {
-        let failing: Vec<&str> = r
-            .budgets
-            .iter()
-            .filter(|b| !b.ok)
-            .map(|b| b.name.as_str())
-            .chain(r.checks.iter().filter(|c| !c.ok).map(|c| c.name.as_str()))
-            .collect();
-        Err(Failure::Run(format!("no-go: {}", failing.join(", "))))
+        Err(Failure::Run(format!("no-go: {}", r.failing().join(", "))))
     }
 }

@@ -74,22 +74,33 @@ enum PolicyArg {
     Always,
 }
 
-/// "90", "90s", "10m", "1h" -> seconds.
+/// Units a soak's duration may take (humantime's spellings of seconds, minutes and hours): a
+/// soak runs for seconds to hours, and a unit such as days or months is more likely a slip than a
+/// run that long.
+const DURATION_UNITS: &[&str] = &[
+    "s", "sec", "secs", "second", "seconds", "m", "min", "mins", "minute", "minutes", "h", "hr", "hrs",
+    "hour", "hours",
+];
+
+/// Seconds from "90" (a bare number is seconds), "90s", "10m", "1.5h", "1h 30m" (humantime).
 pub fn parse_duration(text: &str) -> Result<f64, String> {
     let t = text.trim();
-    let (number, unit) = match t.char_indices().find(|(_, c)| c.is_ascii_alphabetic()) {
-        Some((i, _)) => (&t[..i], &t[i..]),
-        None => (t, "s"),
+    let secs = match t.parse::<f64>() {
+        Ok(v) => v,
+        Err(_) => {
+            let mut units = t.split(|c: char| !c.is_ascii_alphabetic()).filter(|u| !u.is_empty());
+            if let Some(other) = units.find(|u| !DURATION_UNITS.contains(u)) {
+                return Err(format!("--duration: unknown unit `{other}` in `{text}` (use s, m or h)"));
+            }
+            humantime::parse_duration(t)
+                .map_err(|e| format!("--duration must be a positive number of seconds (or 90s, 10m, 1h), got `{text}`: {e}"))?
+                .as_secs_f64()
+        }
     };
-    let scale = match unit {
-        "s" => 1.0,
-        "m" | "min" => 60.0,
-        "h" => 3600.0,
-        other => return Err(format!("--duration: unknown unit `{other}` in `{text}` (use s, m or h)")),
-    };
-    match number.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * scale),
-        _ => Err(format!("--duration must be a positive number of seconds (or 10m, 1h), got `{text}`")),
+    if secs.is_finite() && secs > 0.0 {
+        Ok(secs)
+    } else {
+        Err(format!("--duration must be a positive number of seconds (or 90s, 10m, 1h), got `{text}`"))
     }
 }
 
@@ -190,16 +201,11 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
         if o.ok { "ok" } else { "FAILED" }
     );
     for i in &o.invariants {
-        let show = |v: &serde_json::Value| match v.as_f64() {
-            Some(f) if v.is_f64() => format!("{f:.3}"),
-            _ if v.is_null() => "never".to_string(),
-            _ => v.to_string(),
-        };
         println!(
             "  {:<32} {:>10}  limit {:<8} {}",
             i.name,
-            show(&i.measured),
-            show(&i.limit),
+            i.measured.show("never"),
+            i.limit.show("never"),
             if i.ok { "ok" } else { "FAIL" }
         );
     }
@@ -221,12 +227,26 @@ mod tests {
 
     #[test]
     fn durations_read_with_and_without_units() {
-        assert_eq!(parse_duration("90"), Ok(90.0));
-        assert_eq!(parse_duration("90s"), Ok(90.0));
-        assert_eq!(parse_duration("10m"), Ok(600.0));
-        assert_eq!(parse_duration("1.5h"), Ok(5400.0));
-        for bad in ["", "0", "-5", "1d", "abc", "nan"] {
-            assert!(parse_duration(bad).is_err(), "{bad}");
+        for (text, secs) in [
+            ("90", 90.0),
+            ("2.5", 2.5),
+            (" 90s ", 90.0),
+            ("90 s", 90.0),
+            ("10m", 600.0),
+            ("10min", 600.0),
+            ("1.5m", 90.0),
+            ("1.5h", 5400.0),
+            ("1.5 h", 5400.0),
+            ("1h 30m", 5400.0),
+            ("1h30m15s", 5415.0),
+            ("2hours", 7200.0),
+        ] {
+            assert_eq!(parse_duration(text), Ok(secs), "{text}");
         }
+        for bad in ["", "0", "0s", "-5", "-5s", "1d", "3d", "500ms", "abc", "nan", "inf", "1.5.h", "s"] {
+            let e = parse_duration(bad).expect_err(bad);
+            assert!(e.starts_with("--duration") && !e.contains('\n'), "{bad}: {e}");
+        }
+        assert_eq!(parse_duration("3d").unwrap_err(), "--duration: unknown unit `d` in `3d` (use s, m or h)");
     }
 }

@@ -10,7 +10,6 @@ use covey_node::rt::{current_cpus, Priority, RtSettings};
 use covey_node::scenario::{self, Overrides, Placement, Scenario};
 use covey_node::spec::RoleSettings;
 use serde::{Deserialize, Serialize};
-use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -91,7 +90,14 @@ pub struct ProcessEntries {
     pub robots: ProcessEntry,
 }
 
-/// How one kind of process runs.
+/// How one kind of process runs: its real-time settings (`cpus`, `priority`, `lock_memory`:
+/// the keys of covey-node's [`RtSettings`], which [`ProcessEntry::rt`] gives) and its start-up.
+//
+// Not `#[serde(flatten)] rt: RtSettings`, though the table would read the same: serde reads a
+// flattened struct from a buffered copy of the table, so toml's errors for its keys lose their
+// line and no longer name the key (`lock_memory = 1` would read "line of `[process.robots]`:
+// invalid type: integer `1`, expected a boolean"), and an unknown key loses the list of known
+// ones. The manifest promises one line naming the key; a test keeps the two structs in step.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessEntry {
@@ -110,6 +116,13 @@ pub struct ProcessEntry {
     /// Robots: overruns in a row that flag a robot (0: never).
     #[serde(default)]
     pub watchdog_overruns: Option<u64>,
+}
+
+impl ProcessEntry {
+    /// The real-time settings the process applies as it starts.
+    pub fn rt(&self) -> RtSettings {
+        RtSettings { cpus: self.cpus.clone(), priority: self.priority, lock_memory: self.lock_memory }
+    }
 }
 
 /// `[budgets]`: what a go needs. Every budget is optional; the ones given are checked.
@@ -199,26 +212,15 @@ pub struct McuBudgets {
 }
 
 /// Why a manifest was refused; Display names the field.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ManifestError {
+    #[error("cannot read the manifest {path}: {message}")]
     Read { path: String, message: String },
+    #[error("the manifest {path} is not valid: {message}")]
     Syntax { path: String, message: String },
+    #[error("manifest: `{field}` {message}")]
     Field { field: String, message: String },
 }
-
-impl fmt::Display for ManifestError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ManifestError::Read { path, message } => write!(f, "cannot read the manifest {path}: {message}"),
-            ManifestError::Syntax { path, message } => {
-                write!(f, "the manifest {path} is not valid: {message}")
-            }
-            ManifestError::Field { field, message } => write!(f, "manifest: `{field}` {message}"),
-        }
-    }
-}
-
-impl std::error::Error for ManifestError {}
 
 fn field(name: impl Into<String>, message: impl Into<String>) -> ManifestError {
     ManifestError::Field { field: name.into(), message: message.into() }
@@ -362,11 +364,6 @@ impl Manifest {
             }
             None => Vec::new(),
         };
-        let rt = |p: &ProcessEntry| RtSettings {
-            cpus: p.cpus.clone(),
-            priority: p.priority,
-            lock_memory: p.lock_memory,
-        };
         let timeout = |part: Part| {
             let p = match part {
                 Part::Oracle => &m.process.oracle,
@@ -377,9 +374,9 @@ impl Manifest {
         };
         let launch = LaunchSettings {
             settings: RoleSettings {
-                robot: rt(&m.process.robots),
-                oracle: rt(&m.process.oracle),
-                discovery: rt(&m.process.discovery),
+                robot: m.process.robots.rt(),
+                oracle: m.process.oracle.rt(),
+                discovery: m.process.discovery.rt(),
             },
             watchdog_overruns: m.process.robots.watchdog_overruns.unwrap_or(10),
             connect_timeout_s: m.startup.connect_timeout_s,
@@ -462,5 +459,81 @@ fn positive(name: &str, v: f64) -> Result<(), ManifestError> {
         Ok(())
     } else {
         Err(field(name, format!("must be a positive number, got {v}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../../manifests/rehearsal-20.toml");
+
+    #[test]
+    fn a_process_entry_holds_exactly_the_rt_settings_and_the_launchers_two_keys() {
+        let m: Manifest = toml::from_str(EXAMPLE).unwrap();
+        let robots = &m.process.robots;
+        let rt = RtSettings { cpus: vec![0, 1], priority: Priority::Fifo(20), lock_memory: true };
+        assert_eq!(
+            (robots.rt(), robots.ready_timeout_s, robots.watchdog_overruns),
+            (rt, Some(30.0), Some(5))
+        );
+        // Every table of the shipped manifests, less the launcher's keys, is an RtSettings, and
+        // reads as the entry's.
+        let manifests = [EXAMPLE, include_str!("../../../manifests/rehearsal-200.toml")];
+        for text in manifests {
+            let table: toml::Table = toml::from_str(text).unwrap();
+            let m: Manifest = toml::from_str(text).unwrap();
+            for (name, entry) in [
+                ("oracle", &m.process.oracle),
+                ("discovery", &m.process.discovery),
+                ("robots", &m.process.robots),
+            ] {
+                let mut t = table["process"][name].as_table().unwrap().clone();
+                t.remove("ready_timeout_s");
+                t.remove("watchdog_overruns");
+                let settings: RtSettings = toml::Value::Table(t).try_into().unwrap();
+                assert_eq!(settings, entry.rt(), "{name}");
+            }
+        }
+        // And an RtSettings' keys are the entry's.
+        let keys = |v: toml::Value| v.as_table().unwrap().keys().cloned().collect::<Vec<_>>();
+        let full = RtSettings { cpus: vec![0], priority: Priority::Nice(1), lock_memory: true };
+        let entry = ProcessEntry {
+            cpus: vec![0],
+            priority: Priority::Nice(1),
+            lock_memory: true,
+            ..Default::default()
+        };
+        assert_eq!(keys(toml::Value::try_from(&full).unwrap()), keys(toml::Value::try_from(&entry).unwrap()));
+    }
+
+    #[test]
+    fn a_bad_process_key_is_refused_on_its_own_line() {
+        let dir = std::env::temp_dir().join(format!("covey-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (find, replace, expect) in [
+            (
+                "watchdog_overruns = 5",
+                "watchdog_overruns = 5\ncpu = 3",
+                "`cpu = 3`: unknown field `cpu`, expected one of `cpus`",
+            ),
+            (
+                "lock_memory = true\nready_timeout_s = 30.0",
+                "lock_memory = 1\nready_timeout_s = 30.0",
+                "`lock_memory = 1`: invalid type",
+            ),
+            (
+                "priority = { fifo = 20 }",
+                "priority = \"urgent\"",
+                "`priority = \"urgent\"`: unknown variant `urgent`",
+            ),
+        ] {
+            assert!(EXAMPLE.contains(find), "{find}");
+            let path = dir.join("m.toml");
+            std::fs::write(&path, EXAMPLE.replacen(find, replace, 1)).unwrap();
+            let e = Manifest::load(&path).expect_err(replace).to_string();
+            assert!(e.contains(expect) && !e.contains('\n'), "{replace}: {e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -9,8 +9,10 @@
 
 use super::manifest::McuEntry;
 use super::mcu_export::{self, Export};
+use super::mcu_report::{self, McuReport};
 use super::mcu_target::{self, FirmwareReport, Sections};
-use super::{budget, Budget, Deployment, RehearseError};
+use super::{Deployment, RehearseError};
+use covey_node::check::Check;
 use std::path::Path;
 use std::time::Duration;
 
@@ -20,13 +22,13 @@ const RAM_START: u64 = 0x2000_0000;
 /// What the MCU part of a rehearsal found.
 #[derive(Debug)]
 pub struct McuOutcome {
-    pub budgets: Vec<Budget>,
+    pub budgets: Vec<Check>,
     /// For rehearsal.json's `mcu`.
-    pub report: serde_json::Value,
+    pub report: McuReport,
 }
 
 fn err(e: impl std::fmt::Display) -> RehearseError {
-    RehearseError(format!("mcu: {e}"))
+    RehearseError::Mcu(e.to_string())
 }
 
 /// Exports, builds, runs and judges; writes `mcu/` (inputs.bin, firmware.elf, firmware.txt) in `out`.
@@ -100,7 +102,7 @@ pub fn rehearse(
         ));
     }
     let budgets = judge(d, mcu, &export, &fw, &sections, inputs.len(), &problems);
-    let report = report(mcu, &export, &fw, &sections, &run.command, &problems);
+    let report = mcu_report::report(mcu, &export, &fw, &sections, &run.command, &problems);
     Ok(McuOutcome { budgets, report })
 }
 
@@ -166,11 +168,11 @@ fn compare(export: &Export, fw: &FirmwareReport) -> (usize, Option<String>) {
 }
 
 /// Instructions of a step (evaluate, advance), from the firmware's ticks.
-fn instructions(fw: &FirmwareReport, ticks: u64) -> Option<f64> {
+pub(super) fn instructions(fw: &FirmwareReport, ticks: u64) -> Option<f64> {
     fw.instructions_per_tick().map(|k| ticks as f64 * k)
 }
 
-fn step_us(mcu: &McuEntry, insns: f64) -> f64 {
+pub(super) fn step_us(mcu: &McuEntry, insns: f64) -> f64 {
     insns * mcu.cycles_per_instruction / mcu.clock_mhz
 }
 
@@ -182,7 +184,7 @@ fn judge(
     sections: &Sections,
     inputs_len: usize,
     problems: &[String],
-) -> Vec<Budget> {
+) -> Vec<Check> {
     let b = &mcu.budgets;
     let ran = problems.is_empty();
     let kib = |bytes: u64| bytes as f64 / 1024.0;
@@ -200,20 +202,20 @@ fn judge(
             export.robot, mcu.steps
         )
     };
-    out.push(budget(
+    out.push(Check::new(
         "mcu-bits-identical",
-        format!("{n} of {n} steps"),
         format!("{same} of {n} steps"),
+        format!("{n} of {n} steps"),
         identical,
         detail,
     ));
     if let Some(limit) = b.flash_kb {
         let v = kib(sections.flash);
         let parts: Vec<String> = sections.by_name.iter().map(|(k, v)| format!("{k} {v} B")).collect();
-        out.push(budget(
+        out.push(Check::new(
             "mcu-flash-kb",
-            limit,
             v,
+            limit,
             v <= limit,
             format!(
                 "the ELF's allocated sections that are stored (all but .bss and .uninit), including the {inputs_len} B inputs file in .rodata; sections: {}",
@@ -224,10 +226,10 @@ fn judge(
     let stack = fw.stack_total.max(fw.stack_startup);
     if let Some(limit) = b.ram_kb {
         let v = ran.then(|| kib(sections.ram_static + stack));
-        out.push(budget(
+        out.push(Check::new(
             "mcu-ram-kb",
-            limit,
             v,
+            limit,
             v.is_some_and(|v| v <= limit),
             format!(
                 "static RAM {} B (.data, .bss with the {} B heap, .uninit) + the deepest stack {stack} B (painted)",
@@ -238,10 +240,10 @@ fn judge(
     if let Some(limit) = b.stack_kb {
         let v = ran.then(|| kib(stack));
         let step_max = fw.steps.iter().map(|s| s.stack).max().unwrap_or(0);
-        out.push(budget(
+        out.push(Check::new(
             "mcu-stack-kb",
-            limit,
             v,
+            limit,
             v.is_some_and(|v| v <= limit),
             format!(
                 "deepest painted stack from the top: start-up {} B, during the steps {} B, of which the step itself (evaluate + advance, below its caller) {step_max} B",
@@ -251,10 +253,10 @@ fn judge(
     }
     if let Some(limit) = b.heap_kb {
         let v = ran.then(|| kib(fw.heap_peak));
-        out.push(budget(
+        out.push(Check::new(
             "mcu-heap-kb",
-            limit,
             v,
+            limit,
             v.is_some_and(|v| v <= limit),
             format!(
                 "most heap in use at once: Controller::new {} B, with the robot's integrators and the harness's neighbour buffer {} B ({} allocations at start-up, heap {} B)",
@@ -287,99 +289,17 @@ fn judge(
             ),
             None => "not measured: the firmware reported no timed step or no calibration".into(),
         };
-        out.push(budget("mcu-step-us", limit, v, v.is_some_and(|v| v <= limit), detail));
+        out.push(Check::new("mcu-step-us", v, limit, v.is_some_and(|v| v <= limit), detail));
     }
     if let Some(limit) = b.loop_allocations {
         let v = ran.then(|| fw.steps.iter().map(|s| s.allocations).sum::<u64>());
-        out.push(budget(
+        out.push(Check::new(
             "mcu-loop-allocations",
-            limit,
             v,
+            limit,
             v.is_some_and(|v| v <= limit),
             format!("heap allocations during the {n} steps, counted by the firmware's global allocator"),
         ));
     }
     out
-}
-
-fn report(
-    mcu: &McuEntry,
-    export: &Export,
-    fw: &FirmwareReport,
-    sections: &Sections,
-    command: &str,
-    problems: &[String],
-) -> serde_json::Value {
-    let steps: Vec<serde_json::Value> = fw
-        .steps
-        .iter()
-        .map(|s| {
-            let e = instructions(fw, s.ticks_evaluate);
-            let a = instructions(fw, s.ticks_advance);
-            let host = export.steps.iter().find(|h| h.step == s.step);
-            let identical =
-                host.is_some_and(|h| h.expected.iter().map(|v| v.to_bits()).eq(s.bits.iter().copied()));
-            serde_json::json!({
-                "step": s.step,
-                "neighbours": s.neighbours,
-                "instructions_evaluate": e.map(f64::round),
-                "instructions_advance": a.map(f64::round),
-                "estimated_us": e.zip(a).map(|(e, a)| step_us(mcu, e + a)),
-                "allocations": s.allocations,
-                "stack_bytes": s.stack,
-                "identical": identical,
-            })
-        })
-        .collect();
-    serde_json::json!({
-        "firmware": mcu.firmware,
-        "target": mcu.target,
-        "machine": mcu.machine,
-        "qemu": command,
-        "robot": export.robot,
-        "clock_mhz": mcu.clock_mhz,
-        "cycles_per_instruction": mcu.cycles_per_instruction,
-        "instructions_per_tick": fw.instructions_per_tick(),
-        "sections": sections,
-        "heap": { "size": fw.heap_size, "controller": fw.heap_controller, "startup": fw.heap_startup, "peak": fw.heap_peak },
-        "stack": { "startup": fw.stack_startup, "steps": fw.stack_total },
-        "allocations_startup": fw.allocations_startup,
-        "steps": steps,
-        "problems": problems,
-    })
-}
-
-/// The MCU section of rehearsal.md: the steps, their instructions, time, stack and bits.
-pub fn markdown(report: &serde_json::Value) -> String {
-    use std::fmt::Write as _;
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "\n## On the microcontroller\n\n`{}` for {} on QEMU's {}, robot {}; time at {} MHz and {} cycles per instruction (QEMU counts instructions).\n\n| step | neighbours | instructions (evaluate + advance) | estimated us | stack B | allocations | bits |\n|---|---|---|---|---|---|---|",
-        report["firmware"].as_str().unwrap_or(""),
-        report["target"].as_str().unwrap_or(""),
-        report["machine"].as_str().unwrap_or(""),
-        report["robot"],
-        report["clock_mhz"],
-        report["cycles_per_instruction"],
-    );
-    for s in report["steps"].as_array().into_iter().flatten() {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {:.0} + {:.0} | {:.0} | {} | {} | {} |",
-            s["step"],
-            s["neighbours"],
-            s["instructions_evaluate"].as_f64().unwrap_or(f64::NAN),
-            s["instructions_advance"].as_f64().unwrap_or(f64::NAN),
-            s["estimated_us"].as_f64().unwrap_or(f64::NAN),
-            s["stack_bytes"],
-            s["allocations"],
-            if s["identical"] == true { "identical" } else { "**differ**" }
-        );
-    }
-    for p in report["problems"].as_array().into_iter().flatten() {
-        let _ = writeln!(md, "\nProblem: {}", p.as_str().unwrap_or(""));
-    }
-    let _ = writeln!(md, "\nThe firmware's output is in mcu/firmware.txt, its inputs in mcu/inputs.bin.");
-    md
 }

@@ -2,23 +2,27 @@
 //! order (each part ready within its timeout), runs it for the manifest's duration with its
 //! real-time settings and fault schedule, measures every budget, tears everything down and gives
 //! a verdict: go or no-go, in `rehearsal.json` and `rehearsal.md` (beside the soak's accounts).
-//! A manifest's `[mcu]` adds the robot's step on a microcontroller, run in QEMU ([`mcu`]).
+//! Every budget, like every soak invariant, is a [`Check`]. A manifest's `[mcu]` adds the
+//! robot's step on a microcontroller, run in QEMU ([`mcu`]).
 
 mod manifest;
 pub mod mcu;
 pub mod mcu_export;
+mod mcu_report;
 pub mod mcu_target;
 mod probe;
+mod report;
 
-pub use manifest::{Budgets, Deployment, Manifest, ManifestError, McuBudgets, McuEntry};
+pub use manifest::{Budgets, Deployment, Manifest, ManifestError, McuBudgets, McuEntry, ProcessEntry};
+pub use mcu_report::{McuHeap, McuReport, McuStack, McuStep};
 pub use probe::{MachineProbe, MachineReport, ProbeThread};
+pub use report::RehearsalJson;
 
-use crate::soak::{self, Invariant, SoakError, SoakLimits, SoakOptions, SoakOutcome};
+use crate::soak::{self, SoakError, SoakLimits, SoakOptions, SoakOutcome};
 use crate::swarm::launcher::LaunchError;
+use covey_node::check::Check;
 use covey_node::counters::{LateWake, WORST_WAKES};
-use serde::Serialize;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 /// How to rehearse.
@@ -29,50 +33,41 @@ pub struct RehearseOptions {
     pub exe: PathBuf,
 }
 
-/// One budget's verdict.
-#[derive(Clone, Debug, Serialize)]
-pub struct Budget {
-    pub name: String,
-    pub limit: serde_json::Value,
-    pub measured: serde_json::Value,
-    pub ok: bool,
-    pub detail: String,
-}
-
 /// The verdict of a rehearsal.
 #[derive(Debug)]
 pub struct Rehearsal {
     pub go: bool,
-    pub budgets: Vec<Budget>,
+    /// The manifest's budgets, each judged on what was measured.
+    pub budgets: Vec<Check>,
     /// The soak's invariants (nothing lost, nothing leaked, everything reaped), also needed for go.
-    pub checks: Vec<Invariant>,
+    pub checks: Vec<Check>,
     /// What bare threads at the robots' priority saw of the machine meanwhile (with a swarm).
     pub machine: Option<MachineReport>,
     /// The microcontroller's part (with `[mcu]`), for rehearsal.json.
-    pub mcu: Option<serde_json::Value>,
+    pub mcu: Option<McuReport>,
     pub files: Vec<PathBuf>,
 }
 
-/// Why a rehearsal could not be carried out at all (a failed budget is a no-go, not an error).
-#[derive(Debug)]
-pub struct RehearseError(pub String);
-
-impl std::fmt::Display for RehearseError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
+impl Rehearsal {
+    /// The budgets and then the checks that failed, by name.
+    pub fn failing(&self) -> Vec<&str> {
+        self.budgets.iter().chain(&self.checks).filter(|c| !c.ok).map(|c| c.name.as_str()).collect()
     }
 }
 
-impl std::error::Error for RehearseError {}
-
-fn budget(name: &str, limit: impl Serialize, measured: impl Serialize, ok: bool, detail: String) -> Budget {
-    Budget {
-        name: name.to_string(),
-        limit: serde_json::to_value(limit).expect("a number serialises"),
-        measured: serde_json::to_value(measured).expect("a number serialises"),
-        ok,
-        detail,
-    }
+/// Why a rehearsal could not be carried out at all (a failed budget is a no-go, not an error).
+#[derive(Debug, thiserror::Error)]
+pub enum RehearseError {
+    #[error("cannot create {}: {source}", path.display())]
+    Create { path: PathBuf, source: std::io::Error },
+    #[error("cannot write {}: {source}", path.display())]
+    Write { path: PathBuf, source: std::io::Error },
+    /// The swarm failed for a reason that is not a budget.
+    #[error(transparent)]
+    Soak(SoakError),
+    /// The microcontroller's part could not be made (a tool missing, the host run failed).
+    #[error("mcu: {0}")]
+    Mcu(String),
 }
 
 /// Rehearses `d` and writes the verdict into `opts.out`.
@@ -82,7 +77,7 @@ fn budget(name: &str, limit: impl Serialize, measured: impl Serialize, ok: bool,
 pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, RehearseError> {
     let m = &d.manifest;
     std::fs::create_dir_all(&opts.out)
-        .map_err(|e| RehearseError(format!("cannot create {}: {e}", opts.out.display())))?;
+        .map_err(|source| RehearseError::Create { path: opts.out.clone(), source })?;
     let mcu = match &m.mcu {
         Some(entry) => Some(mcu::rehearse(d, entry, &opts.out, opts.quiet)?),
         None => None,
@@ -97,11 +92,11 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
     });
     let go = budgets.iter().all(|b| b.ok) && checks.iter().all(|c| c.ok);
     let mut r = Rehearsal { go, budgets, checks, machine, mcu: mcu_report, files: Vec::new() };
-    r.files = write(d, &r, outcome.as_ref(), &opts.out)?;
+    r.files = report::write(d, &r, outcome.as_ref(), &opts.out)?;
     Ok(r)
 }
 
-type SwarmResult = (Vec<Budget>, Vec<Invariant>, Option<MachineReport>, Option<SoakOutcome>);
+type SwarmResult = (Vec<Check>, Vec<Check>, Option<MachineReport>, Option<SoakOutcome>);
 
 /// The swarm of processes: a soak with the manifest's settings, its budgets and invariants.
 fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result<SwarmResult, RehearseError> {
@@ -130,10 +125,11 @@ fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result
     match soaked {
         Ok(o) => Ok((measure(b, &o, &machine), o.invariants.clone(), Some(machine), Some(o))),
         Err(SoakError::Launch(LaunchError::Startup(why))) => {
-            let failed = budget("startup", "every part ready within its timeout", why.clone(), false, why);
+            let failed =
+                Check::new("startup", why.clone(), "every part ready within its timeout", false, why);
             Ok((vec![failed], Vec::new(), Some(machine), None))
         }
-        Err(e) => Err(RehearseError(e.to_string())),
+        Err(e) => Err(RehearseError::Soak(e)),
     }
 }
 
@@ -148,7 +144,7 @@ fn counter_values(o: &SoakOutcome, field: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget> {
+fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Check> {
     let robots: Vec<_> = o.run.counters.iter().filter(|c| c.role == "robot").collect();
     let services: Vec<_> = o.run.counters.iter().filter(|c| c.role != "robot").collect();
     let mut out = Vec::new();
@@ -158,34 +154,34 @@ fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget>
         let parts: Vec<String> =
             o.ready_after.iter().map(|(p, s)| format!("{} ready after {s:.2} s", p.name())).collect();
         let s = o.run.facts.connected_s;
-        out.push(budget("startup-s", limit, s, s <= limit, parts.join(", ")));
+        out.push(Check::new("startup-s", s, limit, s <= limit, parts.join(", ")));
     }
     if let Some(limit) = b.robot_rss_mb {
         let v = max(&mut robots.iter().map(|c| c.max_rss_kb)) as f64 / 1024.0;
-        out.push(budget(
+        out.push(Check::new(
             "robot-rss-mb",
-            limit,
             v,
+            limit,
             v <= limit && !robots.is_empty(),
             format!("peak (VmHWM) of the largest robot; {reported}"),
         ));
     }
     if let Some(limit) = b.service_rss_mb {
         let v = max(&mut services.iter().map(|c| c.max_rss_kb)) as f64 / 1024.0;
-        out.push(budget(
+        out.push(Check::new(
             "service-rss-mb",
-            limit,
             v,
+            limit,
             v <= limit && !services.is_empty(),
-            "peak of the oracle and discovery".into(),
+            "peak of the oracle and discovery",
         ));
     }
     if let Some(limit) = b.jitter_p99_us {
         let v = max(&mut robots.iter().map(|c| c.wake_lateness.p99_ns)) as f64 / 1e3;
-        out.push(budget(
+        out.push(Check::new(
             "jitter-p99-us",
-            limit,
             v,
+            limit,
             v <= limit && !robots.is_empty(),
             format!("wake-up lateness against the absolute deadline, p99 of the worst robot; {reported}"),
         ));
@@ -201,26 +197,26 @@ fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget>
             overall as f64 / 1e6,
             machine_line(machine)
         );
-        out.push(budget("jitter-max-us", limit, v, v <= limit && !robots.is_empty(), detail));
+        out.push(Check::new("jitter-max-us", v, limit, v <= limit && !robots.is_empty(), detail));
     }
     if let Some(limit) = b.data_age_p99_ms {
         let v = max(&mut robots.iter().map(|c| c.data_age.p99_ns)) as f64 / 1e6;
-        out.push(budget(
+        out.push(Check::new(
             "data-age-p99-ms",
-            limit,
             v,
+            limit,
             v <= limit && !robots.is_empty(),
-            "age of the neighbour data a step used (publish to use), p99 of the worst robot".into(),
+            "age of the neighbour data a step used (publish to use), p99 of the worst robot",
         ));
     }
     if let Some(limit) = b.deadline_miss_ratio {
         let steps: u64 = robots.iter().map(|c| c.steps).sum();
         let misses: u64 = robots.iter().map(|c| c.deadline_misses).sum();
         let v = if steps > 0 { misses as f64 / steps as f64 } else { 1.0 };
-        out.push(budget(
+        out.push(Check::new(
             "deadline-miss-ratio",
-            limit,
             v,
+            limit,
             v <= limit && steps > 0,
             format!("{misses} misses in {steps} steps"),
         ));
@@ -235,33 +231,33 @@ fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Budget>
             values.len(),
             o.robots
         );
-        out.push(budget("loop-allocations", limit, total, ok, detail));
+        out.push(Check::new("loop-allocations", total, limit, ok, detail));
     }
     let invariant = |name: &str| o.invariants.iter().find(|i| i.name == name);
     if let Some(limit) = b.samples_lost {
         if let Some(i) = invariant("samples-lost-on-live-links") {
             let v = i.measured.as_u64();
-            out.push(budget("samples-lost", limit, v, v.is_some_and(|v| v <= limit), i.detail.clone()));
+            out.push(Check::new("samples-lost", v, limit, v.is_some_and(|v| v <= limit), i.detail.clone()));
         }
     }
     if let Some(limit) = b.watchdog_flags {
         let v = o.sampler.swarm.last().map_or(0, |p| p.watchdog_flagged);
-        out.push(budget(
+        out.push(Check::new(
             "watchdog-flags",
-            limit,
             v,
+            limit,
             v <= limit,
-            "robots whose watchdog saw too many overruns in a row".into(),
+            "robots whose watchdog saw too many overruns in a row",
         ));
     }
     if let (Some(limit), Some(i)) = (b.leave_s, invariant("dead-robot-out-of-graph-s")) {
-        out.push(budget("leave-s", limit, i.measured.clone(), i.ok, i.detail.clone()));
+        out.push(Check::new("leave-s", i.measured.clone(), limit, i.ok, i.detail.clone()));
     }
     out
 }
 
 /// What the probes saw, in one line: the machine's own stalls beside the robots'.
-fn machine_line(machine: &MachineReport) -> String {
+pub(crate) fn machine_line(machine: &MachineReport) -> String {
     let probes: Vec<String> = machine
         .probes
         .iter()
@@ -282,139 +278,4 @@ fn machine_line(machine: &MachineReport) -> String {
         machine.rate_hz,
         probes.join(", ")
     )
-}
-
-fn show(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Number(n) if n.is_f64() => format!("{:.3}", n.as_f64().unwrap_or(f64::NAN)),
-        serde_json::Value::Null => "not measured".to_string(),
-        serde_json::Value::String(s) => s.clone(),
-        other => other.to_string(),
-    }
-}
-
-fn write(
-    d: &Deployment,
-    r: &Rehearsal,
-    o: Option<&SoakOutcome>,
-    out: &Path,
-) -> Result<Vec<PathBuf>, RehearseError> {
-    let m = &d.manifest;
-    let settings = |role: &str| -> serde_json::Value {
-        std::fs::read_to_string(out.join("processes").join(format!("{role}.json")))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|v| v.get("rt").cloned())
-            .unwrap_or(serde_json::Value::Null)
-    };
-    let failing: Vec<&str> = r
-        .budgets
-        .iter()
-        .filter(|b| !b.ok)
-        .map(|b| b.name.as_str())
-        .chain(r.checks.iter().filter(|c| !c.ok).map(|c| c.name.as_str()))
-        .collect();
-    let json = serde_json::json!({
-        "go": r.go,
-        "failing": failing,
-        "name": m.name,
-        "manifest": d.path.display().to_string(),
-        "robots": d.scenario.robots(),
-        "rate_hz": m.rate_hz,
-        "duration_s": m.duration_s,
-        "budgets": r.budgets,
-        "checks": r.checks,
-        "startup": o.map(|o| o.ready_after.iter().map(|(p, s)| serde_json::json!({"part": p.name(), "ready_after_s": s})).collect::<Vec<_>>()),
-        "settings_requested": d.launch.settings,
-        "machine": r.machine,
-        "mcu": r.mcu,
-        "settings_applied": {
-            "oracle": settings("oracle"),
-            "discovery": settings("discovery"),
-            "robot-0": settings("robot-0"),
-        },
-        "manifest_text": std::fs::read_to_string(&d.path).unwrap_or_default(),
-    });
-    let json_path = out.join("rehearsal.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&json).expect("serialises"))
-        .map_err(|e| RehearseError(format!("cannot write {}: {e}", json_path.display())))?;
-    let mut md = String::new();
-    let _ = writeln!(md, "# Rehearsal `{}`: {}\n", m.name, if r.go { "GO" } else { "NO-GO" });
-    if !failing.is_empty() {
-        let _ = writeln!(md, "Failing: {}.\n", failing.join(", "));
-    }
-    if let Some(duration_s) = m.duration_s.filter(|_| m.budgets.is_some()) {
-        let _ =
-            writeln!(md, "{} robot processes at {} Hz for {duration_s} s.", d.scenario.robots(), m.rate_hz);
-    }
-    if let Some(mcu) = &m.mcu {
-        let _ = writeln!(
-            md,
-            "The robot's step on a microcontroller: `{}` on QEMU's {}.",
-            mcu.firmware.display(),
-            mcu.machine
-        );
-    }
-    let _ = writeln!(
-        md,
-        "From `{}`.\n\n## Budgets\n\n| budget | limit | measured | verdict |\n|---|---|---|---|",
-        d.path.display()
-    );
-    for b in &r.budgets {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} |",
-            b.name,
-            show(&b.limit),
-            show(&b.measured),
-            if b.ok { "ok" } else { "**NO-GO**" }
-        );
-    }
-    if let Some(report) = &r.mcu {
-        md.push_str(&mcu::markdown(report));
-    }
-    if let Some(machine) = &r.machine {
-        swarm_markdown(&mut md, r, machine, &settings);
-    }
-    let _ = writeln!(md, "\nHow each budget was measured:\n");
-    for b in &r.budgets {
-        let _ = writeln!(md, "- `{}`: {}", b.name, b.detail);
-    }
-    if o.is_some() {
-        let _ =
-            writeln!(md, "\nThe swarm's accounts over time are in [soak.md](soak.md) and soak_timeline.png.");
-    }
-    let md_path = out.join("rehearsal.md");
-    std::fs::write(&md_path, md)
-        .map_err(|e| RehearseError(format!("cannot write {}: {e}", md_path.display())))?;
-    Ok(vec![json_path, md_path])
-}
-
-/// The swarm's checks, settings and the machine, in rehearsal.md.
-fn swarm_markdown(
-    md: &mut String,
-    r: &Rehearsal,
-    machine: &MachineReport,
-    settings: &dyn Fn(&str) -> serde_json::Value,
-) {
-    let _ = writeln!(md, "\n## Checks (nothing lost, nothing leaked, everything reaped)\n\n| check | limit | measured | verdict |\n|---|---|---|---|");
-    for c in &r.checks {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} |",
-            c.name,
-            show(&c.limit),
-            show(&c.measured),
-            if c.ok { "ok" } else { "**NO-GO**" }
-        );
-    }
-    let _ = writeln!(md, "\n## What took effect\n");
-    for role in ["oracle", "discovery", "robot-0"] {
-        let _ = writeln!(md, "- {role}: {}", show(&settings(role)));
-    }
-    let _ = writeln!(
-        md,
-        "\n## The machine meanwhile\n\n{}. A robot stall that the bare threads saw at the same moment is the machine's (a descheduled vCPU, an interrupt storm), not covey's.",
-        machine_line(machine)
-    );
 }

@@ -1,31 +1,35 @@
-//! What a soak must show, computed from its accounts: each invariant with its measured value, its
-//! limit and a verdict.
+//! What a soak must show, computed from its accounts: each invariant a
+//! [`Check`](covey_node::check::Check) with its measured value, its limit and a verdict.
 
 use super::sampler::{ProcSeries, Sampler};
 use crate::swarm::processes::ExitRecord;
 use crate::swarm::supervisor::SupervisorEvent;
+use covey_node::check::Check;
 use covey_node::membership::MembershipEvent;
 use serde::Serialize;
 use std::collections::BTreeSet;
 
-/// The limits of a soak's invariants.
+/// The limits of a soak's invariants. The fields are in alphabetical order: soak.json's `limits`
+/// has always had them so.
 #[derive(Clone, Debug, Serialize)]
 pub struct SoakLimits {
-    /// Seconds after the start whose growth does not count (connecting, first subscriptions).
-    pub warmup_s: f64,
-    /// A killed robot must be out of the graph within this many seconds.
-    pub leave_s: f64,
-    /// A restarted robot must be back in the graph within this many seconds of its restart.
-    pub rejoin_s: f64,
-    /// The oracle / discovery must be serving again within this many seconds of being killed.
-    pub recovery_s: f64,
-    /// Growth allowed after warm-up, per process (median of the last quarter of its samples over
-    /// the median of the first quarter): resident memory, descriptors, descriptors on shm files.
-    pub rss_growth_kb: u64,
-    pub fd_growth: u64,
-    pub shm_growth: u64,
     /// Deadline misses per robot step.
     pub deadline_miss_ratio: f64,
+    /// Growth of open descriptors allowed per process after warm-up (median of the last quarter
+    /// of its samples minus the median of the first quarter).
+    pub fd_growth: u64,
+    /// A killed robot must be out of the graph within this many seconds.
+    pub leave_s: f64,
+    /// The oracle / discovery must be serving again within this many seconds of being killed.
+    pub recovery_s: f64,
+    /// A restarted robot must be back in the graph within this many seconds of its restart.
+    pub rejoin_s: f64,
+    /// Growth of private resident memory allowed per process after warm-up, kB (as `fd_growth`).
+    pub rss_growth_kb: u64,
+    /// Growth of descriptors open on the run's files in /dev/shm (as `fd_growth`).
+    pub shm_growth: u64,
+    /// Seconds after the start whose growth does not count (connecting, first subscriptions).
+    pub warmup_s: f64,
 }
 
 impl Default for SoakLimits {
@@ -47,26 +51,16 @@ impl Default for SoakLimits {
     }
 }
 
-/// One invariant's verdict.
-#[derive(Clone, Debug, Serialize)]
-pub struct Invariant {
-    pub name: String,
-    pub measured: serde_json::Value,
-    pub limit: serde_json::Value,
-    pub ok: bool,
-    /// How it was measured, and what was left out and why.
-    pub detail: String,
-}
-
-/// How one fault went, for the report.
+/// How one fault went, for the report. The fields are in alphabetical order, as soak.json's
+/// `recoveries` have always had them.
 #[derive(Clone, Debug, Serialize)]
 pub struct Recovery {
-    pub process: String,
-    pub fault: String,
     /// Seconds since the run's start.
     pub at_s: f64,
+    pub fault: String,
     /// Seconds from the fault until the robot was out of the graph (robots killed).
     pub left_after_s: Option<f64>,
+    pub process: String,
     /// Seconds from the fault until its restart was ready.
     pub ready_after_s: Option<f64>,
     /// Seconds from the fault until it was back: a robot in the graph again; the oracle answering
@@ -89,16 +83,6 @@ pub struct Evidence<'a> {
 
 fn secs(e: &Evidence, at_ns: u64) -> f64 {
     at_ns.saturating_sub(e.start_ns) as f64 / 1e9
-}
-
-fn inv(name: &str, measured: impl Serialize, limit: impl Serialize, ok: bool, detail: String) -> Invariant {
-    Invariant {
-        name: name.to_string(),
-        measured: serde_json::to_value(measured).expect("a number serialises"),
-        limit: serde_json::to_value(limit).expect("a number serialises"),
-        ok,
-        detail,
-    }
 }
 
 /// Faults and what followed each.
@@ -189,7 +173,7 @@ fn growth(s: &ProcSeries, warmup_s: f64) -> Option<[i64; 3]> {
 }
 
 /// Every invariant of a soak.
-pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery>) {
+pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Check>, Vec<Recovery>) {
     let rec = recoveries(e);
     let mut out = Vec::new();
     // Incarnations a fault hit (their receive side was frozen or cut short).
@@ -201,10 +185,10 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
     let lost_faulted: u64 =
         beats.iter().filter(|(pid, _)| faulted.contains(pid)).map(|(_, (_, b))| b.samples_missed).sum();
     let received: u64 = beats.values().map(|(_, b)| b.samples_received).sum();
-    out.push(inv(
+    out.push(Check::new(
         "samples-lost-on-live-links",
         lost,
-        0,
+        0u64,
         lost == 0,
         format!(
             "gaps in neighbours' sequence numbers seen by robots no fault hit, of {received} samples received; \
@@ -223,7 +207,7 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
     };
     let measurable: Vec<&&Recovery> = robot_kills.iter().filter(|r| !discovery_down(r.at_s)).collect();
     let worst_leave = measurable.iter().map(|r| r.left_after_s.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
-    out.push(inv(
+    out.push(Check::new(
         "dead-robot-out-of-graph-s",
         if worst_leave.is_finite() { Some(worst_leave) } else { None },
         limits.leave_s,
@@ -238,19 +222,19 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
     let not_back = restarted.iter().filter(|r| r.recovered_after_s.is_none()).count();
     let worst_rejoin =
         restarted.iter().filter_map(|r| Some(r.recovered_after_s? - r.ready_after_s?)).fold(0.0, f64::max);
-    out.push(inv(
+    out.push(Check::new(
         "restarted-robots-not-rejoined",
         not_back,
-        0,
+        0u64,
         not_back == 0,
         format!("{} robots were restarted; each must appear in the graph again", restarted.len()),
     ));
-    out.push(inv(
+    out.push(Check::new(
         "robot-rejoin-s",
         worst_rejoin,
         limits.rejoin_s,
         worst_rejoin <= limits.rejoin_s,
-        "slowest, from the restarted robot being ready to its `joined`".to_string(),
+        "slowest, from the restarted robot being ready to its `joined`",
     ));
     for service in ["oracle", "discovery"] {
         let kills: Vec<&Recovery> =
@@ -259,8 +243,8 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
             continue;
         }
         let worst = kills.iter().map(|r| r.recovered_after_s.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
-        out.push(inv(
-            &format!("{service}-recovery-s"),
+        out.push(Check::new(
+            format!("{service}-recovery-s"),
             if worst.is_finite() { Some(worst) } else { None },
             limits.recovery_s,
             worst <= limits.recovery_s,
@@ -300,20 +284,20 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
             limits.warmup_s,
             worst.map_or(String::new(), |(who, _)| format!("; worst: {who}"))
         );
-        out.push(inv(name, measured, limit, measured <= limit as i64, detail));
+        out.push(Check::new(name, measured, limit, measured <= limit as i64, detail));
     }
-    out.push(inv(
+    out.push(Check::new(
         "shared-memory-left-after-exit",
         e.leftover,
-        0,
+        0u64,
         e.leftover == 0,
-        "files and folders of the run's iceoryx2 prefix in /dev/shm after teardown".to_string(),
+        "files and folders of the run's iceoryx2 prefix in /dev/shm after teardown",
     ));
 
     let steps: u64 = beats.values().map(|(_, b)| b.steps).sum();
     let misses: u64 = beats.values().map(|(_, b)| b.deadline_misses).sum();
     let ratio = if steps > 0 { misses as f64 / steps as f64 } else { 0.0 };
-    out.push(inv(
+    out.push(Check::new(
         "deadline-miss-ratio",
         ratio,
         limits.deadline_miss_ratio,
@@ -321,12 +305,12 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
         format!("{misses} wake-ups later than one period in {steps} robot steps"),
     ));
     let rejected: u64 = beats.values().map(|(_, b)| b.samples_rejected).sum();
-    out.push(inv(
+    out.push(Check::new(
         "samples-rejected",
         rejected,
-        0,
+        0u64,
         rejected == 0,
-        "samples that failed a receiver's checks".into(),
+        "samples that failed a receiver's checks",
     ));
 
     let killed_pids: BTreeSet<u32> =
@@ -341,10 +325,10 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
             _ => format!("{} (pid {}) still running", x.name, x.pid),
         })
         .collect();
-    out.push(inv(
+    out.push(Check::new(
         "unexpected-exits",
         unexpected.len(),
-        0,
+        0u64,
         unexpected.is_empty(),
         if unexpected.is_empty() {
             "every process the plan did not kill exited with status 0, and all were reaped".to_string()
@@ -359,12 +343,12 @@ pub fn check(e: &Evidence, limits: &SoakLimits) -> (Vec<Invariant>, Vec<Recovery
         .filter(|x| !e.exits.iter().any(|o| o.name == x.name && o.incarnation > x.incarnation))
         .filter(|x| x.code == Some(0))
         .count();
-    out.push(inv(
+    out.push(Check::new(
         "robots-finished",
         finished,
         e.robots,
         finished == e.robots,
-        "robots whose last incarnation ran to the end of the run".into(),
+        "robots whose last incarnation ran to the end of the run",
     ));
     (out, rec)
 }

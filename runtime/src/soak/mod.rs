@@ -3,24 +3,28 @@
 //! nothing lost on live links, dead robots out of the graph quickly, restarted ones back,
 //! services recovered, no growth of memory, descriptors or shared memory, nothing left behind.
 //!
-//! Writes into the output folder: `soak.json` (top-level `ok`, every invariant with its measured
-//! value, limit and verdict), `soak.md`, `soak_timeline.png`, `soak-timeline.csv`,
-//! `soak-processes.csv`, and the usual outputs of a run.
+//! Writes into the output folder: `soak.json` (top-level `ok`, every invariant a
+//! [`Check`] with its measured value, limit and verdict), `soak.md`, `soak_timeline.png`,
+//! `soak-timeline.csv`, `soak-processes.csv`, `soak-process-series.csv`, and the usual outputs of
+//! a run.
 
 mod invariants;
 mod report;
 mod sampler;
+mod tables;
 
-pub use invariants::{Invariant, Recovery, SoakLimits};
+pub use invariants::{Recovery, SoakLimits};
+#[cfg(test)]
+pub(crate) use report::{documented, fields_in_order};
 pub use sampler::{Sampler, SwarmPoint};
 
 use crate::swarm::faults::{Restart, ScheduledFault};
 use crate::swarm::launcher::{self, LaunchError, LaunchSettings, RunOptions};
 use crate::swarm::supervisor::{Supervisor, SupervisorOptions};
+use covey_node::check::Check;
 use covey_node::membership::read_events;
 use covey_node::scenario::Scenario;
 use covey_node::Mode;
-use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -43,24 +47,18 @@ pub struct SoakOptions {
 }
 
 /// Why a soak could not be carried out (a failed invariant is not an error: see `ok`).
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum SoakError {
+    #[error(transparent)]
     Launch(LaunchError),
+    #[error("cannot write {}: {source}", path.display())]
     Write { path: PathBuf, source: std::io::Error },
+    /// A CSV file (its I/O errors read as `Write`'s).
+    #[error("cannot write {}: {source}", path.display())]
+    Csv { path: PathBuf, source: csv::Error },
+    #[error(transparent)]
     Plot(crate::plot::PlotError),
 }
-
-impl fmt::Display for SoakError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SoakError::Launch(e) => e.fmt(f),
-            SoakError::Write { path, source } => write!(f, "cannot write {}: {source}", path.display()),
-            SoakError::Plot(e) => e.fmt(f),
-        }
-    }
-}
-
-impl std::error::Error for SoakError {}
 
 /// The result of a soak.
 #[derive(Debug)]
@@ -69,7 +67,7 @@ pub struct SoakOutcome {
     pub robots: usize,
     /// Seconds from the first spawn until each start-up step was ready.
     pub ready_after: Vec<(crate::swarm::processes::Part, f64)>,
-    pub invariants: Vec<Invariant>,
+    pub invariants: Vec<Check>,
     pub recoveries: Vec<Recovery>,
     pub sampler: Sampler,
     pub run: crate::swarm::gather::RunOutcome,

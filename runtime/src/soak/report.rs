@@ -1,23 +1,103 @@
-//! The soak's files: soak.json, soak.md, the timeline figure and CSVs.
+//! The soak's files: soak.json (typed: [`SoakJson`] is its schema), soak.md, the timeline figure
+//! and the CSVs ([`tables`](super::tables)).
 
-use super::{SoakError, SoakOptions, SoakOutcome};
+use super::invariants::{Recovery, SoakLimits};
+use super::{tables, SoakError, SoakOptions, SoakOutcome};
 use crate::plot::{timeline_figure, Marker, Panel, Series};
+use crate::swarm::faults::{Restart, ScheduledFault};
 use crate::swarm::supervisor::SupervisorEvent;
+use covey_node::check::{self, Check, TableStyle};
+use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-fn write_file(path: &Path, text: &str) -> Result<(), SoakError> {
-    std::fs::write(path, text).map_err(|source| SoakError::Write { path: path.to_path_buf(), source })
+/// The whole of soak.json, its fields in the documented order (docs/SOAK.md, "soak.json").
+#[derive(Debug, Serialize)]
+pub(super) struct SoakJson<'a> {
+    pub ok: bool,
+    pub robots: usize,
+    pub rate_hz: f64,
+    /// Seconds of loop time the robots ran (steps / rate).
+    pub duration_s: f64,
+    pub wall_s: f64,
+    pub connected_s: f64,
+    pub iceoryx2_prefix: &'a str,
+    pub interrupted: bool,
+    pub invariants: &'a [Check],
+    pub recoveries: &'a [Recovery],
+    pub accounts: Accounts,
+    pub restart: &'a Restart,
+    pub faults: &'a [ScheduledFault],
+    pub limits: &'a SoakLimits,
+    pub supervisor_events: &'a [SupervisorEvent],
 }
 
-fn show(v: &serde_json::Value) -> String {
-    match v {
-        serde_json::Value::Number(n) => match n.as_f64() {
-            Some(f) if n.is_f64() => format!("{f:.3}"),
-            _ => n.to_string(),
+/// soak.json's `accounts`: the swarm's totals at the last look.
+#[derive(Debug, Serialize)]
+pub(super) struct Accounts {
+    pub samples_published: u64,
+    pub samples_received: u64,
+    pub samples_missed: u64,
+    pub samples_rejected: u64,
+    pub robot_steps: u64,
+    pub deadline_misses: u64,
+    pub measurements_missing: u64,
+    /// From each robot's final counters (its last incarnation's).
+    pub steps_held: u64,
+    pub watchdog_flagged: u64,
+    pub restarts: usize,
+    pub processes_sampled: usize,
+    pub samples_taken: usize,
+    pub slowest_look_ms: f64,
+}
+
+/// soak.md's table of invariants.
+const INVARIANTS_TABLE: TableStyle<'static> =
+    TableStyle { item: "invariant", pass: "ok", fail: "**FAIL**", missing: "never", detail_column: false };
+
+fn write_file(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), SoakError> {
+    std::fs::write(path, bytes).map_err(|source| SoakError::Write { path: path.to_path_buf(), source })
+}
+
+/// soak.json of a soak.
+pub(super) fn document<'a>(
+    o: &'a SoakOutcome,
+    opts: &'a SoakOptions,
+    events: &'a [SupervisorEvent],
+) -> SoakJson<'a> {
+    let s = &o.sampler;
+    let last = s.swarm.last().copied().unwrap_or_default();
+    let facts = &o.run.facts;
+    SoakJson {
+        ok: o.ok,
+        robots: o.robots,
+        rate_hz: opts.rate_hz,
+        duration_s: o.run.report.steps as f64 / opts.rate_hz,
+        wall_s: facts.wall_s,
+        connected_s: facts.connected_s,
+        iceoryx2_prefix: &facts.prefix,
+        interrupted: facts.interrupted,
+        invariants: &o.invariants,
+        recoveries: &o.recoveries,
+        accounts: Accounts {
+            samples_published: last.samples_sent,
+            samples_received: last.samples_received,
+            samples_missed: last.samples_missed,
+            samples_rejected: last.samples_rejected,
+            robot_steps: last.steps,
+            deadline_misses: last.deadline_misses,
+            measurements_missing: last.measurements_missing,
+            steps_held: o.run.counters.iter().filter(|c| c.role == "robot").map(|c| c.steps_held).sum(),
+            watchdog_flagged: last.watchdog_flagged,
+            restarts: events.iter().filter(|e| e.kind == "restart").count(),
+            processes_sampled: s.processes.len(),
+            samples_taken: s.swarm.len(),
+            slowest_look_ms: s.swarm.iter().map(|p| p.look_ms).fold(0.0, f64::max),
         },
-        serde_json::Value::Null => "never".to_string(),
-        other => other.to_string(),
+        restart: &opts.restart,
+        faults: &opts.faults,
+        limits: &opts.limits,
+        supervisor_events: events,
     }
 }
 
@@ -30,132 +110,30 @@ pub(super) fn write(
 ) -> Result<Vec<PathBuf>, SoakError> {
     let out = &opts.out;
     let mut files = Vec::new();
-    let s = &o.sampler;
-    let last = s.swarm.last().copied().unwrap_or_default();
-    let facts = &o.run.facts;
-    let restarts = events.iter().filter(|e| e.kind == "restart").count();
-    let json = serde_json::json!({
-        "ok": o.ok,
-        "robots": o.robots,
-        "rate_hz": opts.rate_hz,
-        "duration_s": o.run.report.steps as f64 / opts.rate_hz,
-        "wall_s": facts.wall_s,
-        "connected_s": facts.connected_s,
-        "iceoryx2_prefix": facts.prefix,
-        "restart": opts.restart,
-        "faults": opts.faults,
-        "limits": opts.limits,
-        "invariants": o.invariants,
-        "recoveries": o.recoveries,
-        "accounts": {
-            "robot_steps": last.steps,
-            "samples_published": last.samples_sent,
-            "samples_received": last.samples_received,
-            "samples_missed": last.samples_missed,
-            "samples_rejected": last.samples_rejected,
-            "deadline_misses": last.deadline_misses,
-            "measurements_missing": last.measurements_missing,
-            // From each robot's final counters (its last incarnation's).
-            "steps_held": o.run.counters.iter().filter(|c| c.role == "robot").map(|c| c.steps_held).sum::<u64>(),
-            "watchdog_flagged": last.watchdog_flagged,
-            "restarts": restarts,
-            "processes_sampled": s.processes.len(),
-            "samples_taken": s.swarm.len(),
-            "slowest_look_ms": s.swarm.iter().map(|p| p.look_ms).fold(0.0, f64::max),
-        },
-        "interrupted": facts.interrupted,
-        "supervisor_events": events,
-    });
+    let doc = document(o, opts, events);
     let path = out.join("soak.json");
-    write_file(&path, &serde_json::to_string_pretty(&json).expect("the report serialises"))?;
+    write_file(&path, serde_json::to_string_pretty(&doc).expect("the report serialises"))?;
     files.push(path);
 
-    let mut csv = String::from(
-        "t_s,robots_running,rss_median_kb,rss_max_kb,fds_max,shm_files,steps,deadline_misses,samples_sent,samples_received,samples_missed,samples_rejected,measurements_missing,watchdog_flagged,graph_robots,graph_edges,look_ms\n",
-    );
-    for p in &s.swarm {
-        let _ = writeln!(
-            csv,
-            "{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.2}",
-            p.t_s,
-            p.robots_running,
-            p.rss_median_kb,
-            p.rss_max_kb,
-            p.fds_max,
-            p.shm_files,
-            p.steps,
-            p.deadline_misses,
-            p.samples_sent,
-            p.samples_received,
-            p.samples_missed,
-            p.samples_rejected,
-            p.measurements_missing,
-            p.watchdog_flagged,
-            p.graph_robots,
-            p.graph_edges,
-            p.look_ms
-        );
+    type Table = fn(&super::Sampler) -> Result<Vec<u8>, csv::Error>;
+    let csvs: [(&str, Table); 3] = [
+        ("soak-timeline.csv", tables::timeline),
+        ("soak-processes.csv", tables::processes),
+        ("soak-process-series.csv", tables::process_series),
+    ];
+    for (name, table) in csvs {
+        let path = out.join(name);
+        let text = table(&o.sampler).map_err(|source| SoakError::Csv { path: path.clone(), source })?;
+        write_file(&path, text)?;
+        files.push(path);
     }
-    let path = out.join("soak-timeline.csv");
-    write_file(&path, &csv)?;
-    files.push(path);
-
-    let mut csv = String::from("process,pid,incarnation,samples,first_t_s,last_t_s,rss_first_kb,rss_last_kb,rss_max_kb,private_first_kb,private_last_kb,fds_first,fds_last,fds_max,shm_first,shm_last\n");
-    for p in s.processes.values() {
-        let (Some(a), Some(b)) = (p.points.first(), p.points.last()) else { continue };
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{:.1},{:.1},{},{},{},{},{},{},{},{},{},{}",
-            p.name,
-            p.pid,
-            p.incarnation,
-            p.points.len(),
-            a.t_s,
-            b.t_s,
-            a.rss_kb,
-            b.rss_kb,
-            p.points.iter().map(|q| q.rss_kb).max().unwrap_or(0),
-            a.private_kb,
-            b.private_kb,
-            a.fds,
-            b.fds,
-            p.points.iter().map(|q| q.fds).max().unwrap_or(0),
-            a.shm_files,
-            b.shm_files
-        );
-    }
-    let path = out.join("soak-processes.csv");
-    write_file(&path, &csv)?;
-    files.push(path);
-
-    let mut csv = String::from("process,pid,incarnation,t_s,rss_kb,private_kb,fds,shm_files,subscriptions\n");
-    for p in s.processes.values() {
-        for q in &p.points {
-            let _ = writeln!(
-                csv,
-                "{},{},{},{:.2},{},{},{},{},{}",
-                p.name,
-                p.pid,
-                p.incarnation,
-                q.t_s,
-                q.rss_kb,
-                q.private_kb,
-                q.fds,
-                q.shm_files,
-                q.subscriptions
-            );
-        }
-    }
-    let path = out.join("soak-process-series.csv");
-    write_file(&path, &csv)?;
-    files.push(path);
 
     let path = out.join("soak_timeline.png");
     timeline(&path, o, events, start_ns)?;
     files.push(path);
 
     let path = out.join("soak.md");
-    write_file(&path, &markdown(o, opts, restarts))?;
+    write_file(&path, markdown(o, opts, doc.accounts.restarts))?;
     files.push(path);
     Ok(files)
 }
@@ -239,21 +217,9 @@ fn markdown(o: &SoakOutcome, opts: &SoakOptions, restarts: usize) -> String {
         opts.faults.len(),
         restarts
     );
-    let _ = writeln!(md, "| invariant | measured | limit | verdict |\n|---|---|---|---|");
-    for i in &o.invariants {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} |",
-            i.name,
-            show(&i.measured),
-            show(&i.limit),
-            if i.ok { "ok" } else { "**FAIL**" }
-        );
-    }
+    md.push_str(&check::table(&o.invariants, &INVARIANTS_TABLE));
     let _ = writeln!(md, "\nHow each was measured:\n");
-    for i in &o.invariants {
-        let _ = writeln!(md, "- `{}`: {}", i.name, i.detail);
-    }
+    md.push_str(&check::details(&o.invariants));
     if !o.recoveries.is_empty() {
         let _ = writeln!(
             md,
@@ -278,4 +244,136 @@ fn markdown(o: &SoakOutcome, opts: &SoakOptions, restarts: usize) -> String {
         "\nA restarted robot resumes from the last state in its own record (position and estimate), as a robot keeps its position and its estimate in non-volatile memory; it rejoins the loop at the current tick of the run's common schedule.\n\n![timeline](soak_timeline.png)\n\nFiles: soak.json, soak-timeline.csv (the swarm over time), soak-processes.csv (each process incarnation's resources), processes/supervisor-events.jsonl, processes/discovery-events.jsonl."
     );
     md
+}
+
+/// The fields of `value`'s JSON object, in the order the file holds them (read off the pretty
+/// form, where they alone are indented by two spaces).
+#[cfg(test)]
+pub(crate) fn fields_in_order(value: &impl Serialize) -> Vec<String> {
+    let text = serde_json::to_string_pretty(value).unwrap();
+    text.lines()
+        .filter_map(|l| l.strip_prefix("  \"")?.split_once("\":").map(|(k, _)| k.to_string()))
+        .collect()
+}
+
+/// Whether `doc` lists `fields` as "`a`, `b`, ..." in this order (line breaks read as spaces).
+#[cfg(test)]
+pub(crate) fn documented(doc: &str, fields: &[String]) -> bool {
+    let folded = doc.split_whitespace().collect::<Vec<_>>().join(" ");
+    folded.contains(&fields.iter().map(|f| format!("`{f}`")).collect::<Vec<_>>().join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sorted(mut v: Vec<String>) -> Vec<String> {
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn soak_json_has_the_documented_fields_in_the_documented_order() {
+        let restart = Restart::default();
+        let limits = SoakLimits::default();
+        let invariants = [Check::new("robot-rejoin-s", 0.25, 15.0, true, "slowest")];
+        let recoveries = [Recovery {
+            at_s: 12.0,
+            fault: "kill".into(),
+            left_after_s: Some(0.2),
+            process: "robot-3".into(),
+            ready_after_s: Some(1.1),
+            recovered_after_s: None,
+        }];
+        let accounts = || Accounts {
+            samples_published: 1,
+            samples_received: 2,
+            samples_missed: 3,
+            samples_rejected: 4,
+            robot_steps: 5,
+            deadline_misses: 6,
+            measurements_missing: 7,
+            steps_held: 8,
+            watchdog_flagged: 9,
+            restarts: 10,
+            processes_sampled: 11,
+            samples_taken: 12,
+            slowest_look_ms: 1.5,
+        };
+        let doc = SoakJson {
+            ok: true,
+            robots: 4,
+            rate_hz: 10.0,
+            duration_s: 30.0,
+            wall_s: 31.5,
+            connected_s: 0.4,
+            iceoryx2_prefix: "cvy1x2_",
+            interrupted: false,
+            invariants: &invariants,
+            recoveries: &recoveries,
+            accounts: accounts(),
+            restart: &restart,
+            faults: &[],
+            limits: &limits,
+            supervisor_events: &[],
+        };
+        let top = fields_in_order(&doc);
+        assert_eq!(
+            top,
+            [
+                "ok",
+                "robots",
+                "rate_hz",
+                "duration_s",
+                "wall_s",
+                "connected_s",
+                "iceoryx2_prefix",
+                "interrupted",
+                "invariants",
+                "recoveries",
+                "accounts",
+                "restart",
+                "faults",
+                "limits",
+                "supervisor_events"
+            ]
+        );
+        let acc = fields_in_order(&accounts());
+        assert_eq!(acc.len(), 13);
+        assert_eq!(
+            (acc[0].as_str(), acc[4].as_str(), acc[12].as_str()),
+            ("samples_published", "robot_steps", "slowest_look_ms")
+        );
+        let docs = include_str!("../../../docs/SOAK.md");
+        assert!(documented(docs, &top), "docs/SOAK.md does not list soak.json's fields as {top:?}");
+        assert!(documented(docs, &acc), "docs/SOAK.md does not list `accounts` as {acc:?}");
+        // Each invariant in the check's documented order; limits and recoveries as they always were.
+        let check = fields_in_order(&invariants[0]);
+        assert_eq!(check, ["name", "measured", "limit", "ok", "detail"]);
+        assert!(documented(docs, &check), "docs/SOAK.md does not list an invariant's fields as {check:?}");
+        let lim = fields_in_order(&limits);
+        assert_eq!((lim.len(), sorted(lim.clone())), (8, lim));
+        let rec = fields_in_order(&recoveries[0]);
+        assert_eq!((rec.len(), sorted(rec.clone())), (6, rec));
+        // The values are the ones given, of their JSON types.
+        let v = serde_json::to_value(&doc).unwrap();
+        assert_eq!(v["invariants"][0]["measured"], 0.25);
+        assert_eq!(v["accounts"]["restarts"], 10);
+        assert!(v["recoveries"][0]["recovered_after_s"].is_null());
+        assert_eq!(v["limits"]["rss_growth_kb"], 4096);
+    }
+
+    #[test]
+    fn soak_md_has_the_invariants_as_the_one_table_of_checks() {
+        let checks = [
+            Check::new("samples-lost-on-live-links", 0u64, 0u64, true, "gaps"),
+            Check::new("dead-robot-out-of-graph-s", None::<f64>, 1.0, false, "never left"),
+        ];
+        assert_eq!(
+            check::table(&checks, &INVARIANTS_TABLE),
+            "| invariant | measured | limit | verdict |\n|---|---|---|---|\n\
+             | samples-lost-on-live-links | 0 | 0 | ok |\n\
+             | dead-robot-out-of-graph-s | never | 1.000 | **FAIL** |\n"
+        );
+    }
 }
