@@ -6,9 +6,10 @@
 //! per 0.01 s of simulated time), `convergence.md` (the mean parameter error at a few times, and
 //! each run's distance from the finest step of the projected law) and `fig_dt_convergence.png`.
 
-use crate::plot::{self, PlotError, RunSeries};
 use crate::history::MetricsRow;
+use crate::plot::{self, PlotError, RunSeries};
 use crate::simulate::{SimulationError, Simulator};
+use covey_node::csv_text::Num;
 use covey_node::scenario::{Overrides, ProjectionName, Scenario, ScenarioError, ScenarioFile};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -190,25 +191,50 @@ fn write_file(path: &Path, text: &str) -> Result<(), ConvergenceError> {
     std::fs::write(path, text).map_err(|source| ConvergenceError::Write { path: path.to_path_buf(), source })
 }
 
+/// One row of `convergence.csv`; the metrics in `{:e}` notation (they span 1e2 to 1e-17).
+#[derive(serde::Serialize)]
+struct CurveRow {
+    projection: &'static str,
+    dt: Num,
+    step: u64,
+    t: Num,
+    param_err: Exponent,
+    disagreement: Exponent,
+    true_pos_err: Exponent,
+}
+
+const CSV_HEADER: [&str; 7] = ["projection", "dt", "step", "t", "param_err", "disagreement", "true_pos_err"];
+
+/// An `f64` in a CSV field as `{:e}` writes it.
+struct Exponent(f64);
+
+impl serde::Serialize for Exponent {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&format_args!("{:e}", self.0))
+    }
+}
+
 fn write_csv(path: &Path, curves: &[Curve]) -> Result<(), ConvergenceError> {
-    let mut text = String::from("projection,dt,step,t,param_err,disagreement,true_pos_err\n");
+    let failed = |e: csv::Error| ConvergenceError::Write { path: path.to_path_buf(), source: e.into() };
+    // The header is written by hand so that a sweep with no rows still names its columns.
+    let mut out = csv::WriterBuilder::new().has_headers(false).from_path(path).map_err(failed)?;
+    out.write_record(CSV_HEADER).map_err(failed)?;
     for c in curves {
         for r in &c.rows {
             let m = &r.metrics;
-            let _ = writeln!(
-                text,
-                "{},{},{},{},{:e},{:e},{:e}",
-                projection_name(c.projection),
-                c.dt,
-                r.step,
-                r.t,
-                m.parameter_error,
-                m.disagreement,
-                m.true_position_error
-            );
+            out.serialize(CurveRow {
+                projection: projection_name(c.projection),
+                dt: Num(c.dt),
+                step: r.step,
+                t: Num(r.t),
+                param_err: Exponent(m.parameter_error),
+                disagreement: Exponent(m.disagreement),
+                true_pos_err: Exponent(m.true_position_error),
+            })
+            .map_err(failed)?;
         }
     }
-    write_file(path, &text)
+    out.flush().map_err(|source| ConvergenceError::Write { path: path.to_path_buf(), source })
 }
 
 /// The markdown table: mean parameter error at [`TABLE_TIMES`] for every run, and the largest
