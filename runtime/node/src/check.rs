@@ -1,6 +1,6 @@
 //! A verdict on one requirement ([`Check`]: name, measured, limit, ok, detail) and the one
-//! markdown table reports write them as: the bench's targets, and the form for the soak's
-//! invariants and the rehearsal's budgets.
+//! markdown table reports write them as: the bench's targets, the soak's invariants and the
+//! rehearsal's budgets and checks.
 
 use serde::{Deserialize, Serialize};
 use std::fmt::{self, Write as _};
