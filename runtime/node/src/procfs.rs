@@ -96,6 +96,11 @@ impl Stat {
     pub fn is_zombie(&self) -> bool {
         self.state == 'Z'
     }
+
+    /// CPU time in user plus kernel mode, in clock ticks.
+    pub fn cpu_ticks(&self) -> u64 {
+        self.utime + self.stime
+    }
 }
 
 /// /proc/<pid>/stat of `p`.
@@ -121,6 +126,12 @@ impl Status {
 
     /// A field given in kB (`VmHWM`, `VmRSS`, ...), as a number of kB.
     pub fn kb(&self, name: &str) -> Option<u64> {
+        self.count(name)
+    }
+
+    /// A field that is a plain number (`voluntary_ctxt_switches`, `Threads`), or the number
+    /// before its unit.
+    pub fn count(&self, name: &str) -> Option<u64> {
         self.field(name)?.split_whitespace().next()?.parse().ok()
     }
 }
@@ -312,6 +323,7 @@ mod tests {
     fn stat_fields_are_counted_from_the_last_parenthesis() {
         let s = Stat::parse(STAT).unwrap();
         assert_eq!(s, Stat { state: 'S', ppid: 17, utime: 31, stime: 7, start_time: 123456 });
+        assert_eq!(s.cpu_ticks(), 38);
         assert!(!s.is_zombie());
         assert!(Stat::parse(&STAT.replacen(" S ", " Z ", 1)).unwrap().is_zombie());
         assert_eq!(Stat::parse("4242 covey S 17"), None, "no parenthesis");
@@ -378,6 +390,9 @@ mod tests {
         assert_eq!(s.kb("Threads"), Some(3));
         assert_eq!(s.kb("VmRSS"), None);
         assert_eq!(s.kb("Name"), None);
+        let switches = Status::parse("voluntary_ctxt_switches:\t417\nnonvoluntary_ctxt_switches:\t9\n");
+        assert_eq!(switches.count("voluntary_ctxt_switches"), Some(417));
+        assert_eq!(switches.count("nonvoluntary_ctxt_switches"), Some(9));
         let own = status(Process::Current).unwrap();
         assert!(own.kb("VmHWM").is_some_and(|kb| kb > 0) && own.kb("VmRSS").is_some_and(|kb| kb > 0));
         assert_eq!(own.field("Pid"), Some(std::process::id().to_string().as_str()));
