@@ -6,6 +6,8 @@
 //! robot's step on a microcontroller, run in QEMU ([`mcu`]).
 
 mod manifest;
+#[cfg(test)]
+mod manifest_tests;
 pub mod mcu;
 pub mod mcu_export;
 mod mcu_report;
