@@ -22,6 +22,8 @@ pub struct Accounts {
     tick_work: NanosHistogram,
     watchdog: Watchdog,
     beats: Beats,
+    /// The position last published, for the heartbeat (`covey top` draws the swarm from it).
+    pub position: covey_core::Point,
 }
 
 impl Accounts {
@@ -37,6 +39,7 @@ impl Accounts {
             tick_work: NanosHistogram::default(),
             watchdog: Watchdog::new(watchdog_overruns),
             beats,
+            position: covey_core::Point::ORIGIN,
         }
     }
 
@@ -109,6 +112,12 @@ impl Accounts {
             neighbours: neighbours as u64,
             edges: 0,
             subscriptions: subscriptions as u64,
+            incarnation: c.incarnation,
+            // A scan of the histogram's buckets, no allocation; once a second.
+            lateness_p99_ns: self.lateness.quantile(0.99),
+            data_age_p50_ns: self.data_age.quantile(0.5),
+            x_micro: Heartbeat::micro(self.position.x),
+            y_micro: Heartbeat::micro(self.position.y),
         }
     }
 

@@ -58,6 +58,7 @@ impl Robot {
         measured: bool,
     ) -> Result<(), RobotError> {
         let last = step == self.scenario.steps;
+        self.acc.position = state.position;
         self.ports.publish(state_sample(self.id, step, state, control, measured, last), &mut self.acc)
     }
 

@@ -2,6 +2,9 @@
 //! run folder about once a second, so the supervisor can tell a live process from a hung one and
 //! follow the accounts of a run over time without asking the process anything.
 //!
+//! The line is `beat1` and `key=value` words up to `end`, so a reader skips the keys it does not
+//! know and leaves the ones a writer did not send at 0: keys are added without a new version.
+//!
 //! Writing a beat allocates nothing (the line is formatted into a stack buffer and written in
 //! place with `pwrite`), so a robot can beat from inside its control loop.
 
@@ -9,8 +12,9 @@ use std::io::Write;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
-/// Bytes of one beat on disk (the line is padded with spaces to this size).
-pub const HEARTBEAT_BYTES: usize = 320;
+/// Bytes of one beat on disk (the line is padded with spaces to this size): room for every field
+/// at its largest value (tested), so no beat is ever cut short of its `end`.
+pub const HEARTBEAT_BYTES: usize = 768;
 const VERSION: &str = "beat1";
 
 /// What a process reports in a beat. Counters are totals since the process started.
@@ -41,6 +45,16 @@ pub struct Heartbeat {
     pub edges: u64,
     /// Neighbour subscriptions currently open.
     pub subscriptions: u64,
+    /// Which start of the process this is (0 the first; the supervisor counts restarts up).
+    pub incarnation: u64,
+    /// Robots (realtime): wake-up lateness, 99th percentile since the process started, ns.
+    pub lateness_p99_ns: u64,
+    /// Robots (realtime): the age of the neighbours' data a tick took, median, ns.
+    pub data_age_p50_ns: u64,
+    /// Robots: the position last published, in millionths of the scenario's unit of length
+    /// (integers keep the line's grammar; a micro-unit is far below what a map can show).
+    pub x_micro: i64,
+    pub y_micro: i64,
 }
 
 macro_rules! beat_fields {
@@ -61,7 +75,12 @@ macro_rules! beat_fields {
             measurements_missing,
             neighbours,
             edges,
-            subscriptions
+            subscriptions,
+            incarnation,
+            lateness_p99_ns,
+            data_age_p50_ns,
+            x_micro,
+            y_micro
         )
     };
 }
@@ -98,7 +117,8 @@ impl Heartbeat {
                 break;
             }
             let (key, value) = word.split_once('=')?;
-            let value: u64 = value.parse().ok()?;
+            // Wide enough for every field's type; each field takes only what fits it.
+            let value: i128 = value.parse().ok()?;
             macro_rules! set {
                 ($($f:ident),*) => {
                     match key {
@@ -110,6 +130,20 @@ impl Heartbeat {
             beat_fields!(set);
         }
         complete.then_some(beat)
+    }
+
+    /// A position in the scenario's unit as the beat carries it (see [`Heartbeat::x_micro`]).
+    pub fn micro(v: f64) -> i64 {
+        if v.is_finite() {
+            (v * 1e6).round() as i64
+        } else {
+            0
+        }
+    }
+
+    /// The position carried, in the scenario's unit.
+    pub fn position(&self) -> (f64, f64) {
+        (self.x_micro as f64 * 1e-6, self.y_micro as f64 * 1e-6)
     }
 
     /// The newest beat in `path`, if it exists and reads whole.
@@ -170,11 +204,50 @@ mod tests {
             neighbours: 9,
             edges: 10,
             subscriptions: 11,
+            incarnation: 2,
+            lateness_p99_ns: 14,
+            data_age_p50_ns: 15,
+            x_micro: -16,
+            y_micro: 17,
         };
         let mut buf = [0u8; HEARTBEAT_BYTES];
         assert_eq!(beat.encode(&mut buf), HEARTBEAT_BYTES);
         let text = std::str::from_utf8(&buf).unwrap();
         assert_eq!(Heartbeat::parse(text), Some(beat));
+    }
+
+    #[test]
+    fn every_field_at_its_largest_fits_the_line() {
+        let mut beat =
+            Heartbeat { pid: u32::MAX, x_micro: i64::MIN, y_micro: i64::MIN, ..Default::default() };
+        macro_rules! max {
+            ($($f:ident),*) => { $( if stringify!($f) != "pid" && !stringify!($f).ends_with("_micro") {
+                beat.$f = u64::MAX.try_into().unwrap();
+            } )* };
+        }
+        beat_fields!(max);
+        let mut buf = [0u8; HEARTBEAT_BYTES];
+        beat.encode(&mut buf);
+        assert_eq!(Heartbeat::parse(std::str::from_utf8(&buf).unwrap()), Some(beat));
+        assert_eq!(buf[HEARTBEAT_BYTES - 1], b'\n');
+    }
+
+    #[test]
+    fn positions_round_trip_in_micro_units_and_old_lines_still_read() {
+        assert_eq!(Heartbeat::micro(-0.25), -250_000);
+        assert_eq!(Heartbeat::micro(f64::NAN), 0);
+        let beat = Heartbeat {
+            x_micro: Heartbeat::micro(0.123456),
+            y_micro: Heartbeat::micro(-2.5),
+            ..Default::default()
+        };
+        assert_eq!(beat.position(), (0.123456, -2.5));
+        // A line without the newer keys (as written before they existed) reads with them at 0.
+        let old = Heartbeat::parse("beat1 time_ns=5 pid=7 steps=3 end").unwrap();
+        assert_eq!((old.pid, old.steps, old.incarnation, old.x_micro), (7, 3, 0, 0));
+        // A counter is never negative.
+        assert_eq!(Heartbeat::parse("beat1 steps=-1 end"), None);
+        assert_eq!(Heartbeat::parse("beat1 pid=4294967296 end"), None, "pid does not fit u32");
     }
 
     #[test]
