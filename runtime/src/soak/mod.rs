@@ -53,7 +53,7 @@ pub enum SoakError {
     Launch(LaunchError),
     #[error("cannot write {}: {source}", path.display())]
     Write { path: PathBuf, source: std::io::Error },
-    /// A CSV file (its I/O errors read as `Write`'s).
+    /// A CSV file's rows could not be formed (writing the file is `Write`).
     #[error("cannot write {}: {source}", path.display())]
     Csv { path: PathBuf, source: csv::Error },
     #[error(transparent)]
