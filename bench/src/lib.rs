@@ -13,6 +13,7 @@
 //! crossbeam channel, a bare periodic thread, cyclictest). Its peer processes are
 //! [`peer::play_role`] (`covey bench-peer`).
 
+pub mod capacity;
 pub mod case;
 pub mod children;
 pub mod env;

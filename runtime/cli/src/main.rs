@@ -4,6 +4,7 @@
 //! (command line, scenario file).
 
 mod bench;
+mod capacity;
 mod convergence;
 mod demo;
 mod rehearse;
@@ -103,6 +104,8 @@ enum Command {
     /// Consensus-messaging latency, timestep jitter, data age and the lockstep tick rate, idle and
     /// under a realtime swarm, beside raw iceoryx2, sockets, a channel and a bare thread.
     Bench(bench::BenchArgs),
+    /// The robots x rate grid of realtime swarms this machine holds within a deadline budget.
+    Capacity(capacity::CapacityArgs),
     /// (internal) A peer process of `covey bench`.
     #[command(hide = true)]
     BenchPeer {
@@ -451,6 +454,7 @@ fn main() -> ExitCode {
         Command::Oracle { spec } => role(covey_oracle::serve_measurements(&spec)),
         Command::Discovery { spec, incarnation } => role(covey_discovery::serve_graph(&spec, incarnation)),
         Command::Bench(a) => bench::run(a),
+        Command::Capacity(a) => capacity::run(a),
         Command::BenchPeer { spec } => bench::peer(&spec),
     };
     match result {

@@ -1,0 +1,365 @@
+//! One cell of the sweep: a realtime swarm of `robots` at `rate_hz` for a few seconds, launched
+//! and supervised in this process through covey-runtime's launcher (as `covey soak` does), its
+//! processes' CPU read from /proc over a window inside the run, then its robots' counters and
+//! histograms gathered.
+
+use super::grid::{ratio, Judged};
+use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters};
+use covey_node::procfs;
+use covey_node::rt::{Priority, RtSettings};
+use covey_node::scenario::{self, Overrides, Scenario};
+use covey_node::spec::{Period, RoleSettings};
+use covey_node::Mode;
+use covey_runtime::swarm::launcher::{self, LaunchSettings, RunOptions};
+use covey_runtime::swarm::running::Swarm;
+use covey_runtime::swarm::supervisor::{Observer, Supervisor, SupervisorEvent, SupervisorOptions};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How the cells are run.
+#[derive(Clone, Debug)]
+pub struct CellSettings {
+    pub seconds: f64,
+    /// SCHED_FIFO for every role (where permitted).
+    pub fifo: bool,
+    /// mlockall for every role.
+    pub lock_memory: bool,
+    pub exe: PathBuf,
+}
+
+/// The settings asked of every role: SCHED_FIFO at the bench's level (robots, the oracle and
+/// discovery alike, so that the robots do not starve what they wait on), locked memory if asked.
+pub fn role_settings(s: &CellSettings) -> RoleSettings {
+    let one = RtSettings {
+        cpus: Vec::new(),
+        priority: if s.fifo { Priority::Fifo(crate::env::FIFO_LEVEL) } else { Priority::Inherit },
+        lock_memory: s.lock_memory,
+    };
+    RoleSettings { robot: one.clone(), oracle: one.clone(), discovery: one }
+}
+
+/// CPU of the swarm's processes, per robot tick due in the window, in microseconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CpuPerTick {
+    /// The /proc window: seconds, and the robot ticks due in it (robots x rate x seconds).
+    pub window_s: f64,
+    pub robot_ticks: f64,
+    /// Everything: user + system of every robot, the oracle and discovery.
+    pub total_us: f64,
+    pub robots_user_us: f64,
+    pub robots_system_us: f64,
+    pub oracle_us: f64,
+    pub discovery_us: f64,
+    /// Cores the whole swarm kept busy over the window (CPU seconds / wall seconds).
+    pub cores_busy: f64,
+    /// Cores the oracle and discovery each kept busy (1.0: one core, saturated).
+    pub oracle_cores: f64,
+    pub discovery_cores: f64,
+    /// The robots' context switches per tick: voluntary (sleeping for the deadline, a lock) and
+    /// involuntary (preempted).
+    pub robot_voluntary_switches: f64,
+    pub robot_involuntary_switches: f64,
+}
+
+/// Everything a cell measured.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Measured {
+    pub connected_s: f64,
+    pub robots_reporting: usize,
+    pub robot_ticks: u64,
+    pub deadline_misses: u64,
+    pub miss_ratio: f64,
+    pub ticks_skipped: u64,
+    /// Every robot's wake-ups pooled (the robots' histograms merged).
+    pub lateness_p50_ns: u64,
+    pub lateness_p99_ns: u64,
+    pub lateness_max_ns: u64,
+    pub data_age_p50_ns: u64,
+    pub data_age_p99_ns: u64,
+    pub samples_lost: u64,
+    /// Gaps discovery saw in the robots' states (not in the budget: the graph uses the newest).
+    pub discovery_samples_lost: u64,
+    pub steps: u64,
+    pub steps_without_measurement: u64,
+    pub unmeasured_ratio: f64,
+    pub steps_held: u64,
+    /// A tick's work (wake-up to the last send), median over robots of each robot's p50 / p99.
+    pub tick_work_p50_ns: u64,
+    pub tick_work_p99_ns: u64,
+    pub oracle_requests_answered: u64,
+    pub cpu: Option<CpuPerTick>,
+    /// Peak RSS (VmHWM) per robot, median and largest, kB.
+    pub rss_median_kb: u64,
+    pub rss_max_kb: u64,
+    /// Resident memory not shared (statm resident - shared) per robot near the run's end,
+    /// median, kB: what one more robot costs beyond the shared mappings.
+    pub private_median_kb: Option<u64>,
+    /// Robots whose SCHED_FIFO request took effect, of those reporting.
+    pub robots_fifo: usize,
+    pub failed_processes: Vec<String>,
+}
+
+impl Measured {
+    pub fn judged(&self) -> Judged {
+        Judged {
+            robot_ticks: self.robot_ticks,
+            deadline_misses: self.deadline_misses,
+            lateness_p99_ns: self.lateness_p99_ns,
+            samples_lost: self.samples_lost,
+            steps: self.steps,
+            steps_without_measurement: self.steps_without_measurement,
+        }
+    }
+}
+
+fn median(mut v: Vec<u64>) -> u64 {
+    v.sort_unstable();
+    v.get(v.len() / 2).copied().unwrap_or(0)
+}
+
+/// The cell's figures from every process's counters and the robots' histograms (pure: the
+/// files are read by the caller).
+pub fn summarise(counters: &[ProcessCounters], hists: &[LoopHistograms]) -> Measured {
+    let robots: Vec<&ProcessCounters> = counters.iter().filter(|c| c.role == "robot").collect();
+    let sum = |f: fn(&ProcessCounters) -> u64| robots.iter().map(|c| f(c)).sum::<u64>();
+    let (mut lateness, mut age) = (NanosHistogram::default(), NanosHistogram::default());
+    for h in hists {
+        lateness.add(&NanosHistogram::from_counts(&h.wake_lateness));
+        age.add(&NanosHistogram::from_counts(&h.data_age));
+    }
+    let steps = sum(|c| c.steps);
+    let skipped = sum(|c| c.ticks_skipped);
+    let misses = sum(|c| c.deadline_misses);
+    let unmeasured = sum(|c| c.measurements_missing);
+    let fifo = |c: &&&ProcessCounters| {
+        c.rt.as_ref().is_some_and(|rt| rt.scheduler.starts_with("SCHED_FIFO"))
+    };
+    Measured {
+        robots_reporting: robots.len(),
+        robot_ticks: steps + skipped,
+        deadline_misses: misses,
+        miss_ratio: ratio(misses, steps + skipped),
+        ticks_skipped: skipped,
+        lateness_p50_ns: lateness.quantile(0.5),
+        lateness_p99_ns: lateness.quantile(0.99),
+        lateness_max_ns: lateness.hdr().max(),
+        data_age_p50_ns: age.quantile(0.5),
+        data_age_p99_ns: age.quantile(0.99),
+        samples_lost: sum(|c| c.samples_missed),
+        discovery_samples_lost: counters.iter().filter(|c| c.role == "discovery").map(|c| c.samples_missed).sum(),
+        steps,
+        steps_without_measurement: unmeasured,
+        unmeasured_ratio: ratio(unmeasured, steps),
+        steps_held: sum(|c| c.steps_held),
+        tick_work_p50_ns: median(robots.iter().map(|c| c.tick_work.p50_ns).collect()),
+        tick_work_p99_ns: median(robots.iter().map(|c| c.tick_work.p99_ns).collect()),
+        oracle_requests_answered: counters.iter().filter(|c| c.role == "oracle").map(|c| c.steps).sum(),
+        rss_median_kb: median(robots.iter().map(|c| c.max_rss_kb).collect()),
+        rss_max_kb: robots.iter().map(|c| c.max_rss_kb).max().unwrap_or(0),
+        robots_fifo: robots.iter().filter(fifo).count(),
+        ..Default::default()
+    }
+}
+
+/// One process at one instant: its CPU ticks and context switches.
+#[derive(Clone, Debug)]
+struct ProcSample {
+    role: &'static str,
+    /// User and system CPU time, clock ticks.
+    user: u64,
+    system: u64,
+    voluntary: u64,
+    involuntary: u64,
+    private_kb: u64,
+}
+
+#[derive(Clone, Debug)]
+struct Snapshot {
+    at_ns: u64,
+    procs: Vec<Option<ProcSample>>,
+}
+
+fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
+    let procs = swarm
+        .procs
+        .all
+        .iter()
+        .map(|p| {
+            let pid = p.pid();
+            let stat = procfs::stat(pid)?;
+            let status = procfs::status(pid)?;
+            let role = if p.name == "oracle" {
+                "oracle"
+            } else if p.name == "discovery" {
+                "discovery"
+            } else {
+                "robot"
+            };
+            Some(ProcSample {
+                role,
+                user: stat.utime,
+                system: stat.stime,
+                voluntary: status.count("voluntary_ctxt_switches").unwrap_or(0),
+                involuntary: status.count("nonvoluntary_ctxt_switches").unwrap_or(0),
+                private_kb: if memory { procfs::statm(pid).map_or(0, |m| m.private_kb()) } else { 0 },
+            })
+        })
+        .collect();
+    Snapshot { at_ns, procs }
+}
+
+/// Reads /proc twice: once `warm_ns` after the common start, once `before_end_ns` before the
+/// planned end (while every process still runs); nothing in between, so that the reading itself
+/// (two files per process) takes no CPU from the swarm during the window.
+struct CpuWindow {
+    from_ns: u64,
+    to_ns: u64,
+    first: Option<Snapshot>,
+    last: Option<Snapshot>,
+}
+
+impl Observer for CpuWindow {
+    fn observe(&mut self, swarm: &Swarm, _: &[SupervisorEvent], now_ns: u64) {
+        if self.first.is_none() && now_ns >= self.from_ns && now_ns < self.to_ns {
+            self.first = Some(snapshot(swarm, now_ns, false));
+        } else if self.first.is_some() && self.last.is_none() && now_ns >= self.to_ns && now_ns < swarm.end_ns() {
+            self.last = Some(snapshot(swarm, now_ns, true));
+        }
+    }
+}
+
+impl CpuWindow {
+    /// CPU per robot tick, and each robot's private memory at the end, from the two readings
+    /// (processes missing from either, restarted or gone, are left out).
+    fn per_tick(&self, robots: usize, rate_hz: f64) -> Option<(CpuPerTick, Vec<u64>)> {
+        let (a, b) = (self.first.as_ref()?, self.last.as_ref()?);
+        let window_s = (b.at_ns - a.at_ns) as f64 / 1e9;
+        let ticks = robots as f64 * rate_hz * window_s;
+        if ticks <= 0.0 {
+            return None;
+        }
+        let us = 1e6 / procfs::clock_ticks_per_s();
+        let mut c = CpuPerTick { window_s, robot_ticks: ticks, ..Default::default() };
+        let mut private = Vec::new();
+        // CPU ticks: robots' user, robots' system, the oracle, discovery.
+        let mut t = [0u64; 4];
+        for (x, y) in a.procs.iter().zip(&b.procs) {
+            let (Some(x), Some(y)) = (x, y) else { continue };
+            let (du, ds) = (y.user.saturating_sub(x.user), y.system.saturating_sub(x.system));
+            match y.role {
+                "oracle" => t[2] += du + ds,
+                "discovery" => t[3] += du + ds,
+                _ => {
+                    t[0] += du;
+                    t[1] += ds;
+                    c.robot_voluntary_switches += y.voluntary.saturating_sub(x.voluntary) as f64;
+                    c.robot_involuntary_switches += y.involuntary.saturating_sub(x.involuntary) as f64;
+                    private.push(y.private_kb);
+                }
+            }
+        }
+        let per_tick = |n: u64| n as f64 * us / ticks;
+        let cores = |n: u64| n as f64 * us / 1e6 / window_s;
+        c.robots_user_us = per_tick(t[0]);
+        c.robots_system_us = per_tick(t[1]);
+        c.oracle_us = per_tick(t[2]);
+        c.discovery_us = per_tick(t[3]);
+        c.total_us = per_tick(t.iter().sum());
+        c.cores_busy = cores(t.iter().sum());
+        c.oracle_cores = cores(t[2]);
+        c.discovery_cores = cores(t[3]);
+        c.robot_voluntary_switches /= ticks;
+        c.robot_involuntary_switches /= ticks;
+        Some((c, private))
+    }
+}
+
+/// What running one cell gave.
+#[derive(Debug)]
+pub struct CellRun {
+    pub measured: Measured,
+    pub interrupted: bool,
+    pub wall_s: f64,
+    /// The run's folder (summary.json, processes.csv), if kept.
+    pub folder: PathBuf,
+}
+
+/// Why a cell produced no figures.
+#[derive(Debug, thiserror::Error)]
+pub enum CellError {
+    #[error("the swarm did not start: {0}")]
+    Launch(String),
+    #[error("the run could not be gathered: {0}")]
+    Gather(String),
+    #[error("interrupted during start-up")]
+    Interrupted,
+}
+
+/// The paper preset with `robots` robots for `seconds`.
+///
+/// # Errors
+/// The override is invalid (the message is the scenario's).
+pub fn scenario_of(robots: usize, seconds: f64) -> Result<Scenario, String> {
+    let file = scenario::load_preset(crate::PAPER_PRESET).map_err(|e| e.to_string())?;
+    Scenario::new(file, Overrides { robots: Some(robots), duration: Some(seconds), seed: None }).map_err(|e| e.to_string())
+}
+
+/// Runs one cell into `folder`.
+///
+/// # Errors
+/// The swarm did not start, or its results could not be gathered.
+pub fn run(
+    s: &CellSettings,
+    robots: usize,
+    rate_hz: f64,
+    folder: &Path,
+    label: &str,
+) -> Result<CellRun, CellError> {
+    let sc = scenario_of(robots, s.seconds).map_err(CellError::Launch)?;
+    let rate = Period::from_hz(rate_hz).map_err(|e| CellError::Launch(e.to_string()))?;
+    let opts = RunOptions {
+        mode: Mode::Realtime,
+        rate: Some(rate),
+        out: folder.to_path_buf(),
+        figures: false,
+        quiet: true,
+        exe: s.exe.clone(),
+        external_robots: Vec::new(),
+    };
+    let extra = LaunchSettings { settings: role_settings(s), ..Default::default() };
+    let mut swarm = launcher::launch(&sc, &opts, &extra).map_err(|e| match e {
+        launcher::LaunchError::Interrupted => CellError::Interrupted,
+        e => CellError::Launch(e.to_string()),
+    })?;
+    let connected_s = swarm.connected_s;
+    let span = swarm.end_ns() - swarm.start_ns;
+    // Leave out the first quarter (up to 1 s: the first graph, first subscriptions) and the
+    // last tenth (up to 0.5 s: the second reading must see every process still running).
+    let warm = (span / 4).min(1_000_000_000);
+    let tail = (span / 10).min(500_000_000);
+    let mut window = CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
+    let sup_opts = SupervisorOptions {
+        observe_every: Duration::from_millis(50),
+        label: label.to_string(),
+        ..Default::default()
+    };
+    let started = Instant::now();
+    let mut supervisor = Supervisor::new(sup_opts, &swarm);
+    supervisor.supervise(&mut swarm, &mut window);
+    let interrupted = swarm.stopped();
+    let wall_s = started.elapsed().as_secs_f64();
+    let dir = swarm.spec.dir.clone();
+    let outcome = swarm.finish(wall_s, folder, false).map_err(|e| CellError::Gather(e.to_string()))?;
+    let hists: Vec<LoopHistograms> = (0..robots)
+        .filter_map(|i| LoopHistograms::load(&LoopHistograms::path(&dir, &format!("robot-{i}"))))
+        .collect();
+    let mut measured = summarise(&outcome.counters, &hists);
+    measured.connected_s = connected_s;
+    measured.failed_processes = outcome.failed.clone();
+    if let Some((cpu, private)) = window.per_tick(robots, rate_hz) {
+        measured.cpu = Some(cpu);
+        measured.private_median_kb = (!private.is_empty()).then(|| median(private));
+    }
+    Ok(CellRun { measured, interrupted, wall_s, folder: folder.to_path_buf() })
+}
