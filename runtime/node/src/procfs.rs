@@ -2,7 +2,8 @@
 //!
 //! - a process: [`Stat`] (state, parent, CPU times, start), [`Status`] (`Name: value` fields),
 //!   [`Statm`] (memory pages), its descriptors ([`fd_count`], [`descriptors`]), [`cmdline`],
-//!   whether it is there ([`exists`], [`alive`]) and its [`children`];
+//!   [`SchedStat`] (run and run-queue time, ns), whether it is there ([`exists`], [`alive`]) and
+//!   its [`children`];
 //! - the machine: [`CpuTimes`] (the `cpu` line of /proc/stat), [`cpu_model`],
 //!   [`kernel_release`], [`loadavg`], [`sched_rt_runtime_us`], [`clock_ticks_per_s`].
 //!
@@ -106,6 +107,30 @@ impl Stat {
 /// /proc/<pid>/stat of `p`.
 pub fn stat(p: impl Into<Process>) -> Option<Stat> {
     Stat::parse(&read(p.into(), "stat")?)
+}
+
+/// /proc/<pid>/schedstat: the scheduler's own account of a process, in nanoseconds (stat's CPU
+/// times are in clock ticks, 10 ms here, too coarse for a few seconds of a light process).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SchedStat {
+    /// Time spent running on a CPU.
+    pub run_ns: u64,
+    /// Time spent runnable, waiting on a run queue for a CPU.
+    pub wait_ns: u64,
+    /// Time slices run.
+    pub slices: u64,
+}
+
+impl SchedStat {
+    pub fn parse(text: &str) -> Option<SchedStat> {
+        let mut f = text.split_whitespace().map(|v| v.parse::<u64>().ok());
+        Some(SchedStat { run_ns: f.next()??, wait_ns: f.next()??, slices: f.next()?? })
+    }
+}
+
+/// /proc/<pid>/schedstat of `p`.
+pub fn schedstat(p: impl Into<Process>) -> Option<SchedStat> {
+    SchedStat::parse(&read(p.into(), "schedstat")?)
 }
 
 /// /proc/<pid>/status: lines of `Name:<tab>value`.
@@ -324,6 +349,12 @@ mod tests {
         let s = Stat::parse(STAT).unwrap();
         assert_eq!(s, Stat { state: 'S', ppid: 17, utime: 31, stime: 7, start_time: 123456 });
         assert_eq!(s.cpu_ticks(), 38);
+        assert_eq!(
+            SchedStat::parse("1227773 40 1\n"),
+            Some(SchedStat { run_ns: 1_227_773, wait_ns: 40, slices: 1 })
+        );
+        assert_eq!(SchedStat::parse("12 x 1"), None);
+        assert!(schedstat(Process::Current).is_some_and(|s| s.run_ns > 0));
         assert!(!s.is_zombie());
         assert!(Stat::parse(&STAT.replacen(" S ", " Z ", 1)).unwrap().is_zombie());
         assert_eq!(Stat::parse("4242 covey S 17"), None, "no parenthesis");
