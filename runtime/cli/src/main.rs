@@ -9,6 +9,7 @@ mod convergence;
 mod demo;
 mod rehearse;
 mod soak;
+mod top;
 
 /// Counts heap allocations per thread (robots report their control loop's count, which must be
 /// zero); otherwise the system allocator.
@@ -73,6 +74,10 @@ enum Command {
     /// settings, runs it, measures every budget and gives a go/no-go (rehearsal.json,
     /// rehearsal.md). Exit 0 on go, 1 on no-go.
     Rehearse(rehearse::RehearseArgs),
+    /// A live view of a running run (by its folder or prefix): every process's state, steps,
+    /// rate, misses, lateness, data age, memory and restarts, sortable; the swarm as a map; the
+    /// totals and the supervisor's events. `--once --json` prints one snapshot for scripts.
+    Top(top::TopArgs),
     /// (internal) One robot process of a run.
     #[command(hide = true)]
     Robot {
@@ -433,7 +438,11 @@ fn main() -> ExitCode {
     };
     if matches!(
         cli.command,
-        Command::Simulate(_) | Command::Paper(_) | Command::Convergence(_) | Command::Presets { .. }
+        Command::Simulate(_)
+            | Command::Paper(_)
+            | Command::Convergence(_)
+            | Command::Presets { .. }
+            | Command::Top(_)
     ) {
         default_sigpipe();
     }
@@ -448,6 +457,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run(a),
         Command::Soak(a) => soak::run(a),
         Command::Rehearse(a) => rehearse::run(a),
+        Command::Top(a) => top::run(a),
         Command::Robot { spec, id, incarnation } => {
             role(covey_robot::join_run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
         }
