@@ -45,10 +45,13 @@ pub struct CpuPerTick {
     /// The /proc window: seconds, and the robot ticks due in it (robots x rate x seconds).
     pub window_s: f64,
     pub robot_ticks: f64,
-    /// Everything: user + system of every robot, the oracle and discovery.
+    /// Everything: time on a CPU (schedstat) of every robot, the oracle and discovery.
     pub total_us: f64,
+    /// The robots' time, split into user and system by the ratio of their stat clock ticks.
     pub robots_user_us: f64,
     pub robots_system_us: f64,
+    /// Time the robots were runnable but waited for a CPU (schedstat), per tick.
+    pub robots_run_queue_us: f64,
     pub oracle_us: f64,
     pub discovery_us: f64,
     /// Cores the whole swarm kept busy over the window (CPU seconds / wall seconds).
@@ -132,9 +135,7 @@ pub fn summarise(counters: &[ProcessCounters], hists: &[LoopHistograms]) -> Meas
     let skipped = sum(|c| c.ticks_skipped);
     let misses = sum(|c| c.deadline_misses);
     let unmeasured = sum(|c| c.measurements_missing);
-    let fifo = |c: &&&ProcessCounters| {
-        c.rt.as_ref().is_some_and(|rt| rt.scheduler.starts_with("SCHED_FIFO"))
-    };
+    let fifo = |c: &&&ProcessCounters| c.rt.as_ref().is_some_and(|rt| rt.scheduler.starts_with("SCHED_FIFO"));
     Measured {
         robots_reporting: robots.len(),
         robot_ticks: steps + skipped,
@@ -147,7 +148,11 @@ pub fn summarise(counters: &[ProcessCounters], hists: &[LoopHistograms]) -> Meas
         data_age_p50_ns: age.quantile(0.5),
         data_age_p99_ns: age.quantile(0.99),
         samples_lost: sum(|c| c.samples_missed),
-        discovery_samples_lost: counters.iter().filter(|c| c.role == "discovery").map(|c| c.samples_missed).sum(),
+        discovery_samples_lost: counters
+            .iter()
+            .filter(|c| c.role == "discovery")
+            .map(|c| c.samples_missed)
+            .sum(),
         steps,
         steps_without_measurement: unmeasured,
         unmeasured_ratio: ratio(unmeasured, steps),
@@ -166,9 +171,12 @@ pub fn summarise(counters: &[ProcessCounters], hists: &[LoopHistograms]) -> Meas
 #[derive(Clone, Debug)]
 struct ProcSample {
     role: &'static str,
-    /// User and system CPU time, clock ticks.
+    /// User and system CPU time, clock ticks (stat: coarse, for the split only).
     user: u64,
     system: u64,
+    /// Time on a CPU and time runnable waiting for one, ns (schedstat).
+    run_ns: u64,
+    wait_ns: u64,
     voluntary: u64,
     involuntary: u64,
     private_kb: u64,
@@ -189,6 +197,7 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
             let pid = p.pid();
             let stat = procfs::stat(pid)?;
             let status = procfs::status(pid)?;
+            let sched = procfs::schedstat(pid)?;
             let role = if p.name == "oracle" {
                 "oracle"
             } else if p.name == "discovery" {
@@ -200,6 +209,8 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
                 role,
                 user: stat.utime,
                 system: stat.stime,
+                run_ns: sched.run_ns,
+                wait_ns: sched.wait_ns,
                 voluntary: status.count("voluntary_ctxt_switches").unwrap_or(0),
                 involuntary: status.count("nonvoluntary_ctxt_switches").unwrap_or(0),
                 private_kb: if memory { procfs::statm(pid).map_or(0, |m| m.private_kb()) } else { 0 },
@@ -223,7 +234,11 @@ impl Observer for CpuWindow {
     fn observe(&mut self, swarm: &Swarm, _: &[SupervisorEvent], now_ns: u64) {
         if self.first.is_none() && now_ns >= self.from_ns && now_ns < self.to_ns {
             self.first = Some(snapshot(swarm, now_ns, false));
-        } else if self.first.is_some() && self.last.is_none() && now_ns >= self.to_ns && now_ns < swarm.end_ns() {
+        } else if self.first.is_some()
+            && self.last.is_none()
+            && now_ns >= self.to_ns
+            && now_ns < swarm.end_ns()
+        {
             self.last = Some(snapshot(swarm, now_ns, true));
         }
     }
@@ -239,36 +254,41 @@ impl CpuWindow {
         if ticks <= 0.0 {
             return None;
         }
-        let us = 1e6 / procfs::clock_ticks_per_s();
         let mut c = CpuPerTick { window_s, robot_ticks: ticks, ..Default::default() };
         let mut private = Vec::new();
-        // CPU ticks: robots' user, robots' system, the oracle, discovery.
-        let mut t = [0u64; 4];
+        // ns on a CPU: robots, the oracle, discovery; the robots' run-queue wait; the robots'
+        // user and system clock ticks (for the split of their time).
+        let (mut run, mut wait, mut user, mut system) = ([0u64; 3], 0u64, 0u64, 0u64);
         for (x, y) in a.procs.iter().zip(&b.procs) {
             let (Some(x), Some(y)) = (x, y) else { continue };
-            let (du, ds) = (y.user.saturating_sub(x.user), y.system.saturating_sub(x.system));
+            let d = y.run_ns.saturating_sub(x.run_ns);
             match y.role {
-                "oracle" => t[2] += du + ds,
-                "discovery" => t[3] += du + ds,
+                "oracle" => run[1] += d,
+                "discovery" => run[2] += d,
                 _ => {
-                    t[0] += du;
-                    t[1] += ds;
+                    run[0] += d;
+                    wait += y.wait_ns.saturating_sub(x.wait_ns);
+                    user += y.user.saturating_sub(x.user);
+                    system += y.system.saturating_sub(x.system);
                     c.robot_voluntary_switches += y.voluntary.saturating_sub(x.voluntary) as f64;
                     c.robot_involuntary_switches += y.involuntary.saturating_sub(x.involuntary) as f64;
                     private.push(y.private_kb);
                 }
             }
         }
-        let per_tick = |n: u64| n as f64 * us / ticks;
-        let cores = |n: u64| n as f64 * us / 1e6 / window_s;
-        c.robots_user_us = per_tick(t[0]);
-        c.robots_system_us = per_tick(t[1]);
-        c.oracle_us = per_tick(t[2]);
-        c.discovery_us = per_tick(t[3]);
-        c.total_us = per_tick(t.iter().sum());
-        c.cores_busy = cores(t.iter().sum());
-        c.oracle_cores = cores(t[2]);
-        c.discovery_cores = cores(t[3]);
+        let per_tick = |ns: u64| ns as f64 / 1e3 / ticks;
+        let cores = |ns: u64| ns as f64 / 1e9 / window_s;
+        let robots_us = per_tick(run[0]);
+        let user_share = if user + system > 0 { user as f64 / (user + system) as f64 } else { 0.0 };
+        c.robots_user_us = robots_us * user_share;
+        c.robots_system_us = robots_us - c.robots_user_us;
+        c.robots_run_queue_us = per_tick(wait);
+        c.oracle_us = per_tick(run[1]);
+        c.discovery_us = per_tick(run[2]);
+        c.total_us = per_tick(run.iter().sum());
+        c.cores_busy = cores(run.iter().sum());
+        c.oracle_cores = cores(run[1]);
+        c.discovery_cores = cores(run[2]);
         c.robot_voluntary_switches /= ticks;
         c.robot_involuntary_switches /= ticks;
         Some((c, private))
@@ -302,7 +322,8 @@ pub enum CellError {
 /// The override is invalid (the message is the scenario's).
 pub fn scenario_of(robots: usize, seconds: f64) -> Result<Scenario, String> {
     let file = scenario::load_preset(crate::PAPER_PRESET).map_err(|e| e.to_string())?;
-    Scenario::new(file, Overrides { robots: Some(robots), duration: Some(seconds), seed: None }).map_err(|e| e.to_string())
+    Scenario::new(file, Overrides { robots: Some(robots), duration: Some(seconds), seed: None })
+        .map_err(|e| e.to_string())
 }
 
 /// Runs one cell into `folder`.
@@ -338,7 +359,8 @@ pub fn run(
     // last tenth (up to 0.5 s: the second reading must see every process still running).
     let warm = (span / 4).min(1_000_000_000);
     let tail = (span / 10).min(500_000_000);
-    let mut window = CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
+    let mut window =
+        CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
     let sup_opts = SupervisorOptions {
         observe_every: Duration::from_millis(50),
         label: label.to_string(),

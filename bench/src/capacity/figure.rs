@@ -76,12 +76,15 @@ pub fn draw(path: &Path, s: &Sweep) -> Result<(), CapacityError> {
         text(&format!("{hz} Hz"), (centre(&rects[0][c]).0, bottom + 20), 15)?;
     }
     let legend_y = SIZE.1 as i32 - 40;
-    for (i, v) in [Verdict::Holds, Verdict::Fails, Verdict::Skipped, Verdict::Interrupted].into_iter().enumerate() {
+    for (i, v) in
+        [Verdict::Holds, Verdict::Fails, Verdict::Skipped, Verdict::Interrupted].into_iter().enumerate()
+    {
         let x = MARGIN.0 as i32 + 180 * i as i32;
         root.draw(&Rectangle::new([(x, legend_y - 9), (x + 18, legend_y + 9)], colour(v).filled()))
             .map_err(|e| err(e.to_string()))?;
         let style = TextStyle::from((FONT, 14).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
-        root.draw(&Text::new(v.label().to_string(), (x + 26, legend_y), style)).map_err(|e| err(e.to_string()))?;
+        root.draw(&Text::new(v.label().to_string(), (x + 26, legend_y), style))
+            .map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())

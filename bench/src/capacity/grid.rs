@@ -165,7 +165,7 @@ impl Verdicts {
     /// failed or the sweep was interrupted.
     pub fn should_run(&self, row: usize, column: usize) -> bool {
         let row_cells = &self.cells[row];
-        !row_cells[..column].iter().any(|v| *v == Some(Verdict::Fails))
+        !row_cells[..column].contains(&Some(Verdict::Fails))
             && !self.cells.iter().flatten().any(|v| *v == Some(Verdict::Interrupted))
     }
 
@@ -225,7 +225,12 @@ pub fn layout(
             (0..columns as i32)
                 .map(|c| {
                     let x = left as i32 + c * cw;
-                    Rect { left: x + g / 2, top: top_y + g / 2, right: x + cw - g / 2, bottom: top_y + ch - g / 2 }
+                    Rect {
+                        left: x + g / 2,
+                        top: top_y + g / 2,
+                        right: x + cw - g / 2,
+                        bottom: top_y + ch - g / 2,
+                    }
                 })
                 .collect()
         })

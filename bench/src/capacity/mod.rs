@@ -71,9 +71,7 @@ impl CapacityOptions {
         if let Some(n) = self.robots.iter().find(|&&n| n == 0) {
             return bad(format!("--robots: {n} robots is not a swarm"));
         }
-        if let Some(hz) =
-            self.rates_hz.iter().find(|&&hz| covey_node::spec::Period::from_hz(hz).is_err())
-        {
+        if let Some(hz) = self.rates_hz.iter().find(|&&hz| covey_node::spec::Period::from_hz(hz).is_err()) {
             return bad(format!(
                 "--rates: {hz} Hz is not a loop rate (above 0, at most {} Hz)",
                 covey_node::spec::Period::MAX_HZ
@@ -83,7 +81,9 @@ impl CapacityOptions {
         if !strictly_rising(&self.rates_hz)
             || !strictly_rising(&self.robots.iter().map(|&n| n as f64).collect::<Vec<_>>())
         {
-            return bad("--robots and --rates must each rise strictly (a row stops at its first failure)".into());
+            return bad(
+                "--robots and --rates must each rise strictly (a row stops at its first failure)".into()
+            );
         }
         if !(self.seconds.is_finite() && self.seconds >= 1.0 && self.seconds <= 3600.0) {
             return bad(format!("--seconds: {} is not from 1 to 3600", self.seconds));

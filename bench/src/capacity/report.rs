@@ -66,10 +66,16 @@ pub struct Largest {
 }
 
 /// What the stopping rule is, in the JSON's words.
-const STOPPING_RULE: &str = "row by row (robots ascending), rates ascending; a row stops at its first failing cell";
+const STOPPING_RULE: &str =
+    "row by row (robots ascending), rates ascending; a row stops at its first failing cell";
 
-const TARGETS_TABLE: TableStyle<'static> =
-    TableStyle { item: "target", pass: "met", fail: "**missed**", missing: "not in the sweep", detail_column: true };
+const TARGETS_TABLE: TableStyle<'static> = TableStyle {
+    item: "target",
+    pass: "met",
+    fail: "**missed**",
+    missing: "not in the sweep",
+    detail_column: true,
+};
 
 /// The largest holding cell of the sweep.
 pub fn largest(cells: &[CellOutcome]) -> Option<Largest> {
@@ -86,7 +92,8 @@ pub fn targets(cells: &[CellOutcome]) -> Vec<Check> {
             let name = format!("{n} robots at {hz} Hz hold the budget");
             match cell {
                 Some(c) => {
-                    let failed: Vec<&str> = c.checks.iter().filter(|k| !k.ok).map(|k| k.name.as_str()).collect();
+                    let failed: Vec<&str> =
+                        c.checks.iter().filter(|k| !k.ok).map(|k| k.name.as_str()).collect();
                     let detail = match (c.verdict, &c.note) {
                         (Verdict::Holds, _) => "every check held".to_string(),
                         (_, Some(note)) => note.clone(),
@@ -192,7 +199,8 @@ pub fn grid_table(s: &Sweep) -> String {
     for &n in s.opts.robots.iter().rev() {
         let _ = write!(t, "| {n} |");
         for &hz in &s.opts.rates_hz {
-            let v = s.cells.iter().find(|c| c.robots == n && c.rate_hz == hz).map_or("-", |c| c.verdict.label());
+            let v =
+                s.cells.iter().find(|c| c.robots == n && c.rate_hz == hz).map_or("-", |c| c.verdict.label());
             let v = if v == "holds" { "holds".to_string() } else { format!("**{v}**") };
             let v = if v == "**skipped**" { "skipped".to_string() } else { v };
             let _ = write!(t, " {v} |");
@@ -256,7 +264,13 @@ pub fn markdown(s: &Sweep) -> String {
     for c in s.cells.iter().filter(|c| c.measured.is_some() || c.verdict == Verdict::Fails) {
         let failed = failed_checks(c);
         let Some(m) = &c.measured else {
-            let _ = writeln!(md, "| {} | {} | {} | | | | | | | | | | | {failed} |", c.robots, c.rate_hz, c.verdict.label());
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | | | | | | | | | | | {failed} |",
+                c.robots,
+                c.rate_hz,
+                c.verdict.label()
+            );
             continue;
         };
         let period_ns = 1e9 / c.rate_hz;
@@ -281,7 +295,7 @@ pub fn markdown(s: &Sweep) -> String {
         );
     }
     md.push_str(
-        "\n## Where a robot tick's CPU goes\n\nMicroseconds of CPU per robot tick over the /proc window (user + system from /proc/<pid>/stat), by process and mode; the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots); context switches per tick. The robots' counters time no phase of the tick (their `Phase` counts allocations), so the split is by process and by user / kernel time.\n\n| robots | rate | robots user | robots system | oracle | discovery | total | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
+        "\n## Where a robot tick's CPU goes\n\nMicroseconds per robot tick over the /proc window: each process's time on a CPU (user + system, from /proc/<pid>/schedstat in ns; the robots' split into user and system by the ratio of their /proc/<pid>/stat clock ticks), the time the robots were runnable but waited for a CPU, the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots) and context switches per tick. The robots' counters time no phase of a tick (their `Phase` counts allocations), so the split is by process and by user / kernel time.\n\n| robots | rate | robots user | robots system | oracle | discovery | total CPU | robots' run-queue wait | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
     );
     for c in &s.cells {
         let (Some(m), Some(cpu)) = (&c.measured, c.measured.as_ref().and_then(|m| m.cpu.as_ref())) else {
@@ -289,7 +303,7 @@ pub fn markdown(s: &Sweep) -> String {
         };
         let _ = writeln!(
             md,
-            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} / {:.0} | {:.2} / {:.2} |",
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} / {:.0} | {:.2} / {:.2} |",
             c.robots,
             c.rate_hz,
             cpu.robots_user_us,
@@ -297,6 +311,7 @@ pub fn markdown(s: &Sweep) -> String {
             cpu.oracle_us,
             cpu.discovery_us,
             cpu.total_us,
+            cpu.robots_run_queue_us,
             m.tick_work_p50_ns as f64 / 1e3,
             m.tick_work_p99_ns as f64 / 1e3,
             cpu.robot_voluntary_switches,

@@ -77,7 +77,10 @@ pub fn run(args: CapacityArgs) -> Result<(), Failure> {
     let holds = sweep.cells.iter().filter(|c| c.verdict == capacity::grid::Verdict::Holds).count();
     println!("covey capacity: {holds} of {} cells hold the budget", sweep.cells.len());
     match capacity::report::largest(&sweep.cells) {
-        Some(l) => println!("  largest that holds: {} robots at {} Hz ({:.0} robot ticks/s)", l.robots, l.rate_hz, l.product),
+        Some(l) => println!(
+            "  largest that holds: {} robots at {} Hz ({:.0} robot ticks/s)",
+            l.robots, l.rate_hz, l.product
+        ),
         None => println!("  no cell holds"),
     }
     for f in &sweep.files {
