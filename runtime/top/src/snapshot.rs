@@ -56,13 +56,13 @@ pub struct Totals {
     pub graph_sequence: Option<u64>,
 }
 
-/// What a process is doing, by /proc and its beat; ordered from fine to worst.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+/// What a process is doing, by /proc and its beat.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ProcState {
     Running,
     Sleeping,
-    /// No whole beat yet.
+    /// No whole beat yet (just started, or never got that far).
     Starting,
     /// Its watchdog flagged it (deadline overruns in a row).
     Flagged,
@@ -98,6 +98,19 @@ impl ProcState {
             ProcState::Stale => "stale",
             ProcState::Zombie => "zombie",
             ProcState::Exited => "exited",
+        }
+    }
+
+    /// How bad it is, for sorting worst first: running and sleeping are the same (fine).
+    pub fn severity(self) -> u8 {
+        match self {
+            ProcState::Running | ProcState::Sleeping => 0,
+            ProcState::Starting => 1,
+            ProcState::Flagged => 2,
+            ProcState::Stopped => 3,
+            ProcState::Stale => 4,
+            ProcState::Zombie => 5,
+            ProcState::Exited => 6,
         }
     }
 
@@ -214,7 +227,8 @@ fn row(p: &ProcessInput, events: &[SupervisorEvent], now_ns: u64) -> ProcessRow 
     let incarnation = mine().map(|e| u64::from(e.incarnation)).chain(p.beat.map(|b| b.incarnation)).max();
     let beat_age_ns = p.beat.map(|b| now_ns.saturating_sub(b.time_ns));
     let state = match (p.beat, ProcState::from_proc(p.proc_state)) {
-        (None, s) if s.is_up() => ProcState::Starting,
+        // Without a beat there is no pid to look at.
+        (None, _) => ProcState::Starting,
         (Some(b), s) if s.is_up() && s != ProcState::Stopped => {
             if beat_age_ns.is_some_and(|a| a > STALE_BEAT_NS) {
                 ProcState::Stale
@@ -270,7 +284,7 @@ impl Snapshot {
         crate::sort::sort(&mut processes, crate::sort::SortKey::default(), false);
         let totals = Totals {
             processes: processes.len(),
-            up: processes.iter().filter(|p| p.state.is_up()).count(),
+            up: processes.iter().filter(|p| p.pid.is_some() && p.state.is_up()).count(),
             steps: processes.iter().filter(|p| p.role == "robot").map(|p| p.steps).sum(),
             deadline_misses: processes.iter().map(|p| p.deadline_misses).sum(),
             samples_lost: processes.iter().map(|p| p.samples_lost).sum(),

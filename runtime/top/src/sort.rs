@@ -120,7 +120,8 @@ pub fn worst_first(key: SortKey, a: &ProcessRow, b: &ProcessRow) -> Ordering {
         SortKey::Incarnation => b.incarnation.cmp(&a.incarnation),
         SortKey::State => b
             .state
-            .cmp(&a.state)
+            .severity()
+            .cmp(&a.state.severity())
             .then(b.restarts.cmp(&a.restarts))
             .then(b.deadline_misses.cmp(&a.deadline_misses))
             .then(b.samples_lost.cmp(&a.samples_lost)),
