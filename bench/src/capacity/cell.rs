@@ -385,3 +385,105 @@ pub fn run(
     }
     Ok(CellRun { measured, interrupted, wall_s, folder: folder.to_path_buf() })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use covey_node::counters::Percentiles;
+
+    fn robot(id: u32, steps: u64, misses: u64, missing: u64, lost: u64, rss: u64) -> ProcessCounters {
+        ProcessCounters {
+            steps,
+            deadline_misses: misses,
+            ticks_skipped: misses,
+            measurements_missing: missing,
+            samples_missed: lost,
+            max_rss_kb: rss,
+            tick_work: Percentiles { p50_ns: 1000 * u64::from(id + 1), ..Default::default() },
+            ..ProcessCounters::new("robot", Some(id))
+        }
+    }
+
+    #[test]
+    fn a_cells_figures_sum_the_robots_and_pool_their_histograms() {
+        let counters = [
+            robot(0, 1000, 2, 10, 0, 12_000),
+            robot(1, 998, 0, 0, 3, 14_000),
+            robot(2, 1000, 0, 5, 0, 13_000),
+            ProcessCounters { steps: 2990, samples_missed: 7, ..ProcessCounters::new("oracle", None) },
+            ProcessCounters { samples_missed: 4, ..ProcessCounters::new("discovery", None) },
+        ];
+        // Robot 0 woke 99 times 1 ms late and once 50 ms late; robot 1 100 times 2 ms late.
+        let hists = [
+            LoopHistograms {
+                wake_lateness: vec![(1_000_000, 99), (50_000_000, 1)],
+                data_age: vec![(10_000_000, 100)],
+            },
+            LoopHistograms { wake_lateness: vec![(2_000_000, 100)], data_age: vec![(20_000_000, 100)] },
+        ];
+        let m = summarise(&counters, &hists);
+        assert_eq!((m.robots_reporting, m.steps, m.robot_ticks), (3, 2998, 3000));
+        assert_eq!((m.deadline_misses, m.ticks_skipped), (2, 2));
+        assert!((m.miss_ratio - 2.0 / 3000.0).abs() < 1e-12);
+        assert_eq!((m.steps_without_measurement, m.samples_lost, m.discovery_samples_lost), (15, 3, 4));
+        assert!((m.unmeasured_ratio - 15.0 / 2998.0).abs() < 1e-12);
+        assert_eq!(m.oracle_requests_answered, 2990);
+        assert_eq!((m.rss_median_kb, m.rss_max_kb), (13_000, 14_000));
+        assert_eq!(m.tick_work_p50_ns, 2000, "the median robot's p50");
+        // 200 wake-ups pooled: the p99 is 2 ms (the 198th), the maximum 50 ms.
+        let near = |v: u64, want: u64| v.abs_diff(want) <= want / 500;
+        assert!(near(m.lateness_p99_ns, 2_000_000), "{}", m.lateness_p99_ns);
+        assert!(near(m.lateness_max_ns, 50_000_000), "{}", m.lateness_max_ns);
+        assert!(near(m.data_age_p50_ns, 10_000_000) && near(m.data_age_p99_ns, 20_000_000));
+        assert_eq!(m.judged().robot_ticks, 3000);
+    }
+
+    #[test]
+    fn cpu_per_tick_is_the_difference_of_two_readings_over_the_ticks_due() {
+        let p = |role, user, system, run_ns, wait_ns| {
+            Some(ProcSample {
+                role,
+                user,
+                system,
+                run_ns,
+                wait_ns,
+                voluntary: run_ns / 1000,
+                involuntary: 0,
+                private_kb: 900,
+            })
+        };
+        let first = Snapshot {
+            at_ns: 1_000_000_000,
+            procs: vec![
+                p("oracle", 0, 0, 0, 0),
+                p("discovery", 0, 0, 0, 0),
+                p("robot", 1, 1, 0, 0),
+                p("robot", 0, 0, 0, 0),
+            ],
+        };
+        // Two seconds later: 2 robots at 10 Hz are 40 ticks.
+        let last = Snapshot {
+            at_ns: 3_000_000_000,
+            procs: vec![
+                p("oracle", 0, 0, 4_000_000, 0),
+                p("discovery", 0, 0, 2_000_000, 0),
+                p("robot", 4, 2, 3_000_000, 400_000),
+                p("robot", 1, 2, 1_000_000, 0),
+            ],
+        };
+        let w = CpuWindow { from_ns: 0, to_ns: 0, first: Some(first), last: Some(last) };
+        let (c, private) = w.per_tick(2, 10.0).expect("both readings");
+        assert_eq!((c.window_s, c.robot_ticks), (2.0, 40.0));
+        assert!((c.total_us - 10_000.0 / 40.0).abs() < 1e-9, "{}", c.total_us);
+        assert!((c.oracle_us - 100.0).abs() < 1e-9 && (c.discovery_us - 50.0).abs() < 1e-9);
+        // Robots: 4 ms over 40 ticks, user 4 of 7 clock ticks.
+        assert!((c.robots_user_us - 100.0 * 4.0 / 7.0).abs() < 1e-9, "{}", c.robots_user_us);
+        assert!((c.robots_user_us + c.robots_system_us - 100.0).abs() < 1e-9);
+        assert!((c.robots_run_queue_us - 10.0).abs() < 1e-9);
+        assert!((c.cores_busy - 0.005).abs() < 1e-12 && (c.oracle_cores - 0.002).abs() < 1e-12);
+        assert!((c.robot_voluntary_switches - 100.0).abs() < 1e-9);
+        assert_eq!(private, [900, 900]);
+        let missing = CpuWindow { from_ns: 0, to_ns: 0, first: None, last: None };
+        assert!(missing.per_tick(2, 10.0).is_none());
+    }
+}

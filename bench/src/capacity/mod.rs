@@ -278,3 +278,42 @@ pub fn sweep(opts: &CapacityOptions) -> Result<Sweep, CapacityError> {
     sweep.files = report::write_all(&sweep)?;
     Ok(sweep)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts() -> CapacityOptions {
+        CapacityOptions {
+            robots: ROBOTS.to_vec(),
+            rates_hz: RATES_HZ.to_vec(),
+            seconds: SECONDS,
+            budget: Budget::default(),
+            fifo: true,
+            lock_memory: false,
+            keep_runs: false,
+            out: PathBuf::from("/tmp/unused"),
+            exe: PathBuf::from("/bin/false"),
+            quiet: true,
+        }
+    }
+
+    #[test]
+    fn the_defaults_are_valid_and_each_bad_setting_is_named() {
+        assert!(opts().validate().is_ok());
+        let refused = |o: CapacityOptions, flag: &str| {
+            let e = o.validate().expect_err(flag);
+            assert!(e.is_bad_input() && e.to_string().contains(flag), "{e}");
+        };
+        refused(CapacityOptions { robots: vec![], ..opts() }, "--robots");
+        refused(CapacityOptions { robots: vec![0, 20], ..opts() }, "--robots: 0");
+        refused(CapacityOptions { robots: vec![50, 20], ..opts() }, "rise strictly");
+        refused(CapacityOptions { rates_hz: vec![10.0, 10.0], ..opts() }, "rise strictly");
+        refused(CapacityOptions { rates_hz: vec![-5.0], ..opts() }, "--rates: -5 Hz");
+        refused(CapacityOptions { rates_hz: vec![f64::NAN], ..opts() }, "--rates");
+        refused(CapacityOptions { seconds: 0.5, ..opts() }, "--seconds");
+        refused(CapacityOptions { robots: vec![2_000_000], ..opts() }, "--robots: 2000000");
+        let budget = Budget { max_unmeasured_ratio: 2.0, ..Budget::default() };
+        refused(CapacityOptions { budget, ..opts() }, "--max-unmeasured-pct");
+    }
+}
