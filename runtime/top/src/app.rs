@@ -204,3 +204,37 @@ pub fn once(target: &str, json: bool, width: u16, height: u16) -> Result<String,
         crate::view::text(&snap, &ViewState::default(), width, height)
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(code: KeyCode, modifiers: KeyModifiers) -> KeyEvent {
+        KeyEvent::new(code, modifiers)
+    }
+
+    #[test]
+    fn keys_quit_sort_reverse_and_scroll() {
+        let mut v = ViewState::default();
+        let none = KeyModifiers::NONE;
+        assert!(on_key(&mut v, key(KeyCode::Char('q'), none), 5));
+        assert!(on_key(&mut v, key(KeyCode::Esc, none), 5));
+        assert!(on_key(&mut v, key(KeyCode::Char('c'), KeyModifiers::CONTROL), 5));
+        assert!(!on_key(&mut v, key(KeyCode::Char('c'), none), 5), "c alone is not Ctrl-C");
+        assert!(!on_key(&mut v, key(KeyCode::Right, none), 5));
+        assert_eq!(v.sort, SortKey::Steps);
+        on_key(&mut v, key(KeyCode::Left, none), 5);
+        on_key(&mut v, key(KeyCode::Left, none), 5);
+        assert_eq!(v.sort, SortKey::Incarnation);
+        on_key(&mut v, key(KeyCode::Char('r'), none), 5);
+        assert!(v.reversed);
+        for _ in 0..9 {
+            on_key(&mut v, key(KeyCode::Down, none), 5);
+        }
+        assert_eq!(v.offset, 4, "not past the last row");
+        on_key(&mut v, key(KeyCode::PageUp, none), 5);
+        assert_eq!(v.offset, 0);
+        on_key(&mut v, key(KeyCode::Char('s'), none), 5);
+        assert_eq!((v.sort, v.reversed), (SortKey::State, true));
+    }
+}

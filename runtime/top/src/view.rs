@@ -65,7 +65,8 @@ pub fn cells(p: &ProcessRow) -> [String; 14] {
     ]
 }
 
-const WIDTHS: [u16; 14] = [11, 8, 3, 8, 8, 7, 6, 8, 8, 4, 6, 6, 4, 8];
+/// Room for each column's values and its heading with the sort mark.
+const WIDTHS: [u16; 14] = [11, 8, 4, 9, 8, 7, 7, 9, 9, 5, 6, 7, 5, 9];
 
 fn header(snap: &Snapshot, view: &ViewState) -> Paragraph<'static> {
     let r = &snap.run;
