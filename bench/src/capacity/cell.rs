@@ -5,6 +5,7 @@
 
 use super::grid::{ratio, Judged};
 use covey_node::counters::{LoopHistograms, NanosHistogram, ProcessCounters};
+use covey_node::heartbeat::{beat_path, Heartbeat};
 use covey_node::procfs;
 use covey_node::rt::{Priority, RtSettings};
 use covey_node::scenario::{self, Overrides, Scenario};
@@ -101,19 +102,69 @@ pub struct Measured {
     /// Robots whose SCHED_FIFO request took effect, of those reporting.
     pub robots_fifo: usize,
     pub failed_processes: Vec<String>,
+    /// The counts after the warm-up, which the verdict judges (the fields above are the whole
+    /// run's); `None` if the window's first reading was not taken.
+    pub steady: Option<Steady>,
 }
 
 impl Measured {
+    /// What the budget judges: the counts after the warm-up where they were read, else the whole
+    /// run's; the lateness p99 of the whole run (percentiles do not subtract).
     pub fn judged(&self) -> Judged {
-        Judged {
-            robot_ticks: self.robot_ticks,
-            deadline_misses: self.deadline_misses,
-            lateness_p99_ns: self.lateness_p99_ns,
-            samples_lost: self.samples_lost,
-            steps: self.steps,
-            steps_without_measurement: self.steps_without_measurement,
+        match &self.steady {
+            Some(s) => Judged {
+                robot_ticks: s.robot_ticks,
+                deadline_misses: s.deadline_misses,
+                lateness_p99_ns: self.lateness_p99_ns,
+                samples_lost: s.samples_lost,
+                steps: s.steps,
+                steps_without_measurement: s.steps_without_measurement,
+            },
+            None => Judged {
+                robot_ticks: self.robot_ticks,
+                deadline_misses: self.deadline_misses,
+                lateness_p99_ns: self.lateness_p99_ns,
+                samples_lost: self.samples_lost,
+                steps: self.steps,
+                steps_without_measurement: self.steps_without_measurement,
+            },
         }
     }
+}
+
+/// The robots' counts after the warm-up: each robot's final counters less its heartbeat read at
+/// the start of the window (a beat is a consistent snapshot of the robot at one of its ticks), so
+/// that the first graph, the first subscriptions and the first oracle answers of a swarm that
+/// has just started are not charged to the machine's steady capacity.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Steady {
+    /// Robots with a heartbeat at the window's start (the others count from their start).
+    pub robots_with_beat: usize,
+    pub robot_ticks: u64,
+    pub deadline_misses: u64,
+    pub miss_ratio: f64,
+    pub steps: u64,
+    pub steps_without_measurement: u64,
+    pub unmeasured_ratio: f64,
+    pub samples_lost: u64,
+}
+
+/// [`Steady`] from the robots' final counters and their beats at the window's start (by robot id).
+pub fn steady(counters: &[ProcessCounters], beats: &[(u32, Heartbeat)]) -> Steady {
+    let mut s = Steady::default();
+    for c in counters.iter().filter(|c| c.role == "robot") {
+        let b = c.robot.and_then(|id| beats.iter().find(|(r, _)| *r == id)).map(|(_, b)| *b);
+        s.robots_with_beat += usize::from(b.is_some());
+        let b = b.unwrap_or_default();
+        s.robot_ticks += (c.steps + c.ticks_skipped).saturating_sub(b.steps + b.ticks_skipped);
+        s.deadline_misses += c.deadline_misses.saturating_sub(b.deadline_misses);
+        s.steps += c.steps.saturating_sub(b.steps);
+        s.steps_without_measurement += c.measurements_missing.saturating_sub(b.measurements_missing);
+        s.samples_lost += c.samples_missed.saturating_sub(b.samples_missed);
+    }
+    s.miss_ratio = ratio(s.deadline_misses, s.robot_ticks);
+    s.unmeasured_ratio = ratio(s.steps_without_measurement, s.steps);
+    s
 }
 
 fn median(mut v: Vec<u64>) -> u64 {
@@ -186,6 +237,8 @@ struct ProcSample {
 struct Snapshot {
     at_ns: u64,
     procs: Vec<Option<ProcSample>>,
+    /// The robots' heartbeats (first reading only), by robot id.
+    beats: Vec<(u32, Heartbeat)>,
 }
 
 fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
@@ -217,7 +270,17 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
             })
         })
         .collect();
-    Snapshot { at_ns, procs }
+    let beats = if memory {
+        Vec::new()
+    } else {
+        swarm
+            .procs
+            .all
+            .iter()
+            .filter_map(|p| Some((p.robot_id()?, Heartbeat::read(&beat_path(&swarm.spec.dir, &p.name))?)))
+            .collect()
+    };
+    Snapshot { at_ns, procs, beats }
 }
 
 /// Reads /proc twice: once `warm_ns` after the common start, once `before_end_ns` before the
@@ -355,9 +418,10 @@ pub fn run(
     })?;
     let connected_s = swarm.connected_s;
     let span = swarm.end_ns() - swarm.start_ns;
-    // Leave out the first quarter (up to 1 s: the first graph, first subscriptions) and the
+    // Leave out the first quarter (up to 2 s: the first graph, subscriptions and answers; the
+    // heartbeat read then is at least a second into the run, beats come once a second) and the
     // last tenth (up to 0.5 s: the second reading must see every process still running).
-    let warm = (span / 4).min(1_000_000_000);
+    let warm = (span / 4).min(2_000_000_000);
     let tail = (span / 10).min(500_000_000);
     let mut window =
         CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
@@ -379,6 +443,7 @@ pub fn run(
     let mut measured = summarise(&outcome.counters, &hists);
     measured.connected_s = connected_s;
     measured.failed_processes = outcome.failed.clone();
+    measured.steady = window.first.as_ref().map(|f| steady(&outcome.counters, &f.beats));
     if let Some((cpu, private)) = window.per_tick(robots, rate_hz) {
         measured.cpu = Some(cpu);
         measured.private_median_kb = (!private.is_empty()).then(|| median(private));
@@ -439,6 +504,28 @@ mod tests {
     }
 
     #[test]
+    fn the_steady_counts_leave_out_what_each_robot_counted_before_its_beat() {
+        let counters = [robot(0, 1000, 2, 10, 1, 0), robot(1, 1000, 0, 3, 0, 0), robot(2, 500, 0, 1, 0, 0)];
+        let beat = |steps, misses, missing, lost| Heartbeat {
+            steps,
+            deadline_misses: misses,
+            ticks_skipped: misses,
+            measurements_missing: missing,
+            samples_missed: lost,
+            ..Default::default()
+        };
+        // Robot 2 has no beat: it counts from its start.
+        let s = steady(&counters, &[(0, beat(200, 2, 9, 1)), (1, beat(100, 0, 1, 0))]);
+        assert_eq!(s.robots_with_beat, 2);
+        assert_eq!((s.robot_ticks, s.steps), (1002 - 202 + 900 + 500, 800 + 900 + 500));
+        assert_eq!((s.deadline_misses, s.steps_without_measurement, s.samples_lost), (0, 1 + 2 + 1, 0));
+        assert!((s.unmeasured_ratio - 4.0 / 2200.0).abs() < 1e-12 && s.miss_ratio == 0.0);
+        let m = Measured { steady: Some(s), deadline_misses: 2, lateness_p99_ns: 7, ..Default::default() };
+        assert_eq!((m.judged().deadline_misses, m.judged().steps, m.judged().lateness_p99_ns), (0, 2200, 7));
+        assert_eq!(Measured { steady: None, deadline_misses: 2, ..m }.judged().deadline_misses, 2);
+    }
+
+    #[test]
     fn cpu_per_tick_is_the_difference_of_two_readings_over_the_ticks_due() {
         let p = |role, user, system, run_ns, wait_ns| {
             Some(ProcSample {
@@ -460,6 +547,7 @@ mod tests {
                 p("robot", 1, 1, 0, 0),
                 p("robot", 0, 0, 0, 0),
             ],
+            beats: Vec::new(),
         };
         // Two seconds later: 2 robots at 10 Hz are 40 ticks.
         let last = Snapshot {
@@ -470,6 +558,7 @@ mod tests {
                 p("robot", 4, 2, 3_000_000, 400_000),
                 p("robot", 1, 2, 1_000_000, 0),
             ],
+            beats: Vec::new(),
         };
         let w = CpuWindow { from_ns: 0, to_ns: 0, first: Some(first), last: Some(last) };
         let (c, private) = w.per_tick(2, 10.0).expect("both readings");

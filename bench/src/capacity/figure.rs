@@ -1,7 +1,7 @@
 //! `capacity.png`: the robots x rate grid, each cell coloured by its verdict and labelled with
 //! the figures that decide it; the largest holding product in the title.
 
-use super::grid::{layout, Rect, Verdict};
+use super::grid::{layout, ratio, Rect, Verdict};
 use super::{CapacityError, Sweep};
 use covey_runtime::plot::{ensure_font, FONT};
 use plotters::prelude::*;
@@ -57,12 +57,11 @@ pub fn draw(path: &Path, s: &Sweep) -> Result<(), CapacityError> {
             text(cell.verdict.label(), (x, y - 22), 17)?;
             if let Some(m) = &cell.measured {
                 let lateness = 100.0 * m.lateness_p99_ns as f64 * hz / 1e9;
-                text(&format!("misses {:.2}%  late p99 {lateness:.0}%", 100.0 * m.miss_ratio), (x, y), 12)?;
-                text(
-                    &format!("no meas. {:.2}%  lost {}", 100.0 * m.unmeasured_ratio, m.samples_lost),
-                    (x, y + 18),
-                    12,
-                )?;
+                let j = m.judged();
+                let misses = 100.0 * ratio(j.deadline_misses, j.robot_ticks);
+                let unmeasured = 100.0 * ratio(j.steps_without_measurement, j.steps);
+                text(&format!("misses {misses:.2}%  late p99 {lateness:.0}%"), (x, y), 12)?;
+                text(&format!("no meas. {unmeasured:.2}%  lost {}", j.samples_lost), (x, y + 18), 12)?;
             } else if let Some(note) = &cell.note {
                 let short: String = note.chars().take(34).collect();
                 text(&short, (x, y + 6), 11)?;

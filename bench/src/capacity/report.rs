@@ -3,7 +3,7 @@
 //! figures, where a tick's CPU goes, the targets as covey-node checks) and `capacity.png`.
 
 use super::cell::Measured;
-use super::grid::{largest_holding, Budget, Verdict};
+use super::grid::{largest_holding, ratio, Budget, Verdict};
 use super::{CapacityError, CellOutcome, Sweep};
 use crate::schema::Machine;
 use covey_node::check::{self, Check, TableStyle};
@@ -174,12 +174,13 @@ pub fn progress_line(c: &CellOutcome) -> String {
     match (&c.measured, &c.note) {
         (Some(m), _) => {
             let cpu = m.cpu.as_ref().map_or("-".to_string(), |c| format!("{:.0} us", c.total_us));
+            let j = m.judged();
             format!(
                 "{head} (misses {}, lateness p99 {} ms, lost {}, without measurement {}, CPU per robot tick {cpu})",
-                pct(m.miss_ratio),
+                pct(ratio(j.deadline_misses, j.robot_ticks)),
                 ms(m.lateness_p99_ns),
-                m.samples_lost,
-                pct(m.unmeasured_ratio)
+                j.samples_lost,
+                pct(ratio(j.steps_without_measurement, j.steps))
             )
         }
         (None, Some(note)) => format!("{head}: {note}"),
@@ -257,7 +258,7 @@ pub fn markdown(s: &Sweep) -> String {
     }
     md.push_str("## Targets\n\n");
     md.push_str(&check::table(&doc.targets, &TARGETS_TABLE));
-    md.push_str("\n## Every cell\n\n");
+    md.push_str("\n## Every cell\n\nMisses, samples lost and steps without measurement after the warm-up (the first quarter of each cell, at most 2 s: each robot's final counters less its heartbeat then), as judged; lateness and data age p99 over the whole run, every robot's wake-ups pooled; CPU over the /proc window; the whole run's counts are in capacity.json (`measured`, beside `measured.steady`).\n\n");
     md.push_str(
         "| robots | rate | verdict | misses | lateness p99 (ms, % of period) | data age p99 (ms) | samples lost | without measurement | CPU / robot tick (us) | cores busy | oracle cores | RSS per robot (MB, median) | private (MB) | failed |\n|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
@@ -275,18 +276,19 @@ pub fn markdown(s: &Sweep) -> String {
         };
         let period_ns = 1e9 / c.rate_hz;
         let cpu = m.cpu.as_ref();
+        let j = m.judged();
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} | {} ({:.1}%) | {} | {} | {} | {} | {} | {} | {:.1} | {} | {failed} |",
             c.robots,
             c.rate_hz,
             c.verdict.label(),
-            pct(m.miss_ratio),
+            pct(ratio(j.deadline_misses, j.robot_ticks)),
             ms(m.lateness_p99_ns),
             100.0 * m.lateness_p99_ns as f64 / period_ns,
             ms(m.data_age_p99_ns),
-            m.samples_lost,
-            pct(m.unmeasured_ratio),
+            j.samples_lost,
+            pct(ratio(j.steps_without_measurement, j.steps)),
             cpu.map_or("-".into(), |c| format!("{:.1}", c.total_us)),
             cpu.map_or("-".into(), |c| format!("{:.2}", c.cores_busy)),
             cpu.map_or("-".into(), |c| format!("{:.2}", c.oracle_cores)),
