@@ -97,11 +97,6 @@ impl Stat {
     pub fn is_zombie(&self) -> bool {
         self.state == 'Z'
     }
-
-    /// CPU time in user plus kernel mode, in clock ticks.
-    pub fn cpu_ticks(&self) -> u64 {
-        self.utime + self.stime
-    }
 }
 
 /// /proc/<pid>/stat of `p`.
@@ -348,7 +343,6 @@ mod tests {
     fn stat_fields_are_counted_from_the_last_parenthesis() {
         let s = Stat::parse(STAT).unwrap();
         assert_eq!(s, Stat { state: 'S', ppid: 17, utime: 31, stime: 7, start_time: 123456 });
-        assert_eq!(s.cpu_ticks(), 38);
         assert_eq!(
             SchedStat::parse("1227773 40 1\n"),
             Some(SchedStat { run_ns: 1_227_773, wait_ns: 40, slices: 1 })
