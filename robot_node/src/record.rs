@@ -21,6 +21,8 @@ use std::path::Path;
 const SPOOL_LINES: usize = 4096;
 
 /// What the loop hands to the writer thread.
+// A line is the common message and is sent by value: boxing it would allocate in the loop.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Spooled {
     Line {

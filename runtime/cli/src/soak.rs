@@ -153,7 +153,9 @@ fn plan(args: &SoakArgs) -> Result<FaultPlan, Failure> {
 
 pub fn run(args: SoakArgs) -> Result<(), Failure> {
     let duration_s = parse_duration(&args.duration).map_err(Failure::BadInput)?;
-    let rate_hz = positive("--rate-hz", args.rate_hz)?;
+    let rate = covey_node::spec::Period::from_hz(args.rate_hz)
+        .map_err(|e| Failure::BadInput(format!("--rate-hz: {e}")))?;
+    let rate_hz = rate.hz();
     let scenario_args = ScenarioArgs {
         scenario: args.scenario.clone(),
         preset: args.preset.clone(),
@@ -182,7 +184,7 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
     let opts = SoakOptions {
-        rate_hz,
+        rate,
         out,
         quiet: args.quiet,
         exe,

@@ -5,7 +5,7 @@
 
 use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
 use crate::swarm::launcher::{LaunchSettings, StartStep};
-use crate::swarm::processes::Part;
+use crate::swarm::processes::ProcessGroup;
 use covey_node::rt::{current_cpus, Priority, RtSettings};
 use covey_node::scenario::{self, Overrides, Placement, Scenario};
 use covey_node::spec::RoleSettings;
@@ -67,14 +67,17 @@ pub struct SwarmEntry {
 #[serde(deny_unknown_fields, default)]
 pub struct StartupEntry {
     /// The order the parts start in, each ready before the next.
-    pub order: Vec<Part>,
+    pub order: Vec<ProcessGroup>,
     /// A process that cannot reach the oracle or discovery in this time exits with an error.
     pub connect_timeout_s: f64,
 }
 
 impl Default for StartupEntry {
     fn default() -> Self {
-        StartupEntry { order: vec![Part::Oracle, Part::Discovery, Part::Robots], connect_timeout_s: 20.0 }
+        StartupEntry {
+            order: vec![ProcessGroup::Oracle, ProcessGroup::Discovery, ProcessGroup::Robots],
+            connect_timeout_s: 20.0,
+        }
     }
 }
 
@@ -364,11 +367,11 @@ impl Manifest {
             }
             None => Vec::new(),
         };
-        let timeout = |part: Part| {
+        let timeout = |part: ProcessGroup| {
             let p = match part {
-                Part::Oracle => &m.process.oracle,
-                Part::Discovery => &m.process.discovery,
-                Part::Robots => &m.process.robots,
+                ProcessGroup::Oracle => &m.process.oracle,
+                ProcessGroup::Discovery => &m.process.discovery,
+                ProcessGroup::Robots => &m.process.robots,
             };
             p.ready_timeout_s.map(Duration::from_secs_f64)
         };

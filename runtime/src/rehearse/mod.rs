@@ -104,8 +104,10 @@ type SwarmResult = (Vec<Check>, Vec<Check>, Option<MachineReport>, Option<SoakOu
 fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result<SwarmResult, RehearseError> {
     let m = &d.manifest;
     let duration_s = m.duration_s.unwrap_or(0.0);
+    let rate = covey_node::spec::Period::from_hz(m.rate_hz)
+        .map_err(|e| RehearseError::Soak(SoakError::Launch(LaunchError::BadRate(e))))?;
     let soak_opts = SoakOptions {
-        rate_hz: m.rate_hz,
+        rate,
         out: opts.out.clone(),
         quiet: opts.quiet,
         exe: opts.exe.clone(),

@@ -31,7 +31,8 @@ use std::time::{Duration, Instant};
 /// How to soak.
 #[derive(Clone, Debug)]
 pub struct SoakOptions {
-    pub rate_hz: f64,
+    /// The robots' loop period (`--rate-hz`).
+    pub rate: covey_node::spec::Period,
     pub out: PathBuf,
     pub quiet: bool,
     pub exe: PathBuf,
@@ -66,7 +67,7 @@ pub struct SoakOutcome {
     pub ok: bool,
     pub robots: usize,
     /// Seconds from the first spawn until each start-up step was ready.
-    pub ready_after: Vec<(crate::swarm::processes::Part, f64)>,
+    pub ready_after: Vec<(crate::swarm::processes::ProcessGroup, f64)>,
     pub invariants: Vec<Check>,
     pub recoveries: Vec<Recovery>,
     pub sampler: Sampler,
@@ -81,10 +82,7 @@ pub struct SoakOutcome {
 pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, SoakError> {
     let run_opts = RunOptions {
         mode: Mode::Realtime,
-        rate: Some(
-            covey_node::spec::Period::from_hz(opts.rate_hz)
-                .map_err(|e| SoakError::Launch(LaunchError::BadRate(e)))?,
-        ),
+        rate: Some(opts.rate),
         out: opts.out.clone(),
         figures: opts.figures,
         quiet: opts.quiet,
@@ -115,7 +113,7 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
     let evidence = invariants::Evidence {
         start_ns,
         robots,
-        rate_hz: opts.rate_hz,
+        rate_hz: opts.rate.hz(),
         sampler: &sampler,
         supervisor: supervisor.events(),
         membership: &membership,

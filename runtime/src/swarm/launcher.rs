@@ -3,7 +3,7 @@
 //! resource of the run removed, also on Ctrl-C and SIGTERM.
 
 use super::gather::{GatherError, RunOutcome};
-use super::processes::{Part, Processes, SpawnError};
+use super::processes::{ProcessGroup, Processes, SpawnError};
 use super::running::Swarm;
 use super::supervisor::{Supervisor, SupervisorOptions};
 use covey_node::clock::monotonic_ns;
@@ -76,14 +76,16 @@ pub struct LaunchSettings {
 /// One step of the start-up.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StartStep {
-    pub part: Part,
+    pub part: ProcessGroup,
     /// How long the part may take to get ready (robots default: 20 s + 200 ms per robot).
     pub timeout: Option<Duration>,
 }
 
 /// The default start-up: the oracle, discovery, then the robots.
 pub fn default_startup() -> Vec<StartStep> {
-    [Part::Oracle, Part::Discovery, Part::Robots].map(|part| StartStep { part, timeout: None }).to_vec()
+    [ProcessGroup::Oracle, ProcessGroup::Discovery, ProcessGroup::Robots]
+        .map(|part| StartStep { part, timeout: None })
+        .to_vec()
 }
 
 impl Default for LaunchSettings {
@@ -160,12 +162,12 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         let mut ready_after = Vec::new();
         for step in &extra.startup {
             let names = match step.part {
-                Part::Oracle | Part::Discovery => {
+                ProcessGroup::Oracle | ProcessGroup::Discovery => {
                     let name = step.part.name();
                     procs.spawn(&spec, &opts.exe, name, &[name.into(), "--spec".into(), spec_arg.clone()])?;
                     vec![name.to_string()]
                 }
-                Part::Robots => {
+                ProcessGroup::Robots => {
                     for (i, name) in robot_names.iter().enumerate() {
                         if opts.external_robots.contains(&(i as u32)) {
                             continue;
@@ -187,7 +189,7 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
                 }
             };
             let limit = step.timeout.unwrap_or(match step.part {
-                Part::Robots => Duration::from_secs(20) + Duration::from_millis(200 * n as u64),
+                ProcessGroup::Robots => Duration::from_secs(20) + Duration::from_millis(200 * n as u64),
                 _ => Duration::from_secs(20),
             });
             wait_ready(&spec, &mut procs, &names, limit, &stop)?;

@@ -24,18 +24,18 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SpawnError {
 /// A part of the swarm that is started as one step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Part {
+pub enum ProcessGroup {
     Oracle,
     Discovery,
     Robots,
 }
 
-impl Part {
+impl ProcessGroup {
     pub fn name(self) -> &'static str {
         match self {
-            Part::Oracle => "oracle",
-            Part::Discovery => "discovery",
-            Part::Robots => "robots",
+            ProcessGroup::Oracle => "oracle",
+            ProcessGroup::Discovery => "discovery",
+            ProcessGroup::Robots => "robots",
         }
     }
 }

@@ -2,7 +2,7 @@
 //! (every process stopped, the run's resources removed, the records gathered).
 
 use super::gather::{self, GatherError, RunOutcome};
-use super::processes::{Part, Processes};
+use super::processes::{ProcessGroup, Processes};
 use covey_node::scenario::Scenario;
 use covey_node::transport::RunPrefix;
 use covey_node::RunSpec;
@@ -24,7 +24,7 @@ pub struct Swarm {
     /// Seconds from the first spawn until every process was ready.
     pub connected_s: f64,
     /// Seconds from the first spawn until each start-up step was ready.
-    pub ready_after: Vec<(Part, f64)>,
+    pub ready_after: Vec<(ProcessGroup, f64)>,
     /// A SIGTERM or SIGINT arrived.
     pub stop: Arc<AtomicBool>,
     pub exe: PathBuf,
