@@ -184,6 +184,13 @@ pub struct McuEntry {
     pub budgets: McuBudgets,
 }
 
+impl McuEntry {
+    /// The microseconds `instructions` take at this MCU's clock and cycles per instruction.
+    pub fn step_us(&self, instructions: f64) -> f64 {
+        instructions * self.cycles_per_instruction / self.clock_mhz
+    }
+}
+
 fn default_target() -> String {
     "thumbv7em-none-eabihf".into()
 }

@@ -167,15 +167,6 @@ fn compare(export: &Export, fw: &FirmwareReport) -> (usize, Option<String>) {
     (same, first)
 }
 
-/// Instructions of a step (evaluate, advance), from the firmware's ticks.
-pub(super) fn instructions(fw: &FirmwareReport, ticks: u64) -> Option<f64> {
-    fw.instructions_per_tick().map(|k| ticks as f64 * k)
-}
-
-pub(super) fn step_us(mcu: &McuEntry, insns: f64) -> f64 {
-    insns * mcu.cycles_per_instruction / mcu.clock_mhz
-}
-
 fn judge(
     d: &Deployment,
     mcu: &McuEntry,
@@ -268,13 +259,13 @@ fn judge(
         let per_step: Vec<(f64, f64)> = fw
             .steps
             .iter()
-            .filter_map(|s| Some((instructions(fw, s.ticks_evaluate)?, instructions(fw, s.ticks_advance)?)))
+            .filter_map(|s| Some((fw.instructions(s.ticks_evaluate)?, fw.instructions(s.ticks_advance)?)))
             .collect();
         let worst = per_step
             .iter()
             .map(|(e, a)| e + a)
             .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
-        let v = worst.filter(|_| ran && per_step.len() == n).map(|i| step_us(mcu, i));
+        let v = worst.filter(|_| ran && per_step.len() == n).map(|i| mcu.step_us(i));
         let period_us = 1e6 / d.manifest.rate_hz;
         let detail = match worst {
             Some(w) => format!(

@@ -2,7 +2,6 @@
 //! rehearsal.md.
 
 use super::manifest::McuEntry;
-use super::mcu::{instructions, step_us};
 use super::mcu_export::Export;
 use super::mcu_target::{FirmwareReport, Sections};
 use serde::Serialize;
@@ -77,12 +76,12 @@ pub(super) fn report(
         .steps
         .iter()
         .map(|s| {
-            let e = instructions(fw, s.ticks_evaluate);
-            let a = instructions(fw, s.ticks_advance);
+            let e = fw.instructions(s.ticks_evaluate);
+            let a = fw.instructions(s.ticks_advance);
             let host = export.steps.iter().find(|h| h.step == s.step);
             McuStep {
                 allocations: s.allocations,
-                estimated_us: e.zip(a).map(|(e, a)| step_us(mcu, e + a)),
+                estimated_us: e.zip(a).map(|(e, a)| mcu.step_us(e + a)),
                 identical: host
                     .is_some_and(|h| h.expected.iter().map(|v| v.to_bits()).eq(s.bits.iter().copied())),
                 instructions_advance: a.map(f64::round),

@@ -219,6 +219,11 @@ impl FirmwareReport {
         let [(i0, t0), (i1, t1)] = self.calibration;
         (t1 > t0 && i1 > i0).then(|| (i1 - i0) as f64 / (t1 - t0) as f64)
     }
+
+    /// The instructions `ticks` SysTick ticks stand for (none without a calibration).
+    pub fn instructions(&self, ticks: u64) -> Option<f64> {
+        self.instructions_per_tick().map(|k| ticks as f64 * k)
+    }
 }
 
 /// Parses the firmware's lines (`key value` pairs after a first word; see its `main.rs`).
