@@ -148,3 +148,99 @@ fn a_folder_that_is_not_a_run_is_refused_in_one_line() {
     let o = covey(&["top", empty.to_str().unwrap(), "--json"], dir.path());
     assert_refused("--json without --once", &o, "--once");
 }
+
+/// `covey top` on a terminal: a pseudo-terminal from util-linux's `script` (120 x 40), the
+/// screen's bytes collected as they come, keys written to it.
+struct Screen {
+    child: Child,
+    bytes: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+}
+
+impl Screen {
+    fn start(run: &Path, cwd: &Path) -> Screen {
+        let cmd = format!(
+            "stty cols 120 rows 40; exec '{}' top '{}'",
+            covey_tests::covey_bin().display(),
+            run.display()
+        );
+        let mut child = std::process::Command::new("script")
+            .args(["-qfec", &cmd, "/dev/null"])
+            .current_dir(cwd)
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("util-linux's script starts");
+        let bytes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut out = child.stdout.take().unwrap();
+        let sink = bytes.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = std::io::Read::read(&mut out, &mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock().unwrap().extend_from_slice(&buf[..n]);
+            }
+        });
+        Screen { child, bytes }
+    }
+
+    fn shown(&self, what: &str) -> bool {
+        let bytes = self.bytes.lock().unwrap();
+        bytes.windows(what.len()).any(|w| w == what.as_bytes())
+    }
+
+    fn wait_shown(&mut self, what: &str) {
+        wait_for(&format!("`{what}` on the screen"), Duration::from_secs(30), || {
+            assert!(self.child.try_wait().unwrap().is_none(), "covey top ended before showing {what}");
+            self.shown(what)
+        });
+    }
+
+    fn keys(&mut self, keys: &[u8]) {
+        use std::io::Write;
+        let stdin = self.child.stdin.as_mut().unwrap();
+        stdin.write_all(keys).unwrap();
+        stdin.flush().unwrap();
+    }
+
+    fn exit_code(&mut self) -> Option<i32> {
+        wait_for("covey top to quit", Duration::from_secs(30), || self.child.try_wait().unwrap().is_some());
+        self.child.wait().unwrap().code()
+    }
+}
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        covey_tests::reap(&mut self.child);
+    }
+}
+
+/// Entering and leaving the alternate screen (crossterm's EnterAlternateScreen and
+/// LeaveAlternateScreen).
+const ENTER: &str = "\x1b[?1049h";
+const LEAVE: &str = "\x1b[?1049l";
+
+#[test]
+fn on_a_terminal_keys_sort_and_q_or_ctrl_c_quit_restoring_the_screen() {
+    let dir = Scratch::new("top-tty");
+    let out = dir.join("run");
+    covey_tests::Covey::run("paper-consensus", &out).duration(0.5).flag("robots", 4).succeeds(dir.path());
+    for (quit, how) in [(&b"q"[..], "q"), (&b"\x03"[..], "Ctrl-C")] {
+        let mut screen = Screen::start(&out, dir.path());
+        // (Blank cells are skipped by cursor moves, so words are looked for one by one.)
+        screen.wait_shown("swarm:");
+        assert!(screen.shown(ENTER), "{how}: the alternate screen was not entered");
+        assert!(screen.shown("state▼"), "{how}: sorted by state at first");
+        screen.keys(b"\x1b[C"); // right arrow: the next column
+        screen.wait_shown("steps▼");
+        screen.keys(b"r");
+        screen.wait_shown("▲");
+        assert!(!screen.shown(LEAVE), "{how}: left the screen before quitting");
+        screen.keys(quit);
+        // Raw mode makes Ctrl-C a key (not SIGINT): a clean exit, the terminal given back.
+        assert_eq!(screen.exit_code(), Some(0), "{how}: exit code");
+        assert!(screen.shown(LEAVE), "{how}: the alternate screen was not left");
+    }
+}
