@@ -13,10 +13,10 @@ pub struct CapacityArgs {
     #[arg(long, default_value = "covey-out/capacity")]
     out: PathBuf,
     /// Robot counts, rising [default: 20,50,100,200,500,1000].
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     robots: Option<Vec<usize>>,
     /// Loop rates in Hz, rising [default: 10,20,50,100].
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     rates: Option<Vec<f64>>,
     /// Seconds each cell runs (after its swarm is connected).
     #[arg(long, default_value_t = capacity::SECONDS, allow_negative_numbers = true)]
