@@ -139,7 +139,7 @@ fn a_tiny_sweep_judges_every_cell_and_writes_the_json_the_report_and_the_figure(
     }
     // Each cell keeps its run's summary; nothing of the runs is left behind.
     for c in cells.iter().filter(|c| c["measured"].is_object()) {
-        let run = out.join(&format!("runs/r{}-20hz", c["robots"]));
+        let run = out.join(format!("runs/r{}-20hz", c["robots"]));
         assert!(run.join("processes.csv").exists(), "{}", run.display());
         assert!(!run.join("trajectory.csv").exists(), "the trajectory is pruned");
         assert_run_cleaned_up(&run);
