@@ -29,6 +29,7 @@ impl Drop for Launcher {
 fn top_json(target: &str, cwd: &Path) -> Value {
     let o = covey(&["top", target, "--once", "--json"], cwd);
     assert!(o.status.success(), "covey top failed: {}", stderr(&o));
+    assert!(o.stderr.is_empty(), "covey top wrote to stderr: {}", stderr(&o));
     serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("not JSON ({e}): {}", stdout(&o)))
 }
 
@@ -223,11 +224,11 @@ const ENTER: &str = "\x1b[?1049h";
 const LEAVE: &str = "\x1b[?1049l";
 
 #[test]
-fn on_a_terminal_keys_sort_and_q_or_ctrl_c_quit_restoring_the_screen() {
+fn on_a_terminal_keys_sort_and_q_ctrl_c_or_sigterm_quit_restoring_the_screen() {
     let dir = Scratch::new("top-tty");
     let out = dir.join("run");
     covey_tests::Covey::run("paper-consensus", &out).duration(0.5).flag("robots", 4).succeeds(dir.path());
-    for (quit, how) in [(&b"q"[..], "q"), (&b"\x03"[..], "Ctrl-C")] {
+    for (quit, how) in [(Some(&b"q"[..]), "q"), (Some(&b"\x03"[..]), "Ctrl-C"), (None, "SIGTERM")] {
         let mut screen = Screen::start(&out, dir.path());
         // (Blank cells are skipped by cursor moves, so words are looked for one by one.)
         screen.wait_shown("swarm:");
@@ -238,8 +239,18 @@ fn on_a_terminal_keys_sort_and_q_or_ctrl_c_quit_restoring_the_screen() {
         screen.keys(b"r");
         screen.wait_shown("▲");
         assert!(!screen.shown(LEAVE), "{how}: left the screen before quitting");
-        screen.keys(quit);
-        // Raw mode makes Ctrl-C a key (not SIGINT): a clean exit, the terminal given back.
+        match quit {
+            Some(keys) => screen.keys(keys),
+            None => {
+                // `script` runs `covey top` as its child (the shell exec'd it).
+                let top = covey_node::procfs::children(screen.child.id());
+                assert_eq!(top.len(), 1, "{top:?}");
+                let pid = nix::unistd::Pid::from_raw(top[0] as i32);
+                nix::sys::signal::kill(pid, nix::sys::signal::SIGTERM).unwrap();
+            }
+        }
+        // Raw mode makes Ctrl-C a key (not SIGINT); SIGTERM is taken: a clean exit each time,
+        // the terminal given back.
         assert_eq!(screen.exit_code(), Some(0), "{how}: exit code");
         assert!(screen.shown(LEAVE), "{how}: the alternate screen was not left");
     }

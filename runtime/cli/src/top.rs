@@ -26,7 +26,7 @@ pub struct TopArgs {
 fn failure(e: TopError) -> Failure {
     match e {
         TopError::NotARun { .. } => Failure::BadInput(e.to_string()),
-        TopError::Terminal(_) => Failure::Run(e.to_string()),
+        TopError::Terminal(_) | TopError::Signals(_) => Failure::Run(e.to_string()),
     }
 }
 

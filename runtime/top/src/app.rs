@@ -12,6 +12,8 @@ use covey_node::heartbeat::Heartbeat;
 use covey_node::{procfs, Mode};
 use crossterm::event::{self, Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How often the screen is refreshed.
@@ -156,13 +158,21 @@ pub fn on_key(view: &mut ViewState, key: KeyEvent, rows: usize) -> bool {
     false
 }
 
-fn screen_loop(terminal: &mut ratatui::DefaultTerminal, monitor: &mut Monitor) -> Result<(), TopError> {
+fn screen_loop(
+    terminal: &mut ratatui::DefaultTerminal,
+    monitor: &mut Monitor,
+    stop: &AtomicBool,
+) -> Result<(), TopError> {
     let mut view = ViewState::default();
     let mut snap = monitor.look();
     let mut next = Instant::now() + REFRESH;
     loop {
         terminal.draw(|f| draw(f, &snap, &view)).map_err(TopError::Terminal)?;
-        let wait = next.saturating_duration_since(Instant::now());
+        if stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        // At most a tenth of a second, so that a SIGTERM is seen soon.
+        let wait = next.saturating_duration_since(Instant::now()).min(REFRESH / 10);
         if event::poll(wait).map_err(TopError::Terminal)? {
             if let Event::Key(key) = event::read().map_err(TopError::Terminal)? {
                 if on_key(&mut view, key, snap.processes.len()) {
@@ -177,15 +187,20 @@ fn screen_loop(terminal: &mut ratatui::DefaultTerminal, monitor: &mut Monitor) -
     }
 }
 
-/// The live screen on the terminal until q, Esc or Ctrl-C. The terminal is restored on every
-/// way out (an error returned, or a panic: ratatui's hook restores it before the message).
+/// The live screen on the terminal until q, Esc, Ctrl-C (a key in raw mode), SIGTERM or SIGHUP.
+/// The terminal is restored on every way out (an error returned, or a panic: ratatui's hook
+/// restores it before the message).
 ///
 /// # Errors
 /// `target` is not a run, or the terminal cannot be set up or drawn on.
 pub fn interactive(target: &str) -> Result<(), TopError> {
     let mut monitor = Monitor::attach(target)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
+        signal_hook::flag::register(signal, stop.clone()).map_err(TopError::Signals)?;
+    }
     let mut terminal = ratatui::try_init().map_err(TopError::Terminal)?;
-    let result = screen_loop(&mut terminal, &mut monitor);
+    let result = screen_loop(&mut terminal, &mut monitor, &stop);
     ratatui::try_restore().map_err(TopError::Terminal)?;
     result
 }

@@ -34,4 +34,6 @@ pub enum TopError {
     NotARun { target: String, why: String },
     #[error("the terminal failed: {0}")]
     Terminal(std::io::Error),
+    #[error("cannot take SIGTERM and SIGHUP: {0}")]
+    Signals(std::io::Error),
 }
