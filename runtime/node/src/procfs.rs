@@ -123,9 +123,27 @@ impl SchedStat {
     }
 }
 
-/// /proc/<pid>/schedstat of `p`.
+/// /proc/<pid>/schedstat of `p`: its main thread only (the file is per task).
 pub fn schedstat(p: impl Into<Process>) -> Option<SchedStat> {
     SchedStat::parse(&read(p.into(), "schedstat")?)
+}
+
+/// The schedstat of every thread of `p` (/proc/<pid>/task/*/schedstat) summed: a robot's
+/// record writer and subscription opener run beside its control loop. Threads that end while
+/// they are read are left out.
+pub fn schedstat_all_threads(p: impl Into<Process>) -> Option<SchedStat> {
+    let p = p.into();
+    let tasks = std::fs::read_dir(path(p, "task")).ok()?;
+    let mut sum = SchedStat { run_ns: 0, wait_ns: 0, slices: 0 };
+    for t in tasks.filter_map(Result::ok) {
+        let text = std::fs::read_to_string(t.path().join("schedstat")).ok();
+        if let Some(s) = text.as_deref().and_then(SchedStat::parse) {
+            sum.run_ns += s.run_ns;
+            sum.wait_ns += s.wait_ns;
+            sum.slices += s.slices;
+        }
+    }
+    Some(sum)
 }
 
 /// /proc/<pid>/status: lines of `Name:<tab>value`.
@@ -349,6 +367,21 @@ mod tests {
         );
         assert_eq!(SchedStat::parse("12 x 1"), None);
         assert!(schedstat(Process::Current).is_some_and(|s| s.run_ns > 0));
+        // A second thread that has run 20 ms and is still there: it is in the sum of every
+        // thread, not in the main thread's.
+        let (spun, done) = (std::sync::mpsc::channel(), std::sync::mpsc::channel::<()>());
+        let helper = std::thread::spawn(move || {
+            let t = std::time::Instant::now();
+            while t.elapsed() < std::time::Duration::from_millis(20) {}
+            spun.0.send(()).unwrap();
+            let _ = done.1.recv();
+        });
+        spun.1.recv().unwrap();
+        let main = schedstat(Process::Current).unwrap().run_ns;
+        let all = schedstat_all_threads(Process::Current).unwrap().run_ns;
+        done.0.send(()).unwrap();
+        helper.join().unwrap();
+        assert!(all >= main + 15_000_000, "main {main} ns, every thread {all} ns");
         assert!(!s.is_zombie());
         assert!(Stat::parse(&STAT.replacen(" S ", " Z ", 1)).unwrap().is_zombie());
         assert_eq!(Stat::parse("4242 covey S 17"), None, "no parenthesis");
