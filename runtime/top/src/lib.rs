@@ -18,6 +18,7 @@
 
 pub mod app;
 pub mod graph;
+mod row;
 pub mod run;
 pub mod snapshot;
 pub mod sort;

@@ -1,7 +1,7 @@
 //! The table's order: by one column at a time, the worst first (most misses, oldest data, fewest
 //! steps, ...), ties in process order (the oracle, discovery, robots by id).
 
-use crate::snapshot::ProcessRow;
+use crate::row::ProcessRow;
 use std::cmp::Ordering;
 
 /// The columns of the table, in their order on screen; each is a sort key.
