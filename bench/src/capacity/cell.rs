@@ -51,6 +51,9 @@ pub struct CpuPerTick {
     /// The robots' time, split into user and system by the ratio of their stat clock ticks.
     pub robots_user_us: f64,
     pub robots_system_us: f64,
+    /// Of the robots' time, their control loops' (the main thread; the rest is the record
+    /// writer and the subscription opener).
+    pub robots_loop_us: f64,
     /// Time the robots were runnable but waited for a CPU (schedstat), per tick.
     pub robots_run_queue_us: f64,
     pub oracle_us: f64,
@@ -60,8 +63,8 @@ pub struct CpuPerTick {
     /// Cores the oracle and discovery each kept busy (1.0: one core, saturated).
     pub oracle_cores: f64,
     pub discovery_cores: f64,
-    /// The robots' context switches per tick: voluntary (sleeping for the deadline, a lock) and
-    /// involuntary (preempted).
+    /// The robots' control loops' context switches per tick (main thread): voluntary (sleeping
+    /// for the deadline, a lock) and involuntary (preempted).
     pub robot_voluntary_switches: f64,
     pub robot_involuntary_switches: f64,
 }
@@ -225,9 +228,11 @@ struct ProcSample {
     /// User and system CPU time, clock ticks (stat: coarse, for the split only).
     user: u64,
     system: u64,
-    /// Time on a CPU and time runnable waiting for one, ns (schedstat).
+    /// Time on a CPU and time runnable waiting for one, ns (schedstat, every thread).
     run_ns: u64,
     wait_ns: u64,
+    /// Time on a CPU of the main thread alone (a robot's control loop), ns.
+    main_run_ns: u64,
     voluntary: u64,
     involuntary: u64,
     private_kb: u64,
@@ -250,7 +255,8 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
             let pid = p.pid();
             let stat = procfs::stat(pid)?;
             let status = procfs::status(pid)?;
-            let sched = procfs::schedstat(pid)?;
+            let sched = procfs::schedstat_all_threads(pid)?;
+            let main = procfs::schedstat(pid)?;
             let role = if p.name == "oracle" {
                 "oracle"
             } else if p.name == "discovery" {
@@ -264,6 +270,7 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
                 system: stat.stime,
                 run_ns: sched.run_ns,
                 wait_ns: sched.wait_ns,
+                main_run_ns: main.run_ns,
                 voluntary: status.count("voluntary_ctxt_switches").unwrap_or(0),
                 involuntary: status.count("nonvoluntary_ctxt_switches").unwrap_or(0),
                 private_kb: if memory { procfs::statm(pid).map_or(0, |m| m.private_kb()) } else { 0 },
@@ -321,7 +328,7 @@ impl CpuWindow {
         let mut private = Vec::new();
         // ns on a CPU: robots, the oracle, discovery; the robots' run-queue wait; the robots'
         // user and system clock ticks (for the split of their time).
-        let (mut run, mut wait, mut user, mut system) = ([0u64; 3], 0u64, 0u64, 0u64);
+        let (mut run, mut wait, mut user, mut system, mut main) = ([0u64; 3], 0u64, 0u64, 0u64, 0u64);
         for (x, y) in a.procs.iter().zip(&b.procs) {
             let (Some(x), Some(y)) = (x, y) else { continue };
             let d = y.run_ns.saturating_sub(x.run_ns);
@@ -330,6 +337,7 @@ impl CpuWindow {
                 "discovery" => run[2] += d,
                 _ => {
                     run[0] += d;
+                    main += y.main_run_ns.saturating_sub(x.main_run_ns);
                     wait += y.wait_ns.saturating_sub(x.wait_ns);
                     user += y.user.saturating_sub(x.user);
                     system += y.system.saturating_sub(x.system);
@@ -346,6 +354,7 @@ impl CpuWindow {
         c.robots_user_us = robots_us * user_share;
         c.robots_system_us = robots_us - c.robots_user_us;
         c.robots_run_queue_us = per_tick(wait);
+        c.robots_loop_us = per_tick(main);
         c.oracle_us = per_tick(run[1]);
         c.discovery_us = per_tick(run[2]);
         c.total_us = per_tick(run.iter().sum());
@@ -534,6 +543,7 @@ mod tests {
                 system,
                 run_ns,
                 wait_ns,
+                main_run_ns: run_ns / 2,
                 voluntary: run_ns / 1000,
                 involuntary: 0,
                 private_kb: 900,
@@ -569,6 +579,7 @@ mod tests {
         assert!((c.robots_user_us - 100.0 * 4.0 / 7.0).abs() < 1e-9, "{}", c.robots_user_us);
         assert!((c.robots_user_us + c.robots_system_us - 100.0).abs() < 1e-9);
         assert!((c.robots_run_queue_us - 10.0).abs() < 1e-9);
+        assert!((c.robots_loop_us - 50.0).abs() < 1e-9, "half of it on the main thread");
         assert!((c.cores_busy - 0.005).abs() < 1e-12 && (c.oracle_cores - 0.002).abs() < 1e-12);
         assert!((c.robot_voluntary_switches - 100.0).abs() < 1e-9);
         assert_eq!(private, [900, 900]);

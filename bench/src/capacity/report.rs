@@ -297,7 +297,7 @@ pub fn markdown(s: &Sweep) -> String {
         );
     }
     md.push_str(
-        "\n## Where a robot tick's CPU goes\n\nMicroseconds per robot tick over the /proc window: each process's time on a CPU (user + system, from /proc/<pid>/schedstat in ns; the robots' split into user and system by the ratio of their /proc/<pid>/stat clock ticks), the time the robots were runnable but waited for a CPU, the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots) and context switches per tick. The robots' counters time no phase of a tick (their `Phase` counts allocations), so the split is by process and by user / kernel time.\n\n| robots | rate | robots user | robots system | oracle | discovery | total CPU | robots' run-queue wait | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
+        "\n## Where a robot tick's CPU goes\n\nMicroseconds per robot tick over the /proc window: each process's time on a CPU (user + system: every thread's /proc/<pid>/task/*/schedstat in ns; the robots' split into user and system by the ratio of their /proc/<pid>/stat clock ticks, and the part of their control loop, the main thread, beside the record writer and the subscription opener), the time the robots were runnable but waited for a CPU, the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots) and the control loop's context switches per tick. The robots' counters time no phase of a tick (their `Phase` counts allocations), so the split is by process and by user / kernel time.\n\n| robots | rate | robots user | robots system | of which loop | oracle | discovery | total CPU | robots' run-queue wait | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
     );
     for c in &s.cells {
         let (Some(m), Some(cpu)) = (&c.measured, c.measured.as_ref().and_then(|m| m.cpu.as_ref())) else {
@@ -305,11 +305,12 @@ pub fn markdown(s: &Sweep) -> String {
         };
         let _ = writeln!(
             md,
-            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} / {:.0} | {:.2} / {:.2} |",
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} / {:.0} | {:.2} / {:.2} |",
             c.robots,
             c.rate_hz,
             cpu.robots_user_us,
             cpu.robots_system_us,
+            cpu.robots_loop_us,
             cpu.oracle_us,
             cpu.discovery_us,
             cpu.total_us,
