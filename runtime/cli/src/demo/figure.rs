@@ -7,8 +7,8 @@ use super::realtime::Realtime;
 use covey_bench::case::{Transport, WakeMode};
 use covey_bench::plot::{panel, percentile_points, Area, Curve};
 use covey_node::counters::NanosHistogram;
-use covey_runtime::plot::{colour, ensure_font, FONT};
 use covey_runtime::history::MetricsRow;
+use covey_runtime::plot::{colour, ensure_font, FONT};
 use plotters::prelude::*;
 use std::path::Path;
 
