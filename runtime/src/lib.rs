@@ -15,10 +15,10 @@
 //! the orchestrator reads what they write through covey-node's file formats.
 
 pub mod convergence;
+pub mod history;
 pub mod output;
 pub mod plot;
 pub mod progress;
-pub mod history;
 pub mod rehearse;
 pub mod report;
 pub mod simulate;

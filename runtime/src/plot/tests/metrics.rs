@@ -7,8 +7,8 @@ use covey_core::SwarmMetrics;
 
 use super::super::metrics::METRIC_SIZE;
 use super::{png_size, TempDir};
-use crate::plot::{metric_figures, RunSeries};
 use crate::history::MetricsRow;
+use crate::plot::{metric_figures, RunSeries};
 
 fn row(step: u64, t: f64, m: SwarmMetrics) -> MetricsRow {
     MetricsRow { step, t, metrics: m }
