@@ -135,13 +135,16 @@ impl Measured {
     }
 }
 
-/// The robots' counts after the warm-up: each robot's final counters less its heartbeat read at
-/// the start of the window (a beat is a consistent snapshot of the robot at one of its ticks), so
-/// that the first graph, the first subscriptions and the first oracle answers of a swarm that
-/// has just started are not charged to the machine's steady capacity.
+/// The robots' counts in the steady part of the run: each robot's heartbeat read at the end of
+/// the window less its heartbeat read at its start (a beat is a consistent snapshot of the robot
+/// at one of its ticks), so that neither the start (the first graph, subscriptions and oracle
+/// answers) nor the end (robots that finish first exit, unmap and write their files while the
+/// rest still tick: measured, 50-225 ms stalls of the last ticks) is charged to the machine's
+/// steady capacity.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Steady {
-    /// Robots with a heartbeat at the window's start (the others count from their start).
+    /// Robots with a heartbeat at both ends of the window (the others count from their start,
+    /// or to their end, where a beat is missing).
     pub robots_with_beat: usize,
     pub robot_ticks: u64,
     pub deadline_misses: u64,
@@ -152,18 +155,30 @@ pub struct Steady {
     pub samples_lost: u64,
 }
 
-/// [`Steady`] from the robots' final counters and their beats at the window's start (by robot id).
-pub fn steady(counters: &[ProcessCounters], beats: &[(u32, Heartbeat)]) -> Steady {
+/// [`Steady`] from the robots' beats at the window's start and end (by robot id), a missing end
+/// beat read as the robot's final counters and a missing start beat as zero.
+pub fn steady(counters: &[ProcessCounters], first: &[(u32, Heartbeat)], last: &[(u32, Heartbeat)]) -> Steady {
+    let beat_of = |beats: &[(u32, Heartbeat)], id: Option<u32>| {
+        id.and_then(|id| beats.iter().find(|(r, _)| *r == id)).map(|(_, b)| *b)
+    };
     let mut s = Steady::default();
     for c in counters.iter().filter(|c| c.role == "robot") {
-        let b = c.robot.and_then(|id| beats.iter().find(|(r, _)| *r == id)).map(|(_, b)| *b);
-        s.robots_with_beat += usize::from(b.is_some());
-        let b = b.unwrap_or_default();
-        s.robot_ticks += (c.steps + c.ticks_skipped).saturating_sub(b.steps + b.ticks_skipped);
-        s.deadline_misses += c.deadline_misses.saturating_sub(b.deadline_misses);
-        s.steps += c.steps.saturating_sub(b.steps);
-        s.steps_without_measurement += c.measurements_missing.saturating_sub(b.measurements_missing);
-        s.samples_lost += c.samples_missed.saturating_sub(b.samples_missed);
+        let (a, b) = (beat_of(first, c.robot), beat_of(last, c.robot));
+        s.robots_with_beat += usize::from(a.is_some() && b.is_some());
+        let a = a.unwrap_or_default();
+        let b = b.unwrap_or(Heartbeat {
+            steps: c.steps,
+            ticks_skipped: c.ticks_skipped,
+            deadline_misses: c.deadline_misses,
+            measurements_missing: c.measurements_missing,
+            samples_missed: c.samples_missed,
+            ..Default::default()
+        });
+        s.robot_ticks += (b.steps + b.ticks_skipped).saturating_sub(a.steps + a.ticks_skipped);
+        s.deadline_misses += b.deadline_misses.saturating_sub(a.deadline_misses);
+        s.steps += b.steps.saturating_sub(a.steps);
+        s.steps_without_measurement += b.measurements_missing.saturating_sub(a.measurements_missing);
+        s.samples_lost += b.samples_missed.saturating_sub(a.samples_missed);
     }
     s.miss_ratio = ratio(s.deadline_misses, s.robot_ticks);
     s.unmeasured_ratio = ratio(s.steps_without_measurement, s.steps);
@@ -242,7 +257,7 @@ struct ProcSample {
 struct Snapshot {
     at_ns: u64,
     procs: Vec<Option<ProcSample>>,
-    /// The robots' heartbeats (first reading only), by robot id.
+    /// The robots' heartbeats, by robot id.
     beats: Vec<(u32, Heartbeat)>,
 }
 
@@ -277,16 +292,12 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
             })
         })
         .collect();
-    let beats = if memory {
-        Vec::new()
-    } else {
-        swarm
-            .procs
-            .all
-            .iter()
-            .filter_map(|p| Some((p.robot_id()?, Heartbeat::read(&beat_path(&swarm.spec.dir, &p.name))?)))
-            .collect()
-    };
+    let beats = swarm
+        .procs
+        .all
+        .iter()
+        .filter_map(|p| Some((p.robot_id()?, Heartbeat::read(&beat_path(&swarm.spec.dir, &p.name))?)))
+        .collect();
     Snapshot { at_ns, procs, beats }
 }
 
@@ -429,9 +440,10 @@ pub fn run(
     let span = swarm.end_ns() - swarm.start_ns;
     // Leave out the first quarter (up to 2 s: the first graph, subscriptions and answers; the
     // heartbeat read then is at least a second into the run, beats come once a second) and the
-    // last tenth (up to 0.5 s: the second reading must see every process still running).
+    // last tenth (up to 1 s: the second reading must see every process still running, and its
+    // beats, up to a second old, come before the first robots finish).
     let warm = (span / 4).min(2_000_000_000);
-    let tail = (span / 10).min(500_000_000);
+    let tail = (span / 10).min(1_000_000_000);
     let mut window =
         CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
     let sup_opts = SupervisorOptions {
@@ -452,7 +464,10 @@ pub fn run(
     let mut measured = summarise(&outcome.counters, &hists);
     measured.connected_s = connected_s;
     measured.failed_processes = outcome.failed.clone();
-    measured.steady = window.first.as_ref().map(|f| steady(&outcome.counters, &f.beats));
+    measured.steady = window.first.as_ref().map(|f| {
+        let last = window.last.as_ref().map_or(&[][..], |l| &l.beats[..]);
+        steady(&outcome.counters, &f.beats, last)
+    });
     if let Some((cpu, private)) = window.per_tick(robots, rate_hz) {
         measured.cpu = Some(cpu);
         measured.private_median_kb = (!private.is_empty()).then(|| median(private));
@@ -523,14 +538,19 @@ mod tests {
             samples_missed: lost,
             ..Default::default()
         };
-        // Robot 2 has no beat: it counts from its start.
-        let s = steady(&counters, &[(0, beat(200, 2, 9, 1)), (1, beat(100, 0, 1, 0))]);
-        assert_eq!(s.robots_with_beat, 2);
-        assert_eq!((s.robot_ticks, s.steps), (1002 - 202 + 900 + 500, 800 + 900 + 500));
+        // Robot 2 has no beat: it counts from its start to its end. Robot 1 has no end beat: it
+        // counts to its end.
+        let first = [(0, beat(200, 2, 9, 1)), (1, beat(100, 0, 1, 0))];
+        let s = steady(&counters, &first, &[(0, beat(900, 2, 10, 1))]);
+        assert_eq!(s.robots_with_beat, 1);
+        assert_eq!((s.robot_ticks, s.steps), (902 - 202 + 900 + 500, 700 + 900 + 500));
         assert_eq!((s.deadline_misses, s.steps_without_measurement, s.samples_lost), (0, 1 + 2 + 1, 0));
-        assert!((s.unmeasured_ratio - 4.0 / 2200.0).abs() < 1e-12 && s.miss_ratio == 0.0);
+        assert!((s.unmeasured_ratio - 4.0 / 2100.0).abs() < 1e-12 && s.miss_ratio == 0.0);
+        // Without end beats, every robot counts to its end.
+        let to_end = steady(&counters, &first, &[]);
+        assert_eq!((to_end.robot_ticks, to_end.deadline_misses), (1002 - 202 + 900 + 500, 0));
         let m = Measured { steady: Some(s), deadline_misses: 2, lateness_p99_ns: 7, ..Default::default() };
-        assert_eq!((m.judged().deadline_misses, m.judged().steps, m.judged().lateness_p99_ns), (0, 2200, 7));
+        assert_eq!((m.judged().deadline_misses, m.judged().steps, m.judged().lateness_p99_ns), (0, 2100, 7));
         assert_eq!(Measured { steady: None, deadline_misses: 2, ..m }.judged().deadline_misses, 2);
     }
 

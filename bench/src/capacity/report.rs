@@ -258,7 +258,7 @@ pub fn markdown(s: &Sweep) -> String {
     }
     md.push_str("## Targets\n\n");
     md.push_str(&check::table(&doc.targets, &TARGETS_TABLE));
-    md.push_str("\n## Every cell\n\nMisses, samples lost and steps without measurement after the warm-up (the first quarter of each cell, at most 2 s: each robot's final counters less its heartbeat then), as judged; lateness and data age p99 over the whole run, every robot's wake-ups pooled; CPU over the /proc window; the whole run's counts are in capacity.json (`measured`, beside `measured.steady`).\n\n");
+    md.push_str("\n## Every cell\n\nMisses, samples lost and steps without measurement in the steady part of each cell, as judged: each robot's heartbeat read at the end of the /proc window less its heartbeat at the start (the first quarter, at most 2 s, and the last tenth, at most 1 s, left out: start-up, and robots finishing and exiting beside others' last ticks); lateness and data age p99 over the whole run, every robot's wake-ups pooled; CPU over the /proc window; the whole run's counts are in capacity.json (`measured`, beside `measured.steady`).\n\n");
     md.push_str(
         "| robots | rate | verdict | misses | lateness p99 (ms, % of period) | data age p99 (ms) | samples lost | without measurement | CPU / robot tick (us) | cores busy | oracle cores | RSS per robot (MB, median) | private (MB) | failed |\n|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
