@@ -111,14 +111,14 @@ pub struct Measured {
 }
 
 impl Measured {
-    /// What the budget judges: the counts after the warm-up where they were read, else the whole
-    /// run's; the lateness p99 of the whole run (percentiles do not subtract).
+    /// What the budget judges: the steady counts and lateness where they were read, else the
+    /// whole run's.
     pub fn judged(&self) -> Judged {
         match &self.steady {
             Some(s) => Judged {
                 robot_ticks: s.robot_ticks,
                 deadline_misses: s.deadline_misses,
-                lateness_p99_ns: self.lateness_p99_ns,
+                lateness_p99_ns: s.lateness_p99_ns,
                 samples_lost: s.samples_lost,
                 steps: s.steps,
                 steps_without_measurement: s.steps_without_measurement,
@@ -153,6 +153,37 @@ pub struct Steady {
     pub steps_without_measurement: u64,
     pub unmeasured_ratio: f64,
     pub samples_lost: u64,
+    /// Wake-up lateness p99 over the window: every robot's wake-ups pooled, less each robot's
+    /// late wake-ups (of the 16 latest it keeps with their deadlines) that woke outside its
+    /// beats; the whole run's where a robot had no beats.
+    pub lateness_p99_ns: u64,
+    /// How many late wake-ups were left out so.
+    pub late_wakes_left_out: u64,
+}
+
+/// The window's lateness p99 and how many late wake-ups were left out (see
+/// [`Steady::lateness_p99_ns`]). `hists` by robot id.
+pub fn steady_lateness(
+    counters: &[ProcessCounters],
+    hists: &[(u32, LoopHistograms)],
+    first: &[(u32, Heartbeat)],
+    last: &[(u32, Heartbeat)],
+) -> (u64, u64) {
+    let (mut pooled, mut out) = (NanosHistogram::default(), NanosHistogram::default());
+    for (id, h) in hists {
+        pooled.add(&NanosHistogram::from_counts(&h.wake_lateness));
+        let beat = |beats: &[(u32, Heartbeat)]| beats.iter().find(|(r, _)| r == id).map(|(_, b)| b.time_ns);
+        let (Some(from), Some(to)) = (beat(first), beat(last)) else { continue };
+        let Some(c) = counters.iter().find(|c| c.role == "robot" && c.robot == Some(*id)) else { continue };
+        for w in c.worst_wakes.iter().filter(|w| w.woke_ns() < from || w.woke_ns() > to) {
+            out.record(w.late_ns);
+        }
+    }
+    let mut kept = pooled.hdr().clone();
+    if kept.subtract(out.hdr()).is_err() || kept.is_empty() {
+        return (pooled.quantile(0.99), 0);
+    }
+    (kept.value_at_quantile(0.99), out.len())
 }
 
 /// [`Steady`] from the robots' beats at the window's start and end (by robot id), a missing end
@@ -458,15 +489,19 @@ pub fn run(
     let wall_s = started.elapsed().as_secs_f64();
     let dir = swarm.spec.dir.clone();
     let outcome = swarm.finish(wall_s, folder, false).map_err(|e| CellError::Gather(e.to_string()))?;
-    let hists: Vec<LoopHistograms> = (0..robots)
-        .filter_map(|i| LoopHistograms::load(&LoopHistograms::path(&dir, &format!("robot-{i}"))))
+    let hists: Vec<(u32, LoopHistograms)> = (0..robots as u32)
+        .filter_map(|i| Some((i, LoopHistograms::load(&LoopHistograms::path(&dir, &format!("robot-{i}")))?)))
         .collect();
-    let mut measured = summarise(&outcome.counters, &hists);
+    let pooled: Vec<LoopHistograms> = hists.iter().map(|(_, h)| h.clone()).collect();
+    let mut measured = summarise(&outcome.counters, &pooled);
     measured.connected_s = connected_s;
     measured.failed_processes = outcome.failed.clone();
     measured.steady = window.first.as_ref().map(|f| {
         let last = window.last.as_ref().map_or(&[][..], |l| &l.beats[..]);
-        steady(&outcome.counters, &f.beats, last)
+        let mut s = steady(&outcome.counters, &f.beats, last);
+        (s.lateness_p99_ns, s.late_wakes_left_out) =
+            steady_lateness(&outcome.counters, &hists, &f.beats, last);
+        s
     });
     if let Some((cpu, private)) = window.per_tick(robots, rate_hz) {
         measured.cpu = Some(cpu);
@@ -549,9 +584,33 @@ mod tests {
         // Without end beats, every robot counts to its end.
         let to_end = steady(&counters, &first, &[]);
         assert_eq!((to_end.robot_ticks, to_end.deadline_misses), (1002 - 202 + 900 + 500, 0));
-        let m = Measured { steady: Some(s), deadline_misses: 2, lateness_p99_ns: 7, ..Default::default() };
+        let s = Steady { lateness_p99_ns: 7, ..s };
+        let m = Measured { steady: Some(s), deadline_misses: 2, lateness_p99_ns: 9, ..Default::default() };
         assert_eq!((m.judged().deadline_misses, m.judged().steps, m.judged().lateness_p99_ns), (0, 2100, 7));
         assert_eq!(Measured { steady: None, deadline_misses: 2, ..m }.judged().deadline_misses, 2);
+    }
+
+    #[test]
+    fn the_steady_lateness_leaves_out_late_wake_ups_outside_each_robots_beats() {
+        use covey_node::counters::LateWake;
+        // Robot 0: 99 wake-ups 1 ms late in its window and, after its last beat, one 200 ms late
+        // (the end of the run); robot 1: 100 wake-ups 2 ms late, no beats.
+        let mut r0 = robot(0, 100, 1, 0, 0, 0);
+        r0.worst_wakes = vec![LateWake { due_ns: 9_800_000_000, late_ns: 200_000_000 }];
+        let counters = [r0, robot(1, 100, 0, 0, 0, 0)];
+        let hists = [
+            (0, LoopHistograms { wake_lateness: vec![(1_000_000, 99), (200_000_000, 1)], data_age: vec![] }),
+            (1, LoopHistograms { wake_lateness: vec![(2_000_000, 100)], data_age: vec![] }),
+        ];
+        let at = |t| Heartbeat { time_ns: t, ..Default::default() };
+        let (p99, out) =
+            steady_lateness(&counters, &hists, &[(0, at(1_000_000_000))], &[(0, at(9_000_000_000))]);
+        assert_eq!(out, 1);
+        assert!(p99.abs_diff(2_000_000) <= 4_000, "{p99}");
+        // Without beats nothing is left out and the p99 is the whole run's.
+        let (whole, none) = steady_lateness(&counters, &hists, &[], &[]);
+        assert_eq!(none, 0);
+        assert!(whole >= 2_000_000, "{whole}");
     }
 
     #[test]
