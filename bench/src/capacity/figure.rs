@@ -56,8 +56,8 @@ pub fn draw(path: &Path, s: &Sweep) -> Result<(), CapacityError> {
             let (x, y) = centre(&rect);
             text(cell.verdict.label(), (x, y - 22), 17)?;
             if let Some(m) = &cell.measured {
-                let lateness = 100.0 * m.lateness_p99_ns as f64 * hz / 1e9;
                 let j = m.judged();
+                let lateness = 100.0 * j.lateness_p99_ns as f64 * hz / 1e9;
                 let misses = 100.0 * ratio(j.deadline_misses, j.robot_ticks);
                 let unmeasured = 100.0 * ratio(j.steps_without_measurement, j.steps);
                 text(&format!("misses {misses:.2}%  late p99 {lateness:.0}%"), (x, y), 12)?;

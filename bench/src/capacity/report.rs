@@ -178,7 +178,7 @@ pub fn progress_line(c: &CellOutcome) -> String {
             format!(
                 "{head} (misses {}, lateness p99 {} ms, lost {}, without measurement {}, CPU per robot tick {cpu})",
                 pct(ratio(j.deadline_misses, j.robot_ticks)),
-                ms(m.lateness_p99_ns),
+                ms(j.lateness_p99_ns),
                 j.samples_lost,
                 pct(ratio(j.steps_without_measurement, j.steps))
             )
@@ -258,7 +258,7 @@ pub fn markdown(s: &Sweep) -> String {
     }
     md.push_str("## Targets\n\n");
     md.push_str(&check::table(&doc.targets, &TARGETS_TABLE));
-    md.push_str("\n## Every cell\n\nMisses, samples lost and steps without measurement in the steady part of each cell, as judged: each robot's heartbeat read at the end of the /proc window less its heartbeat at the start (the first quarter, at most 2 s, and the last tenth, at most 1 s, left out: start-up, and robots finishing and exiting beside others' last ticks); lateness and data age p99 over the whole run, every robot's wake-ups pooled; CPU over the /proc window; the whole run's counts are in capacity.json (`measured`, beside `measured.steady`).\n\n");
+    md.push_str("\n## Every cell\n\nMisses, samples lost and steps without measurement in the steady part of each cell, as judged: each robot's heartbeat read at the end of the /proc window less its heartbeat at the start (the first quarter, at most 2 s, and the last tenth, at most 1 s, left out: start-up, and robots finishing and exiting beside others' last ticks); lateness p99 over the same window (every robot's wake-ups pooled, less the late ones each robot kept that woke outside its beats); data age p99 over the whole run; CPU over the /proc window; the whole run's counts are in capacity.json (`measured`, beside `measured.steady`).\n\n");
     md.push_str(
         "| robots | rate | verdict | misses | lateness p99 (ms, % of period) | data age p99 (ms) | samples lost | without measurement | CPU / robot tick (us) | cores busy | oracle cores | RSS per robot (MB, median) | private (MB) | failed |\n|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
@@ -284,8 +284,8 @@ pub fn markdown(s: &Sweep) -> String {
             c.rate_hz,
             c.verdict.label(),
             pct(ratio(j.deadline_misses, j.robot_ticks)),
-            ms(m.lateness_p99_ns),
-            100.0 * m.lateness_p99_ns as f64 / period_ns,
+            ms(j.lateness_p99_ns),
+            100.0 * j.lateness_p99_ns as f64 / period_ns,
             ms(m.data_age_p99_ns),
             j.samples_lost,
             pct(ratio(j.steps_without_measurement, j.steps)),
