@@ -6,6 +6,7 @@
 //! measured and writes the outputs.
 
 pub mod cell;
+mod cpu;
 pub mod figure;
 pub mod grid;
 pub mod report;
@@ -276,6 +277,9 @@ pub fn sweep(opts: &CapacityOptions) -> Result<Sweep, CapacityError> {
         files: Vec::new(),
     };
     sweep.files = report::write_all(&sweep)?;
+    let png = sweep.opts.out.join("capacity.png");
+    figure::draw(&png, &sweep)?;
+    sweep.files.push(png);
     Ok(sweep)
 }
 

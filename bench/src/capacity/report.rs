@@ -325,10 +325,10 @@ pub fn markdown(s: &Sweep) -> String {
     md
 }
 
-/// Writes capacity.json, capacity.md and capacity.png into the sweep's folder.
+/// Writes capacity.json and capacity.md into the sweep's folder.
 ///
 /// # Errors
-/// A file cannot be written or the figure drawn.
+/// A file cannot be written.
 pub fn write_all(s: &Sweep) -> Result<Vec<PathBuf>, CapacityError> {
     let out = &s.opts.out;
     let write = |name: &str, text: String| -> Result<PathBuf, CapacityError> {
@@ -337,9 +337,5 @@ pub fn write_all(s: &Sweep) -> Result<Vec<PathBuf>, CapacityError> {
         Ok(path)
     };
     let json = serde_json::to_string_pretty(&document(s)).expect("the document serialises");
-    let mut files = vec![write("capacity.json", json + "\n")?, write("capacity.md", markdown(s))?];
-    let png = out.join("capacity.png");
-    super::figure::draw(&png, s)?;
-    files.push(png);
-    Ok(files)
+    Ok(vec![write("capacity.json", json + "\n")?, write("capacity.md", markdown(s))?])
 }
