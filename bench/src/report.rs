@@ -52,54 +52,39 @@ impl Ratio<'_> {
     }
 }
 
-/// The target on every figure that this run measured.
+/// The target on every figure that this run measured (issue 15's: covey's layer within
+/// [`LAYER_LIMIT`] of bare iceoryx2 one way and round trip, polled and woken; fan-out to 6 woken
+/// within [`FANOUT_LIMIT`] of bare iceoryx2's; the loop's jitter beside a bare thread; the lockstep
+/// tick rates of [`REQUIRED_TICKS_PER_S`]). Comparisons with sockets are cases, not targets: bare
+/// iceoryx2 itself is 0.40-0.46x of a Unix socket polled on this machine, below the old 0.3x.
 pub fn targets(cases: &[Measured], loads: &[usize]) -> Vec<Target> {
     let mut out = Vec::new();
     let p50 = |s: &Summary| s.p50_ns;
     let p99 = |s: &Summary| s.p99_ns;
     for &load in loads {
-        let one = |t, w| find(cases, Key::new(Metric::LatencyOneway, t, w, 1, load, None));
         let mut ratios = Vec::new();
-        for wake in [WakeMode::Poll, WakeMode::Event] {
-            ratios.push(Ratio {
-                name: format!("one-way p50, covey / iceoryx2-raw ({}) <= 1.5", wake.label()),
-                covey: one(Transport::Covey, wake),
-                baseline: one(Transport::Iceoryx2Raw, wake),
-                against: "iceoryx2-raw",
-                pick: p50,
-                limit: 1.5,
-            });
+        for (metric, what) in [(Metric::LatencyOneway, "one-way"), (Metric::LatencyRtt, "round trip")] {
+            let at = |t, w| find(cases, Key::new(metric, t, w, 1, load, None));
+            for wake in [WakeMode::Poll, WakeMode::Event] {
+                ratios.push(Ratio {
+                    name: format!("{what} p50, covey / iceoryx2-raw ({}) <= {LAYER_LIMIT}", wake.label()),
+                    covey: at(Transport::Covey, wake),
+                    baseline: at(Transport::Iceoryx2Raw, wake),
+                    against: "iceoryx2-raw",
+                    pick: p50,
+                    limit: LAYER_LIMIT,
+                });
+            }
         }
-        for base in [Transport::Uds, Transport::Udp] {
-            let b = base.label();
-            ratios.push(Ratio {
-                name: format!("one-way p50 polled, covey / {b} <= 0.3"),
-                covey: one(Transport::Covey, WakeMode::Poll),
-                baseline: one(base, WakeMode::Poll),
-                against: b,
-                pick: p50,
-                limit: 0.3,
-            });
-            ratios.push(Ratio {
-                name: format!("one-way p50 woken, covey / {b} blocking <= 1.1"),
-                covey: one(Transport::Covey, WakeMode::Event),
-                baseline: one(base, WakeMode::Event),
-                against: b,
-                pick: p50,
-                limit: 1.1,
-            });
-        }
-        for wake in [WakeMode::Poll, WakeMode::Event] {
-            let f = |t| find(cases, Key::new(Metric::LatencyOneway, t, wake, 6, load, None));
-            ratios.push(Ratio {
-                name: format!("fan-out to 6, p50 to the last, covey / uds ({}) <= 0.2", wake.label()),
-                covey: f(Transport::Covey),
-                baseline: f(Transport::Uds),
-                against: "uds",
-                pick: p50,
-                limit: 0.2,
-            });
-        }
+        let fan = |t| find(cases, Key::new(Metric::LatencyOneway, t, WakeMode::Event, 6, load, None));
+        ratios.push(Ratio {
+            name: format!("fan-out to 6, p50 to the last, covey / iceoryx2-raw (event) <= {FANOUT_LIMIT}"),
+            covey: fan(Transport::Covey),
+            baseline: fan(Transport::Iceoryx2Raw),
+            against: "iceoryx2-raw",
+            pick: p50,
+            limit: FANOUT_LIMIT,
+        });
         for rate in [100.0, 1000.0] {
             let j = |t| find(cases, Key::new(Metric::Jitter, t, WakeMode::Timer, 1, load, Some(rate)));
             ratios.push(Ratio {
@@ -114,31 +99,35 @@ pub fn targets(cases: &[Measured], loads: &[usize]) -> Vec<Target> {
         out.extend(ratios.into_iter().filter_map(|r| r.at(load)));
     }
     for m in cases {
-        if let Figures::TickRate { ticks_per_s, robots: 20, .. } = m.case.figures {
-            let ratio = ticks_per_s / REQUIRED_TICKS_PER_S;
-            let detail = format!(
-                "load {}: covey {ticks_per_s:.0}/s, required {REQUIRED_TICKS_PER_S:.0}/s",
-                m.case.load_robots
-            );
-            out.push(Target {
-                check: Check::new(
-                    "lockstep tick rate of 20 robot processes >= 2000 /s",
-                    ratio,
-                    1.0,
-                    ticks_per_s >= REQUIRED_TICKS_PER_S,
-                    detail,
-                ),
-                load_robots: m.case.load_robots,
-                covey: ticks_per_s,
-                baseline: REQUIRED_TICKS_PER_S,
-            });
-        }
+        let Figures::TickRate { ticks_per_s, robots, .. } = m.case.figures else { continue };
+        let Some(&(_, required)) = REQUIRED_TICKS_PER_S.iter().find(|(n, _)| *n == robots) else { continue };
+        let detail =
+            format!("load {}: covey {ticks_per_s:.0}/s, required {required:.0}/s", m.case.load_robots);
+        out.push(Target {
+            check: Check::new(
+                format!("lockstep tick rate of {robots} robot processes >= {required:.0} /s"),
+                ticks_per_s / required,
+                1.0,
+                ticks_per_s >= required,
+                detail,
+            ),
+            load_robots: m.case.load_robots,
+            covey: ticks_per_s,
+            baseline: required,
+        });
     }
     out
 }
 
-/// The lockstep tick rate the issue asks of 20 robot processes.
-const REQUIRED_TICKS_PER_S: f64 = 2000.0;
+/// How far covey's messaging may sit above bare iceoryx2 in the same run (issue 15).
+pub const LAYER_LIMIT: f64 = 1.15;
+
+/// How far covey's fan-out to 6 woken receivers may sit above bare iceoryx2's, one event per
+/// receiver (issue 15).
+pub const FANOUT_LIMIT: f64 = 1.2;
+
+/// The lockstep tick rates asked of the bench's swarms, by robot processes (issue 15).
+const REQUIRED_TICKS_PER_S: [(usize, f64); 2] = [(20, 2000.0), (100, 400.0)];
 
 /// How `bench.md` words its targets.
 const TARGETS_TABLE: TableStyle<'static> = TableStyle {
@@ -293,11 +282,22 @@ pub(crate) mod tests {
             rate_hz: None,
             figures: Figures::TickRate { steps: 1000, ticks_per_s: 833.0, robots: 20 },
         };
+        let hundred = Case {
+            figures: Figures::TickRate { steps: 200, ticks_per_s: 450.0, robots: 100 },
+            ..tick.clone()
+        };
+        let fifty = Case {
+            figures: Figures::TickRate { steps: 200, ticks_per_s: 900.0, robots: 50 },
+            ..tick.clone()
+        };
         vec![
-            oneway(Transport::Covey, 0, 1500),
+            oneway(Transport::Covey, 0, 1100),
             oneway(Transport::Iceoryx2Raw, 0, 1000),
             oneway(Transport::Uds, 0, 2000),
             Measured { case: tick, hist: None },
+            Measured { case: hundred, hist: None },
+            // No rate is asked of 50 robots: no target.
+            Measured { case: fifty, hist: None },
         ]
     }
 
@@ -309,21 +309,22 @@ pub(crate) mod tests {
         assert_eq!(
             names,
             [
-                "one-way p50, covey / iceoryx2-raw (poll) <= 1.5",
-                "one-way p50 polled, covey / uds <= 0.3",
-                "lockstep tick rate of 20 robot processes >= 2000 /s"
+                "one-way p50, covey / iceoryx2-raw (poll) <= 1.15",
+                "lockstep tick rate of 20 robot processes >= 2000 /s",
+                "lockstep tick rate of 100 robot processes >= 400 /s"
             ],
             "only the targets whose two figures were measured"
         );
         let raw = &t[0];
-        assert!(raw.check.ok, "1.5 is within 1.5: {raw:?}");
-        assert!((raw.ratio() - 1.5).abs() < 0.01 && raw.check.measured.as_f64() == Some(raw.ratio()));
-        assert_eq!(raw.check.limit.as_f64(), Some(1.5));
-        assert_eq!(raw.check.detail, "load 0: covey 1.50 us, iceoryx2-raw 1.00 us");
-        assert!(!t[1].check.ok, "0.75 is above 0.3");
-        let tick = &t[2];
+        assert!(raw.check.ok, "1.10 is within 1.15: {raw:?}");
+        assert!((raw.ratio() - 1.1).abs() < 0.01 && raw.check.measured.as_f64() == Some(raw.ratio()));
+        assert_eq!(raw.check.limit.as_f64(), Some(1.15));
+        assert_eq!(raw.check.detail, "load 0: covey 1.10 us, iceoryx2-raw 1.00 us");
+        let tick = &t[1];
         assert!(!tick.check.ok && (tick.ratio() - 833.0 / 2000.0).abs() < 1e-12);
         assert_eq!((tick.covey, tick.baseline, tick.load_robots), (833.0, 2000.0, 0));
+        let hundred = &t[2];
+        assert!(hundred.check.ok && (hundred.ratio() - 450.0 / 400.0).abs() < 1e-12, "{hundred:?}");
         assert_eq!(
             fields_in_order(raw),
             ["name", "measured", "limit", "ok", "detail", "load_robots", "covey", "baseline"]

@@ -232,7 +232,7 @@ mod tests {
             v["settings"]["cyclictest"],
             serde_json::json!({"available": false, "skipped": "not on PATH"})
         );
-        assert_eq!(v["cases"].as_array().map(Vec::len), Some(4));
+        assert_eq!(v["cases"].as_array().map(Vec::len), Some(6));
         assert_eq!(v["targets"][0]["measured"].as_f64(), Some(targets[0].ratio()));
 
         let md = markdown(&doc);
@@ -240,7 +240,7 @@ mod tests {
         assert!(md.contains("| latency-oneway | covey | poll | 1 | 0 | - | 10 |"), "{md}");
         assert!(md.contains("| target | measured | limit | verdict | detail |"), "{md}");
         assert!(
-            md.contains("| one-way p50, covey / iceoryx2-raw (poll) <= 1.5 | 1.500 | 1.500 | met | load 0: covey 1.50 us, iceoryx2-raw 1.00 us |"),
+            md.contains("| one-way p50, covey / iceoryx2-raw (poll) <= 1.15 | 1.100 | 1.150 | met | load 0: covey 1.10 us, iceoryx2-raw 1.00 us |"),
             "{md}"
         );
         assert!(md.contains("| **missed** |"), "{md}");
