@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 pub const SHM_DIR: &str = "/dev/shm";
 /// Every covey prefix starts with this.
 pub const PREFIX_STEM: &str = "cvy";
+/// The run's iceoryx2 config in its process folder ([`RunPrefix::write_config`]).
+pub const CONFIG_FILE: &str = "iceoryx2.toml";
 
 /// A run's iceoryx2 identity.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -74,6 +76,24 @@ impl RunPrefix {
         d.request_response.max_servers = 2;
         d.request_response.max_nodes = ports + 4;
         c
+    }
+
+    /// Writes [`RunPrefix::config`] in iceoryx2's own format (TOML) as `dir/iceoryx2.toml`, and
+    /// links it as `dir/config/iceoryx2.toml`, the project-local file iceoryx2's tools load: so
+    /// `iox2 service list` and `iox2 node list` run in `dir` list the run's services and nodes.
+    ///
+    /// # Errors
+    /// A file cannot be written.
+    pub fn write_config(&self, robots: usize, dir: &Path) -> std::io::Result<PathBuf> {
+        let text = toml::to_string(&self.config(robots)).map_err(std::io::Error::other)?;
+        let path = dir.join(CONFIG_FILE);
+        std::fs::write(&path, text)?;
+        let local = dir.join("config");
+        std::fs::create_dir_all(&local)?;
+        let link = local.join(CONFIG_FILE);
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(Path::new("..").join(CONFIG_FILE), &link)?;
+        Ok(path)
     }
 
     /// Every file and folder of this run in /dev/shm.
@@ -168,5 +188,20 @@ mod tests {
         assert!(c.defaults.publish_subscribe.max_subscribers >= 500);
         assert!(c.defaults.request_response.max_clients >= 500);
         assert!(c.defaults.event.max_notifiers >= 500);
+    }
+
+    #[test]
+    fn the_written_config_reads_back_through_iceoryx2_as_the_run_s_config() {
+        let p = RunPrefix::generate();
+        let dir = std::env::temp_dir().join(format!("covey-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = p.write_config(20, &dir).unwrap();
+        for file in [path, dir.join("config").join(CONFIG_FILE)] {
+            let name = iceoryx2::prelude::FilePath::new(file.to_str().unwrap().as_bytes()).unwrap();
+            let read = Config::from_file(&name).unwrap();
+            assert_eq!(read, p.config(20), "{}", file.display());
+        }
+        p.write_config(20, &dir).expect("a second write replaces the first");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
