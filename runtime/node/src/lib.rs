@@ -4,6 +4,8 @@
 //! - [`spec`]: the run spec the launcher writes for its children ([`RunSpec`], [`Mode`]),
 //!   with the real-time settings per role;
 //! - [`transport`]: the run's iceoryx2 prefix and config, and the sweep of what runs left;
+//! - [`hosts`]: across hosts, the host plan (which host runs which robots, the Zenoh endpoints,
+//!   each host's prefix and namespace) and the assignment rule;
 //! - [`links`]: every iceoryx2 port, opened one way everywhere;
 //! - [`clock`], [`rt`]: CLOCK_MONOTONIC, the periodic loop, affinity, priority, mlockall;
 //! - [`procfs`]: the one reader of /proc (a process's stat, status, memory, descriptors,
@@ -25,6 +27,7 @@ pub mod clock;
 pub mod counters;
 pub mod csv_text;
 pub mod heartbeat;
+pub mod hosts;
 pub mod links;
 pub mod measure;
 pub mod membership;

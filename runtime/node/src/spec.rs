@@ -2,6 +2,7 @@
 //! folder): the scenario with every override applied, the timing mode, the loop [`Period`] and
 //! the iceoryx2 prefix.
 
+use crate::hosts::{Host, HostPlan};
 use crate::rt::RtSettings;
 use crate::scenario::{Overrides, Scenario, ScenarioError, ScenarioFile};
 use crate::transport::RunPrefix;
@@ -47,6 +48,12 @@ pub struct RunSpec {
     /// scenario's initial state.
     #[serde(default)]
     pub resume: bool,
+    /// Across hosts: the run's host plan (absent: one host runs every robot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<HostPlan>,
+    /// Across hosts: the host this spec is for (its prefix and folder are this host's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<u32>,
 }
 
 /// A loop's period, made from its rate: the one form of a run's rate, and the one place where a
@@ -143,6 +150,16 @@ impl RunSpec {
 
     pub fn prefix(&self) -> RunPrefix {
         RunPrefix::parse(&self.prefix).expect("the launcher writes a valid prefix")
+    }
+
+    /// Across hosts: this spec's host in the plan (None: a one-host run).
+    pub fn this_host(&self) -> Option<&Host> {
+        self.hosts.as_ref()?.hosts.get(self.host? as usize)
+    }
+
+    /// Whether this host runs robot `id` (every robot, in a one-host run).
+    pub fn is_local(&self, id: u32) -> bool {
+        self.this_host().is_none_or(|h| h.robots.binary_search(&id).is_ok())
     }
 
     /// The file a spec is saved to in a run's process folder.

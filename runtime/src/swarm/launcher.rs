@@ -142,6 +142,8 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         watchdog_overruns: extra.watchdog_overruns,
         connect_timeout_s: extra.connect_timeout_s,
         resume: extra.resume,
+        hosts: None,
+        host: None,
     };
     let spec_path = spec.save().map_err(io("write the run spec"))?;
     let run_scenario = spec.scenario().map_err(|e| LaunchError::Startup(e.to_string()))?;
