@@ -26,6 +26,16 @@ use std::fmt;
 /// samples; this VM's hypervisor was seen to stall a vCPU for up to 156 ms.
 pub const STATE_BUFFER: usize = 8;
 
+/// Subscriber slots of every robot's state service kept for discovery: its own subscription, and
+/// a restarted discovery's beside its dead predecessor's until those are cleaned up.
+pub const STATE_DISCOVERY_SLOTS: usize = 2;
+/// Subscriber slots of every robot's state service kept for watchers from outside the swarm: the
+/// recorder, `covey top` and one outside tool (`iox2`, a bridge). No robot takes them.
+pub const STATE_WATCHER_SLOTS: usize = 3;
+/// Subscriber slots of every robot's state service for ports of killed processes (a restarted
+/// neighbour's dead predecessor), which hold their slot until dead-node clean-up.
+pub const STATE_SPARE_SLOTS: usize = 3;
+
 /// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
 /// subscriptions on a helper thread and hands them to its control loop.
 pub type Ipc = ipc_threadsafe::Service;
@@ -108,12 +118,21 @@ impl Links {
 
     /// Subscribers a robot's state service admits: the robots that have it as a neighbour now
     /// or had it recently (a Delaunay degree is at most the wire's [`covey_wire::MAX_DEGREE`];
-    /// twice that leaves room for a changing graph), discovery, and a few more (a restarted
-    /// discovery beside its dead predecessor's ports, a monitor). Not every robot of the run:
-    /// the publisher's data segment holds `STATE_BUFFER` samples per admitted subscriber, every
+    /// twice that leaves room for a changing graph), then [`STATE_DISCOVERY_SLOTS`],
+    /// [`STATE_WATCHER_SLOTS`] and [`STATE_SPARE_SLOTS`]. Not every robot of the run: the
+    /// publisher's data segment holds `STATE_BUFFER` samples per admitted subscriber, every
     /// subscriber maps it, and a robot that locks its memory makes all of it resident.
-    fn state_subscribers(&self) -> usize {
-        self.robots.min(2 * covey_wire::MAX_DEGREE) + 8
+    pub fn state_subscribers(&self) -> usize {
+        self.robots.min(2 * covey_wire::MAX_DEGREE)
+            + STATE_DISCOVERY_SLOTS
+            + STATE_WATCHER_SLOTS
+            + STATE_SPARE_SLOTS
+    }
+
+    /// Subscribers robot `id`'s state service has now (0 if it cannot be opened). Opens the
+    /// service to look (milliseconds): for start-up, not for a loop.
+    pub fn state_subscriber_count(&self, id: u32) -> usize {
+        self.state_service(id).map_or(0, |f| f.dynamic_config().number_of_subscribers())
     }
 
     fn state_service(
@@ -368,4 +387,32 @@ impl Links {
 /// The node name of a robot process.
 pub fn robot_node_name(id: u32) -> String {
     format!("robot-{id}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn three_watchers_join_the_state_service_of_a_full_swarm() {
+        // More robots than a state service admits neighbours: every ordinary slot can be taken.
+        let robots = 4 * covey_wire::MAX_DEGREE;
+        let prefix = RunPrefix::generate();
+        let links = Links::open(&prefix, robots, "robot-0").unwrap();
+        let _publisher = links.state_publisher(0).unwrap();
+        let ordinary = 2 * covey_wire::MAX_DEGREE + STATE_DISCOVERY_SLOTS + STATE_SPARE_SLOTS;
+        let mut held: Vec<StateSubscriber> =
+            (0..ordinary).map(|_| links.state_subscriber(0).unwrap()).collect();
+        assert_eq!(links.state_subscriber_count(0), ordinary);
+        for watcher in ["the recorder", "covey top", "an outside tool"] {
+            held.push(links.state_subscriber(0).unwrap_or_else(|e| panic!("{watcher} cannot join: {e}")));
+        }
+        assert_eq!(STATE_WATCHER_SLOTS, 3);
+        assert!(links.state_subscriber(0).is_err(), "the service admits no more than it reserves");
+        drop(held);
+        drop(_publisher);
+        drop(links);
+        prefix.remove_resources();
+        assert!(prefix.resources().is_empty());
+    }
 }
