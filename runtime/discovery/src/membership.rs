@@ -16,6 +16,10 @@ const LIVENESS_PERIOD_LOCKSTEP_NS: u64 = 50_000_000;
 const LIVENESS_PERIOD_REALTIME_NS: u64 = 200_000_000;
 /// A robot quiet for this long makes discovery look for dead processes.
 const QUIET_NS: u64 = 60_000_000;
+/// Lockstep across hosts: a mirrored robot heard before and then silent this long is taken as
+/// lost with its host (or its link), so the hosts that remain step on without it; it comes back
+/// when it speaks again. Realtime needs no such rule: its silent robots leave the graph anyway.
+const REMOTE_LOST_NS: u64 = 5_000_000_000;
 
 impl Discovery {
     /// Takes every waiting sample of every robot.
@@ -35,6 +39,10 @@ impl Discovery {
             self.counters.samples_received += 1;
             match s.to_state(id as u32, region, m) {
                 Ok(state) => {
+                    if mem.dead && !mem.local {
+                        // A mirrored robot taken as lost is heard again: its host or link is back.
+                        mem.dead = false;
+                    }
                     if mem.pid != 0 && s.pid != mem.pid {
                         // A new process publishes as this robot: it was restarted. Its sequence
                         // numbers start again, and it may join the graph again.
@@ -103,10 +111,15 @@ impl Discovery {
         }
         self.last_liveness_ns = now;
         let quiet_since = |m: &Member| now.saturating_sub(m.last_seen_ns.max(self.started_ns));
+        let lockstep = self.notify_robots;
         let dead: Vec<usize> = (0..self.members.len())
             .filter(|&i| {
                 let m = &self.members[i];
-                !m.dead && m.pid != 0 && quiet_since(m) > QUIET_NS && !procfs::alive(m.pid)
+                let quiet = quiet_since(m);
+                !m.dead
+                    && m.pid != 0
+                    && ((quiet > QUIET_NS && !procfs::alive(m.pid))
+                        || (lockstep && !m.local && quiet > REMOTE_LOST_NS))
             })
             .collect();
         if dead.is_empty() {
