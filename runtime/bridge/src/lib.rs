@@ -38,3 +38,27 @@
 //!   the veth down instead, and the bridge needs no partition.
 //! - Mirrored samples carry the bridge's pid, not the remote robot's (that pid means nothing on
 //!   this host): discovery's liveness check of a remote robot is the bridge's.
+
+mod error;
+pub mod faults;
+pub mod inbound;
+pub mod outbound;
+pub mod probe;
+pub mod process;
+pub mod report;
+pub mod session;
+pub mod tls;
+pub mod wire;
+
+pub use error::BridgeError;
+pub use process::{make_certs, serve_bridge, BridgeOptions};
+
+/// CLOCK_MONOTONIC, ns.
+pub fn now_ns() -> u64 {
+    covey_node::clock::monotonic_ns()
+}
+
+/// The low 32 bits of a CLOCK_MONOTONIC time in microseconds (a batch's send time).
+pub fn us32(ns: u64) -> u32 {
+    ((ns / 1000) & 0xffff_ffff) as u32
+}

@@ -392,6 +392,7 @@ impl Manifest {
             connect_timeout_s: m.startup.connect_timeout_s,
             resume: true,
             startup: m.startup.order.iter().map(|&part| StartStep { part, timeout: timeout(part) }).collect(),
+            recording: None,
         };
         Ok(Deployment { manifest: self, path: path.to_path_buf(), scenario, launch, restart, faults })
     }

@@ -71,6 +71,30 @@ pub struct LaunchSettings {
     /// The start-up: each part in this order, each ready within its limit before the next
     /// starts.
     pub startup: Vec<StartStep>,
+    /// `--record` / `--foxglove`: a recorder process, started just before the robots.
+    pub recording: Option<RecordOptions>,
+}
+
+/// Where the recorder (`covey recorder`, crate covey-recorder) writes: an MCAP file, a live
+/// Foxglove server, or both (docs/RECORDING.md).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecordOptions {
+    pub file: Option<PathBuf>,
+    pub foxglove: Option<String>,
+}
+
+impl RecordOptions {
+    /// The recorder's command line.
+    fn args(&self, spec_arg: &str) -> Vec<String> {
+        let mut args = vec!["recorder".to_string(), "--spec".into(), spec_arg.to_string()];
+        if let Some(f) = &self.file {
+            args.extend(["--record".to_string(), f.display().to_string()]);
+        }
+        if let Some(a) = &self.foxglove {
+            args.extend(["--foxglove".to_string(), a.clone()]);
+        }
+        args
+    }
 }
 
 /// One step of the start-up.
@@ -96,6 +120,7 @@ impl Default for LaunchSettings {
             connect_timeout_s: 20.0,
             resume: true,
             startup: default_startup(),
+            recording: None,
         }
     }
 }
@@ -170,6 +195,12 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
                     vec![name.to_string()]
                 }
                 ProcessGroup::Robots => {
+                    // The recorder subscribes before the first robot publishes, so it hears every
+                    // sample; it is in no wake-up chain, so nothing waits for it.
+                    if let Some(r) = &extra.recording {
+                        procs.spawn(&spec, &opts.exe, "recorder", &r.args(&spec_arg))?;
+                        wait_ready(&spec, &mut procs, &["recorder".to_string()], Duration::from_secs(20), &stop)?;
+                    }
                     for (i, name) in robot_names.iter().enumerate() {
                         if opts.external_robots.contains(&(i as u32)) {
                             continue;

@@ -115,6 +115,9 @@ impl Proc {
     }
 }
 
+/// How long the recorder may take past the others' grace to finish its file.
+const RECORDER_GRACE: Duration = Duration::from_secs(60);
+
 /// Every process of a run; dropping it stops and reaps whatever still runs.
 #[derive(Debug, Default)]
 pub struct Processes {
@@ -216,6 +219,12 @@ impl Processes {
         }
         let until = Instant::now() + grace;
         while Instant::now() < until && !self.all.iter_mut().all(Proc::poll) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // The recorder writes what it still holds, then the file's index and summary: killed,
+        // the file would be unreadable, so it gets longer.
+        let until = Instant::now() + RECORDER_GRACE;
+        while Instant::now() < until && self.all.iter_mut().any(|p| p.name == "recorder" && !p.poll()) {
             std::thread::sleep(Duration::from_millis(10));
         }
         for p in &mut self.all {

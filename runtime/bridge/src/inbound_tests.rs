@@ -1,0 +1,152 @@
+use super::*;
+use crate::faults::{LinkFault, Partition};
+use crate::wire::BatchWriter;
+use covey_core::{ParamVector, Point, RobotState};
+
+/// Robots 0, 3 on host 0; 1, 4 on host 1; 2 on host 2. This bridge is host 1.
+fn admission() -> Admission {
+    Admission { me: 1, owners: vec![0, 1, 2, 0, 1], hosts: 3, region: Region::unit_square(), basis_len: 9 }
+}
+
+#[derive(Default)]
+struct Recorder(Vec<(u32, u64)>);
+
+impl Sink for Recorder {
+    fn publish(&mut self, s: &RobotStateSample) -> Result<(), String> {
+        self.0.push((s.robot_id, s.sequence));
+        Ok(())
+    }
+}
+
+fn state(id: u32, seq: u64) -> RobotStateSample {
+    let mut s = RobotStateSample::new(id, 9);
+    s.set_state(&RobotState { position: Point::new(0.5, 0.5), estimate: ParamVector::filled(9, 0.1) });
+    s.sequence = seq;
+    s.step = seq;
+    s
+}
+
+fn batch(host: u32, states: &[RobotStateSample]) -> Vec<u8> {
+    let mut w = BatchWriter::default();
+    w.begin();
+    for s in states {
+        w.push(s);
+    }
+    w.finish(host, 0, 0).to_vec()
+}
+
+fn inbound(faults: LinkFaults) -> Inbound<Recorder> {
+    Inbound::new(admission(), faults, Recorder::default())
+}
+
+fn reasons(i: &mut Inbound<Recorder>) -> Vec<(String, u64)> {
+    i.counters.settle_rejections();
+    i.counters.samples_rejected.iter().map(|(k, v)| (k.clone(), *v)).collect()
+}
+
+#[test]
+fn states_of_the_senders_own_robots_are_mirrored_in_order() {
+    let mut i = inbound(LinkFaults::default());
+    i.receive("covey/state/0", &batch(0, &[state(0, 1), state(3, 1)]), 10);
+    i.receive("covey/state/2", &batch(2, &[state(2, 5)]), 20);
+    assert_eq!(i.sink.0, vec![(0, 1), (3, 1), (2, 5)]);
+    assert_eq!((i.links[0].delivered, i.links[2].delivered, i.links[0].batches), (2, 1, 1));
+    assert_eq!(i.counters.rejected_total(), 0);
+}
+
+#[test]
+fn a_host_speaking_for_a_robot_it_does_not_own_is_refused_and_counted() {
+    let mut i = inbound(LinkFaults::default());
+    // Host 2 claims robot 0 (host 0's) and robot 4 (this host's own); its own robot 2 passes.
+    i.receive("covey/state/2", &batch(2, &[state(0, 1), state(4, 1), state(2, 1)]), 10);
+    assert_eq!(i.sink.0, vec![(2, 1)]);
+    assert_eq!(i.links[2].refused, 2);
+    assert_eq!(reasons(&mut i), vec![("a host spoke for a robot the plan does not give it".into(), 2)]);
+}
+
+#[test]
+fn a_header_that_disagrees_with_its_key_or_an_echo_or_a_stranger_is_refused() {
+    let mut i = inbound(LinkFaults::default());
+    i.receive("covey/state/2", &batch(0, &[state(0, 1)]), 10);
+    i.receive("covey/state/1", &batch(1, &[state(1, 1)]), 10);
+    i.receive("covey/state/7", &batch(7, &[state(1, 1)]), 10);
+    i.receive("covey/other", &batch(0, &[state(0, 1)]), 10);
+    i.receive("covey/state/0", b"CVYB but short", 10);
+    assert!(i.sink.0.is_empty());
+    let got = reasons(&mut i);
+    for why in [
+        "the batch's header names another host than its key expression",
+        "the batch comes from this host itself",
+        "the batch comes from a host that is not in the plan",
+        "the batch arrived on a key expression that is not a host's state key",
+        "the message is shorter than a batch header",
+    ] {
+        assert!(got.iter().any(|(r, n)| r == why && *n == 1), "{why} missing from {got:?}");
+    }
+}
+
+#[test]
+fn every_state_passes_the_receivers_checks() {
+    let mut i = inbound(LinkFaults::default());
+    let mut outside = state(0, 1);
+    outside.position = [1.5, 0.5];
+    let mut nan = state(3, 1);
+    nan.estimate[4] = f64::NAN;
+    let mut short = state(0, 2);
+    short.basis_len = 8;
+    i.receive("covey/state/0", &batch(0, &[outside, nan, short, state(3, 2)]), 10);
+    assert_eq!(i.sink.0, vec![(3, 2)]);
+    let got = reasons(&mut i);
+    assert_eq!(got.len(), 3, "{got:?}");
+    assert!(got.iter().any(|(r, _)| r == &Rejection::OutsideRegion.to_string()));
+    assert!(got.iter().any(|(r, _)| r == &Rejection::NonFinite.to_string()));
+    assert!(got.iter().any(|(r, _)| r == &Rejection::WrongBasisLength.to_string()));
+}
+
+#[test]
+fn gaps_are_lost_and_older_states_are_late() {
+    let mut i = inbound(LinkFaults::default());
+    i.receive("covey/state/0", &batch(0, &[state(0, 1)]), 10);
+    i.receive("covey/state/0", &batch(0, &[state(0, 4)]), 20);
+    i.receive("covey/state/0", &batch(0, &[state(0, 3), state(0, 4)]), 30);
+    assert_eq!(i.sink.0, vec![(0, 1), (0, 4)]);
+    assert_eq!((i.links[0].lost, i.links[0].late), (2, 2));
+}
+
+#[test]
+fn delayed_states_wait_for_their_time_and_a_partition_drops_everything() {
+    let faults = LinkFaults {
+        seed: Some(1),
+        links: vec![LinkFault { from: Some(0), delay_ms: 2.0, ..Default::default() }],
+        partitions: vec![Partition { host: 2, from_s: 1.0, for_s: 1.0 }],
+    };
+    let mut i = inbound(faults);
+    i.receive("covey/state/0", &batch(0, &[state(0, 1)]), 1_000);
+    i.receive("covey/state/2", &batch(2, &[state(2, 1)]), 1_000);
+    assert_eq!(i.sink.0, vec![(2, 1)], "host 2's link has no delay");
+    assert_eq!(i.next_due(), Some(2_001_000));
+    assert_eq!(i.release(2_000_999), 0);
+    assert_eq!(i.release(2_001_000), 1);
+    assert_eq!(i.sink.0, vec![(2, 1), (0, 1)]);
+    i.receive("covey/state/2", &batch(2, &[state(2, 2)]), 1_500_000_000);
+    assert_eq!(i.links[2].dropped_partition, 1);
+    i.receive("covey/state/2", &batch(2, &[state(2, 3)]), 2_000_000_000);
+    assert_eq!(i.sink.0.last(), Some(&(2, 3)), "healed at the window's end");
+}
+
+#[test]
+fn loss_duplication_and_reordering_are_counted_on_their_link() {
+    let fault = LinkFault { loss: 0.2, duplicate: 0.2, reorder: 0.2, delay_ms: 1.0, ..Default::default() };
+    let mut i = inbound(LinkFaults { seed: Some(9), links: vec![fault], partitions: vec![] });
+    for k in 0..2000u64 {
+        i.receive("covey/state/0", &batch(0, &[state(0, k)]), k * 10_000_000);
+        i.release(k * 10_000_000);
+    }
+    i.release(u64::MAX);
+    let l = &i.links[0];
+    assert!(l.dropped_fault > 300 && l.dropped_fault < 500, "{l:?}");
+    assert!(l.duplicated > 250 && l.reordered > 200, "{l:?}");
+    assert!(l.late >= l.duplicated, "a copy never overtakes its state's successor: {l:?}");
+    assert_eq!(l.delivered + l.late + l.dropped_fault, 2000 + l.duplicated - u64::from(l.held.is_some()));
+    assert!(i.sink.0.windows(2).all(|w| w[0].1 < w[1].1), "never an older state after a newer one");
+}

@@ -1,0 +1,165 @@
+//! The bridge's two ends in the local iceoryx2 domain: [`Outbound`] reads the local robots'
+//! states and sends them as batches; [`Mirror`] publishes the remote robots' states as the one
+//! publisher of each of their services, with a robot's settings (`covey_node::links`).
+//!
+//! Batches: lockstep sends one per step, once every local robot's state of the step is in (so a
+//! host's step costs one Zenoh message however many robots it runs), or after [`LINGER_NS`] if
+//! one is missing; realtime sends what one look found (robots are phase-spread over the period,
+//! so holding a state for the host's last robot would age it by up to a period).
+
+use crate::inbound::Sink;
+use crate::wire::BatchWriter;
+use crate::{now_ns, us32};
+use covey_node::counters::NanosHistogram;
+use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
+use covey_wire::RobotStateSample;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::EventId;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// Lockstep: how long a partial batch waits for the host's missing robots.
+pub const LINGER_NS: u64 = 5_000_000;
+
+/// The publishers of the remote robots in this host's domain.
+pub struct Mirror {
+    publishers: Vec<Option<StatePublisher>>,
+    /// Lockstep: what a robot does after publishing, done for each mirrored state.
+    announce: Option<WakeNotifier>,
+    pid: u32,
+}
+
+impl Mirror {
+    /// The one publisher of each robot of `remote`; `lockstep` announces each mirrored state.
+    ///
+    /// # Errors
+    /// A service cannot be opened or its publisher slot is taken.
+    pub fn open(
+        links: &Links,
+        robots: usize,
+        remote: &[u32],
+        lockstep: bool,
+    ) -> Result<Mirror, crate::BridgeError> {
+        let mut publishers: Vec<Option<StatePublisher>> = (0..robots).map(|_| None).collect();
+        for &r in remote {
+            publishers[r as usize] = Some(links.state_publisher(r)?);
+        }
+        let announce = if lockstep { Some(links.discovery_waker()?) } else { None };
+        Ok(Mirror { publishers, announce, pid: std::process::id() })
+    }
+}
+
+impl Sink for Mirror {
+    fn publish(&mut self, s: &RobotStateSample) -> Result<(), String> {
+        let id = s.robot_id as usize;
+        let p = self.publishers.get_mut(id).and_then(Option::as_mut).ok_or("no publisher for that robot")?;
+        let _ = p.update_connections();
+        let loaned = p.loan_uninit().map_err(|e| format!("{e:?}"))?;
+        let mut sample = *s;
+        // The remote robot's pid means nothing here: the process behind the state is this one.
+        sample.pid = self.pid;
+        loaned.write_payload(sample).send().map_err(|e| format!("{e:?}"))?;
+        if let Some(n) = &self.announce {
+            let _ = n.notify_with_custom_event_id(EventId::new(id));
+        }
+        Ok(())
+    }
+}
+
+/// The local robots' states going out.
+pub struct Outbound {
+    subs: Vec<StateSubscriber>,
+    fresh: Vec<bool>,
+    writer: BatchWriter,
+    lockstep: bool,
+    /// Lockstep: the robots announce on discovery's wake event; the bridge listens there too.
+    wake: Option<Wake>,
+    pending_since: Option<u64>,
+    pub batches: u64,
+    pub states: u64,
+    pub bytes: u64,
+    /// First state of a batch in hand to Zenoh's put returned (the bridge's own time).
+    pub work: NanosHistogram,
+    /// A local robot's publish to its state in the bridge's hand (the wake-up).
+    pub pickup: NanosHistogram,
+}
+
+impl Outbound {
+    /// # Errors
+    /// A local robot's service cannot be opened.
+    pub fn open(links: &Links, local: &[u32], lockstep: bool) -> Result<Outbound, crate::BridgeError> {
+        let subs = local.iter().map(|&r| links.state_subscriber(r)).collect::<Result<Vec<_>, _>>()?;
+        let wake = if lockstep { Some(links.discovery_wake()?) } else { None };
+        let mut writer = BatchWriter::default();
+        writer.begin();
+        Ok(Outbound {
+            fresh: vec![false; subs.len()],
+            subs,
+            writer,
+            lockstep,
+            wake,
+            pending_since: None,
+            batches: 0,
+            states: 0,
+            bytes: 0,
+            work: NanosHistogram::default(),
+            pickup: NanosHistogram::default(),
+        })
+    }
+
+    pub fn subscriptions(&self) -> usize {
+        self.subs.len()
+    }
+
+    /// Takes every new local state and sends a batch if one is due.
+    ///
+    /// # Errors
+    /// Zenoh refused the put.
+    pub fn drain_and_send(
+        &mut self,
+        publisher: &zenoh::pubsub::Publisher<'_>,
+        host: u32,
+        now: u64,
+    ) -> Result<(), crate::BridgeError> {
+        for (i, sub) in self.subs.iter().enumerate() {
+            while let Ok(Some(sample)) = sub.receive() {
+                let s = sample.payload();
+                self.pickup.record(now.saturating_sub(s.publish_time_ns));
+                self.writer.push(s);
+                self.fresh[i] = true;
+                self.pending_since.get_or_insert(now);
+            }
+        }
+        let Some(since) = self.pending_since else { return Ok(()) };
+        let whole = self.fresh.iter().all(|&f| f);
+        if self.lockstep && !whole && now < since + LINGER_NS {
+            return Ok(());
+        }
+        let count = u64::from(self.writer.count());
+        let msg = self.writer.finish(host, self.batches, us32(now_ns()));
+        self.bytes += msg.len() as u64;
+        publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
+        self.work.record(now_ns().saturating_sub(now));
+        self.batches += 1;
+        self.states += count;
+        self.writer.begin();
+        self.fresh.fill(false);
+        self.pending_since = None;
+        Ok(())
+    }
+
+    /// Lockstep: how long until a partial batch must go.
+    pub fn wait_hint(&self, now: u64) -> Option<u64> {
+        self.pending_since.map(|s| (s + LINGER_NS).saturating_sub(now))
+    }
+
+    /// Sleeps up to `d`: lockstep until a robot announces a state, realtime the whole time.
+    pub fn wait(&self, d: Duration) {
+        match &self.wake {
+            Some(w) => {
+                let _ = w.timed_wait(|_| {}, d);
+            }
+            None => std::thread::sleep(d),
+        }
+    }
+}

@@ -1,0 +1,199 @@
+//! The bridge process: its ports (a subscriber to each local robot, the one publisher of each
+//! remote robot, the Zenoh session), the handshake, the loop, and the counters at exit.
+
+use crate::error::BridgeError;
+use crate::faults::{LinkFault, LinkFaults};
+use crate::inbound::{Admission, Inbound, ALL_STATES};
+use crate::now_ns;
+use crate::outbound::{Mirror, Outbound};
+use crate::report::BridgeCounters;
+use crate::session::{self, SessionPlan};
+use crate::tls::HostFiles;
+use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
+use covey_node::hosts::HostPlan;
+use covey_node::links::Links;
+use covey_node::{Mode, RunSpec};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+use zenoh::Wait;
+
+/// What `covey bridge` is given.
+#[derive(Clone, Debug, Default)]
+pub struct BridgeOptions {
+    pub spec: PathBuf,
+    pub host: u32,
+    pub incarnation: u64,
+    /// The run's certificate folder (`covey bridge-certs`); None: plain TCP.
+    pub tls: Option<PathBuf>,
+    /// A fault plan TOML whose `[[link]]` and `[[partition]]` tables apply.
+    pub link_faults: Option<PathBuf>,
+    /// Faults on every incoming link, from flags (after the file's: they win).
+    pub every_link: Option<LinkFault>,
+    pub seed: Option<u64>,
+    /// How often a realtime bridge looks for new local states (0: the default, a fiftieth of
+    /// the period within 50 us..1 ms).
+    pub poll_us: u64,
+}
+
+/// The process name of host `h`'s bridge (its ready, beat and counters files).
+pub fn process_name(h: u32) -> String {
+    format!("bridge-{h}")
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// The plan, the link faults and the spec, checked.
+fn inputs(o: &BridgeOptions) -> Result<(RunSpec, HostPlan, LinkFaults), BridgeError> {
+    let spec = RunSpec::load(&o.spec).map_err(BridgeError::Spec)?;
+    let plan = spec.hosts.clone().ok_or(BridgeError::NoPlan)?;
+    if let Some(h) = spec.host.filter(|&h| h != o.host) {
+        return Err(BridgeError::WrongHost { given: o.host, spec: h });
+    }
+    let scenario = spec.scenario().map_err(|e| BridgeError::Spec(e.to_string()))?;
+    plan.validate(scenario.robots())?;
+    plan.host(o.host)?;
+    let mut faults = match &o.link_faults {
+        Some(p) => LinkFaults::load(p)?,
+        None => LinkFaults::default(),
+    };
+    faults.links.extend(o.every_link);
+    if o.seed.is_some() {
+        faults.seed = o.seed;
+    }
+    faults.validate(plan.hosts.len())?;
+    Ok((spec, plan, faults))
+}
+
+/// Serves host `o.host`'s side of a run across hosts until SIGTERM or SIGINT.
+///
+/// # Errors
+/// Bad input (see [`BridgeError::is_bad_input`]), a port or the session cannot be opened, or
+/// the handshake fails.
+pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    let (spec, plan, faults) = inputs(o)?;
+    let scenario = spec.scenario().map_err(|e| BridgeError::Spec(e.to_string()))?;
+    let me = plan.host(o.host)?.clone();
+    let n = scenario.robots();
+    let tls = o.tls.as_ref().map(|d| HostFiles::in_dir(d, o.host));
+    if let Some(f) = &tls {
+        f.check()?;
+    }
+    let lockstep = spec.mode == Mode::Lockstep;
+    let links = Links::open(&spec.prefix(), n, &process_name(o.host))?;
+    let mut owners = vec![0u32; n];
+    for h in &plan.hosts {
+        for &r in &h.robots {
+            owners[r as usize] = h.id;
+        }
+    }
+    let remote: Vec<u32> = (0..n as u32).filter(|r| owners[*r as usize] != o.host).collect();
+    let mirror = Mirror::open(&links, n, &remote, lockstep)?;
+    let admission = Admission {
+        me: o.host,
+        owners,
+        hosts: plan.hosts.len(),
+        region: scenario.region.clone(),
+        basis_len: scenario.basis.len(),
+    };
+    let inbound = Arc::new(Mutex::new(Inbound::new(admission, faults, mirror)));
+    let mut out = Outbound::open(&links, &me.robots, lockstep)?;
+    let zplan = SessionPlan {
+        me: o.host,
+        hosts: plan.hosts.len(),
+        listen: me.listen.clone(),
+        connect: me.connect.clone(),
+        tls,
+    };
+    let zsession = session::open(&zplan)?;
+    let publisher = session::state_publisher(&zsession, o.host, lockstep)?;
+    let sink = Arc::clone(&inbound);
+    let _subscriber = zsession
+        .declare_subscriber(ALL_STATES)
+        .allowed_origin(zenoh::sample::Locality::Remote)
+        .callback(move |sample| {
+            let now = now_ns();
+            let bytes = sample.payload().to_bytes();
+            lock(&sink).receive(sample.key_expr().as_str(), &bytes, now);
+        })
+        .wait()
+        .map_err(|e| session::SessionError::Declare { what: "subscriber", detail: e.to_string() })?;
+    let name = process_name(o.host);
+    let mut beat = HeartbeatWriter::create(&beat_path(&spec.dir, &name))?;
+    let start_ns = spec.handshake(&name).map_err(BridgeError::Handshake)?;
+    lock(&inbound).start_ns = start_ns;
+    let poll_ns =
+        if o.poll_us > 0 { o.poll_us * 1000 } else { (spec.rate.ns() / 50).clamp(50_000, 1_000_000) };
+    let mut last_beat = 0u64;
+    let mut failure = None;
+    while !stop.load(Ordering::Relaxed) {
+        let now = now_ns();
+        let next_due = {
+            let mut i = lock(&inbound);
+            i.release(now);
+            i.next_due()
+        };
+        if let Err(e) = out.drain_and_send(&publisher, o.host, now) {
+            failure = Some(e);
+            break;
+        }
+        if now > last_beat + 1_000_000_000 {
+            last_beat = now;
+            let _ = beat.write(&heartbeat(&lock(&inbound), &out, o.incarnation, now));
+        }
+        let mut wait = out.wait_hint(now).map_or(poll_ns, |w| w.min(poll_ns));
+        if let Some(due) = next_due {
+            wait = wait.min(due.saturating_sub(now_ns()));
+        }
+        out.wait(Duration::from_nanos(wait.max(1_000)));
+    }
+    drop(_subscriber);
+    let counters = {
+        let mut i = lock(&inbound);
+        BridgeCounters::gather(&mut i, &out, o.host, o.incarnation)
+    };
+    let _ = beat.write(&heartbeat(&lock(&inbound), &out, o.incarnation, now_ns()));
+    counters.save(&spec.counters_path(&name))?;
+    let _ = zsession.close().wait();
+    failure.map_or(Ok(()), Err)
+}
+
+fn heartbeat<S: crate::inbound::Sink>(
+    i: &Inbound<S>,
+    out: &Outbound,
+    incarnation: u64,
+    now: u64,
+) -> Heartbeat {
+    Heartbeat {
+        time_ns: now,
+        pid: std::process::id(),
+        steps: out.batches,
+        tick: out.batches,
+        samples_sent: out.states,
+        samples_received: i.counters.samples_received,
+        samples_missed: i.counters.samples_missed,
+        samples_rejected: i.counters.rejected_total(),
+        subscriptions: out.subscriptions() as u64,
+        neighbours: i.links.iter().filter(|l| l.batches > 0).count() as u64,
+        incarnation,
+        ..Heartbeat::default()
+    }
+}
+
+/// `covey bridge-certs`: the run's certificates for every host of the plan in `spec`.
+///
+/// # Errors
+/// The spec has no plan, the folder exists, or a file cannot be written.
+pub fn make_certs(spec: &std::path::Path, dir: &std::path::Path) -> Result<(), BridgeError> {
+    let spec = RunSpec::load(spec).map_err(BridgeError::Spec)?;
+    let plan = spec.hosts.ok_or(BridgeError::NoPlan)?;
+    crate::tls::make_run_certificates(&plan, dir)?;
+    Ok(())
+}

@@ -1,0 +1,70 @@
+//! The bridge's counters file (`bridge-<h>.json`): a process's counters (role `bridge`, the
+//! refusals by reason) and, beside them, each incoming link's accounts and the bridge's own
+//! times.
+
+use crate::inbound::{Inbound, LinkCounters, Sink};
+use crate::outbound::Outbound;
+use covey_node::counters::{Percentiles, ProcessCounters};
+use serde::Serialize;
+
+/// What the bridge sent.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Sent {
+    pub batches: u64,
+    pub states: u64,
+    /// Zenoh payload bytes (headers and states; Zenoh's and TCP's framing come on top).
+    pub payload_bytes: u64,
+}
+
+/// `bridge-<h>.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BridgeCounters {
+    #[serde(flatten)]
+    pub process: ProcessCounters,
+    pub host: u32,
+    pub sent: Sent,
+    /// Every incoming link (the one from this host to itself stays empty).
+    pub links: Vec<LinkCounters>,
+    /// A local robot's publish to its state in the bridge's hand (the wake-up or the poll).
+    pub pickup: Percentiles,
+    /// A batch's first state in hand to Zenoh's put returned.
+    pub send_work: Percentiles,
+    /// A batch's arrival to its last state published here (the bridge's own time).
+    pub receive_work: Percentiles,
+    /// The sender's put to the arrival here (emulated hosts share the clock).
+    pub transit: Percentiles,
+}
+
+impl BridgeCounters {
+    pub fn gather<S: Sink>(
+        i: &mut Inbound<S>,
+        out: &Outbound,
+        host: u32,
+        incarnation: u64,
+    ) -> BridgeCounters {
+        let mut process = i.counters.clone();
+        process.settle_rejections();
+        process.incarnation = incarnation;
+        process.steps = out.batches;
+        process.sample_resources();
+        for l in &mut i.links {
+            l.settle();
+        }
+        BridgeCounters {
+            process,
+            host,
+            sent: Sent { batches: out.batches, states: out.states, payload_bytes: out.bytes },
+            links: i.links.clone(),
+            pickup: out.pickup.summary(),
+            send_work: out.work.summary(),
+            receive_work: i.work.summary(),
+            transit: i.transit.summary(),
+        }
+    }
+
+    /// # Errors
+    /// The file cannot be written.
+    pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
+        std::fs::write(path, serde_json::to_string_pretty(self).expect("counters serialise"))
+    }
+}

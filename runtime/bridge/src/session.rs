@@ -1,0 +1,215 @@
+//! The bridge's Zenoh session: peer mode on explicit endpoints (no multicast scouting, no
+//! gossip: a host talks to the hosts the plan names and to no one else), reconnecting in the
+//! background, and with the run's certificates TLS with mutual authentication plus access
+//! control: a peer may publish only on its own host's state key, and only a peer whose
+//! certificate the run's CA signed gets a link at all.
+//!
+//! The QoS of the states (a control loop's data: the newest matters, a late one is worthless):
+//! express (not held back to fill a batch), real-time priority, and in realtime mode dropped on
+//! congestion rather than blocking the bridge. Lockstep blocks instead: a dropped state there
+//! would stall every neighbour of the robot for its wait and change the run's bits.
+
+use crate::inbound::{state_key, ALL_STATES};
+use crate::tls::{host_name, HostFiles};
+use serde::Serialize;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+/// Why the Zenoh session could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("the Zenoh configuration key {key} was refused: {detail}")]
+    Config { key: &'static str, detail: String },
+    #[error("cannot open the Zenoh session: {0}")]
+    Open(String),
+    #[error("cannot declare the Zenoh {what}: {detail}")]
+    Declare { what: &'static str, detail: String },
+}
+
+/// What the session needs from the plan.
+#[derive(Clone, Debug)]
+pub struct SessionPlan {
+    pub me: u32,
+    pub hosts: usize,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    /// The run's certificates for this host (None: plain TCP, no authentication).
+    pub tls: Option<HostFiles>,
+}
+
+/// `tcp/a:p` as `tls/a:p` when the run is secured.
+pub fn secured(endpoint: &str, tls: bool) -> String {
+    match endpoint.strip_prefix("tcp/") {
+        Some(rest) if tls => format!("tls/{rest}"),
+        _ => endpoint.to_string(),
+    }
+}
+
+fn set(c: &mut zenoh::Config, key: &'static str, value: &impl Serialize) -> Result<(), SessionError> {
+    let text = serde_json::to_string(value).expect("config values serialise");
+    c.insert_json5(key, &text).map_err(|e| SessionError::Config { key, detail: e.to_string() })
+}
+
+#[derive(Serialize)]
+struct Rule {
+    id: String,
+    messages: Vec<&'static str>,
+    flows: Vec<&'static str>,
+    permission: &'static str,
+    key_exprs: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct Subject {
+    id: String,
+    cert_common_names: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct Policy {
+    rules: Vec<String>,
+    subjects: Vec<String>,
+}
+
+/// The access-control rules of host `me`'s session: every other host may declare subscribers
+/// to the states and publish on its own state key only; this host publishes its own key to
+/// them; everything else is denied.
+fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), SessionError> {
+    let others: Vec<u32> = (0..hosts as u32).filter(|&h| h != me).collect();
+    let mut rules = vec![
+        Rule {
+            id: "subscribe".into(),
+            messages: vec!["declare_subscriber"],
+            flows: vec!["ingress", "egress"],
+            permission: "allow",
+            key_exprs: vec![ALL_STATES.into()],
+        },
+        Rule {
+            id: "publish-own".into(),
+            messages: vec!["put"],
+            flows: vec!["egress"],
+            permission: "allow",
+            key_exprs: vec![state_key(me)],
+        },
+    ];
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for &h in &others {
+        rules.push(Rule {
+            id: format!("from-{h}"),
+            messages: vec!["put"],
+            flows: vec!["ingress"],
+            permission: "allow",
+            key_exprs: vec![state_key(h)],
+        });
+        subjects.push(Subject { id: format!("host-{h}"), cert_common_names: vec![host_name(h)] });
+        policies.push(Policy {
+            rules: vec!["subscribe".into(), "publish-own".into(), format!("from-{h}")],
+            subjects: vec![format!("host-{h}")],
+        });
+    }
+    set(c, "access_control/enabled", &true)?;
+    set(c, "access_control/default_permission", &"deny")?;
+    set(c, "access_control/rules", &rules)?;
+    set(c, "access_control/subjects", &subjects)?;
+    set(c, "access_control/policies", &policies)
+}
+
+/// The session's configuration.
+///
+/// # Errors
+/// Zenoh refused a key (a malformed endpoint).
+pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
+    let mut c = zenoh::Config::default();
+    let tls = plan.tls.is_some();
+    let listen: Vec<String> = plan.listen.iter().map(|e| secured(e, tls)).collect();
+    let connect: Vec<String> = plan.connect.iter().map(|e| secured(e, tls)).collect();
+    set(&mut c, "mode", &"peer")?;
+    set(&mut c, "listen/endpoints", &listen)?;
+    set(&mut c, "connect/endpoints", &connect)?;
+    // Keep trying in the background (a peer that starts later, a restarted bridge, a healed
+    // partition), soon: a tenth of a second first, a second at most.
+    set(&mut c, "connect/timeout_ms", &-1)?;
+    set(&mut c, "connect/exit_on_failure", &false)?;
+    #[derive(Serialize)]
+    struct Retry {
+        period_init_ms: i64,
+        period_max_ms: i64,
+        period_increase_factor: f64,
+    }
+    set(
+        &mut c,
+        "connect/retry",
+        &Retry { period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2.0 },
+    )?;
+    set(&mut c, "scouting/multicast/enabled", &false)?;
+    set(&mut c, "scouting/gossip/enabled", &false)?;
+    set(&mut c, "open/return_conditions/connect_scouted", &false)?;
+    if let Some(f) = &plan.tls {
+        let path = |p: &std::path::Path| p.display().to_string();
+        set(&mut c, "transport/link/tls/root_ca_certificate", &path(&f.ca))?;
+        set(&mut c, "transport/link/tls/listen_certificate", &path(&f.cert))?;
+        set(&mut c, "transport/link/tls/listen_private_key", &path(&f.key))?;
+        set(&mut c, "transport/link/tls/connect_certificate", &path(&f.cert))?;
+        set(&mut c, "transport/link/tls/connect_private_key", &path(&f.key))?;
+        set(&mut c, "transport/link/tls/enable_mtls", &true)?;
+        set(&mut c, "transport/link/tls/verify_name_on_connect", &true)?;
+        access_control(&mut c, plan.me, plan.hosts)?;
+    }
+    Ok(c)
+}
+
+/// Opens the session.
+///
+/// # Errors
+/// The configuration is refused or a listen endpoint cannot be bound.
+pub fn open(plan: &SessionPlan) -> Result<zenoh::Session, SessionError> {
+    let c = config(plan)?;
+    zenoh::open(c).wait().map_err(|e| SessionError::Open(e.to_string()))
+}
+
+/// The publisher of this host's states with the QoS of control data (see the module docs).
+///
+/// # Errors
+/// Zenoh refused the declaration.
+pub fn state_publisher(
+    session: &zenoh::Session,
+    me: u32,
+    block: bool,
+) -> Result<zenoh::pubsub::Publisher<'static>, SessionError> {
+    session
+        .declare_publisher(state_key(me))
+        .congestion_control(if block { CongestionControl::Block } else { CongestionControl::Drop })
+        .priority(Priority::RealTime)
+        .express(true)
+        .allowed_destination(zenoh::sample::Locality::Remote)
+        .wait()
+        .map_err(|e| SessionError::Declare { what: "publisher", detail: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_secured_and_the_acl_names_every_other_host() {
+        assert_eq!(secured("tcp/10.77.0.1:7447", true), "tls/10.77.0.1:7447");
+        assert_eq!(secured("tcp/10.77.0.1:7447", false), "tcp/10.77.0.1:7447");
+        assert_eq!(secured("tls/1.2.3.4:1", false), "tls/1.2.3.4:1");
+        let files = HostFiles::in_dir(std::path::Path::new("/nonexistent"), 1);
+        let plan = SessionPlan {
+            me: 1,
+            hosts: 3,
+            listen: vec!["tcp/127.0.0.1:7000".into()],
+            connect: vec!["tcp/127.0.0.1:7001".into()],
+            tls: Some(files),
+        };
+        let c = config(&plan).unwrap();
+        let text = format!("{c}");
+        assert!(text.contains("tls/127.0.0.1:7001"), "{text}");
+        for want in ["covey-host-0", "covey-host-2", "covey/state/0", "covey/state/2"] {
+            assert!(text.contains(want), "{want} missing from the ACL");
+        }
+        assert!(!text.contains("covey-host-1\""), "no rule lets a peer pass for this host");
+    }
+}
