@@ -199,7 +199,8 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
                     // sample; it is in no wake-up chain, so nothing waits for it.
                     if let Some(r) = &extra.recording {
                         procs.spawn(&spec, &opts.exe, "recorder", &r.args(&spec_arg))?;
-                        wait_ready(&spec, &mut procs, &["recorder".to_string()], Duration::from_secs(20), &stop)?;
+                        let names = ["recorder".to_string()];
+                        wait_ready(&spec, &mut procs, &names, Duration::from_secs(20), &stop)?;
                     }
                     for (i, name) in robot_names.iter().enumerate() {
                         if opts.external_robots.contains(&(i as u32)) {

@@ -41,7 +41,7 @@ impl ProcessGroup {
 }
 
 /// How a process ended.
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ExitRecord {
     pub name: String,
     pub pid: u32,
