@@ -7,12 +7,15 @@
 //!   `swarm::faults`) and the gathering of the robots' records;
 //! - [`soak`]: `covey soak`, a long supervised run with faults, sampled and judged by invariants;
 //! - [`rehearse`]: `covey rehearse`, a deployment manifest's soak and budgets, and the MCU check;
+//! - [`replay`]: `covey replay`, a recording republished into a fresh iceoryx2 domain, or
+//!   rebuilt into a run's outputs;
 //! - reports and figures: [`report`] (`covey simulate` and `covey paper`), [`output`] (the
 //!   outputs' files), [`history`] (the metric rows a run keeps), [`plot`] (the figures), [`progress`].
 //!
-//! It may depend on covey-node and covey-core (and plotting, TOML, terminal crates). The roles
-//! (covey-robot, covey-oracle, covey-discovery) are started as `covey` processes, never linked:
-//! the orchestrator reads what they write through covey-node's file formats.
+//! It may depend on covey-node, covey-core and covey-wire (and plotting, TOML, terminal crates;
+//! iceoryx2 and mcap for `replay`). The roles (covey-robot, covey-oracle, covey-discovery) are
+//! started as `covey` processes, never linked: the orchestrator reads what they write through
+//! covey-node's file formats.
 
 pub mod convergence;
 pub mod history;
@@ -20,6 +23,7 @@ pub mod output;
 pub mod plot;
 pub mod progress;
 pub mod rehearse;
+pub mod replay;
 pub mod report;
 pub mod simulate;
 pub mod soak;

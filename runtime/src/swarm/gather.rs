@@ -122,29 +122,41 @@ fn last_step(tail: &[u8], whole: bool) -> Option<u64> {
     reader.deserialize::<StepField>().filter_map(Result::ok).last().map(|s| s.step)
 }
 
-/// Merges the run's records and counters into `out`.
+/// Every robot's states at the steps it completed, in step order: `[i]` is robot i's
+/// `(step, state)` list. A run's records give it ([`read_records`]), and so does a recording
+/// (`covey replay --to`).
+pub type RobotStates = [Vec<(u64, RobotState)>];
+
+/// Every robot's record of the run.
 ///
 /// # Errors
-/// A record is corrupt, or an output cannot be written.
-pub fn gather(
+/// A record is corrupt.
+pub fn read_records(scenario: &Scenario, spec: &RunSpec) -> Result<Vec<Vec<(u64, RobotState)>>, GatherError> {
+    let m = scenario.basis.len();
+    (0..scenario.robots() as u32).map(|id| read_record(&spec.robot_record(id), m)).collect()
+}
+
+/// Merges the robots' states step by step into the outputs `covey simulate` writes
+/// (trajectory.csv, metrics.csv, and the figures if asked), the metrics recomputed offline
+/// exactly as the simulator does; `compute_seconds` is what the report says the run took.
+///
+/// # Errors
+/// The metrics cannot be computed, or an output cannot be written.
+pub fn write_outputs(
     scenario: &Scenario,
-    spec: &RunSpec,
+    records: &RobotStates,
     out: &Path,
     figures: bool,
-    facts: RunFacts,
-) -> Result<RunOutcome, GatherError> {
+    compute_seconds: f64,
+) -> Result<SimulationReport, GatherError> {
     let n = scenario.robots();
     let m = scenario.basis.len();
-    let mut records = Vec::with_capacity(n);
-    for id in 0..n as u32 {
-        records.push(read_record(&spec.robot_record(id), m)?);
-    }
     let last_step = records.iter().filter_map(|r| r.last().map(|(s, _)| *s)).max().unwrap_or(0);
     let mut ctl =
         Controller::new(scenario.region.clone(), scenario.basis.clone(), scenario.params, scenario.method)
             .map_err(|e| GatherError::Metrics(e.to_string()))?;
     let mut recorder = Recorder::create(out, n, m, last_step, scenario.output_every)?;
-    let mut cursor = vec![0usize; n];
+    let mut cursor = vec![0usize; records.len()];
     let mut final_metrics = SwarmMetrics::default();
     let (mut ids, mut states) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for step in 0..=last_step {
@@ -181,7 +193,9 @@ pub fn gather(
         let cells = cells_of(&mut ctl, &ids, &states).map_err(|e| GatherError::Metrics(e.to_string()))?;
         let mut by_id = vec![Vec::new(); n];
         for (id, c) in ids.iter().zip(cells) {
-            by_id[*id as usize] = c;
+            if let Some(slot) = by_id.get_mut(*id as usize) {
+                *slot = c;
+            }
         }
         by_id
     };
@@ -190,13 +204,40 @@ pub fn gather(
         out: out.to_path_buf(),
         steps: last_step,
         final_metrics,
-        compute_seconds: facts.wall_s,
+        compute_seconds,
         rows: recorder.rows().to_vec(),
         paths: recorder.paths().to_vec(),
         final_cells,
         files: vec![out.join("trajectory.csv"), out.join("metrics.csv")],
     };
     drop(recorder);
+    if figures {
+        let fig = out.join("fig3_trajectories.png");
+        trajectory_figure(scenario, &report, &fig)?;
+        report.files.push(fig);
+        report.files.extend(plot::metric_figures(
+            out,
+            &[RunSeries { label: &scenario.name, metrics: &report.rows }],
+        )?);
+    }
+    Ok(report)
+}
+
+/// Merges the run's records and counters into `out`.
+///
+/// # Errors
+/// A record is corrupt, or an output cannot be written.
+pub fn gather(
+    scenario: &Scenario,
+    spec: &RunSpec,
+    out: &Path,
+    figures: bool,
+    facts: RunFacts,
+) -> Result<RunOutcome, GatherError> {
+    let n = scenario.robots();
+    let records = read_records(scenario, spec)?;
+    let mut report = write_outputs(scenario, &records, out, figures, facts.wall_s)?;
+    drop(records);
 
     let mut counters = Vec::new();
     for name in ["oracle".to_string(), "discovery".to_string()]
@@ -221,15 +262,6 @@ pub fn gather(
         })
         .collect();
 
-    if figures {
-        let fig = out.join("fig3_trajectories.png");
-        trajectory_figure(scenario, &report, &fig)?;
-        report.files.push(fig);
-        report.files.extend(plot::metric_figures(
-            out,
-            &[RunSeries { label: &scenario.name, metrics: &report.rows }],
-        )?);
-    }
     let processes_csv = out.join("processes.csv");
     write_processes_csv(&processes_csv, &facts.exits, &counters)?;
     report.files.push(processes_csv);
