@@ -4,6 +4,7 @@
 //! (command line, scenario file).
 
 mod bench;
+mod bridge;
 mod capacity;
 mod convergence;
 mod demo;
@@ -111,6 +112,15 @@ enum Command {
     Bench(bench::BenchArgs),
     /// The robots x rate grid of realtime swarms this machine holds within a deadline budget.
     Capacity(capacity::CapacityArgs),
+    /// (internal) One host's bridge of a run across hosts (Zenoh between hosts).
+    #[command(hide = true)]
+    Bridge(bridge::BridgeArgs),
+    /// (internal) The run's certificates for the bridges (one CA, one per host).
+    #[command(hide = true)]
+    BridgeCerts(bridge::CertsArgs),
+    /// (internal) A Zenoh or UDP peer for the bridge's tests and `covey bench --hosts`.
+    #[command(hide = true, subcommand)]
+    BridgeProbe(bridge::ProbeArgs),
     /// (internal) A peer process of `covey bench`.
     #[command(hide = true)]
     BenchPeer {
@@ -466,6 +476,9 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Capacity(a) => capacity::run(a),
         Command::BenchPeer { spec } => bench::peer(&spec),
+        Command::Bridge(a) => bridge::run(a),
+        Command::BridgeCerts(a) => bridge::certs(a),
+        Command::BridgeProbe(a) => bridge::probe(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,178 @@
+//! `covey bridge` and `covey bridge-certs` (hidden roles of a run across hosts): the command
+//! lines; covey-bridge does the work.
+
+use crate::Failure;
+use clap::Args;
+use covey_bridge::faults::LinkFault;
+use covey_bridge::{BridgeError, BridgeOptions};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct BridgeArgs {
+    /// This host's run spec (its processes/run.json, with the host plan).
+    #[arg(long)]
+    spec: PathBuf,
+    /// This host's id in the plan.
+    #[arg(long)]
+    host: u32,
+    /// Which start of this bridge this is (a supervisor restarting it counts up).
+    #[arg(long, default_value_t = 0)]
+    incarnation: u64,
+    /// The run's certificate folder (from `covey bridge-certs`): Zenoh over TLS with mutual
+    /// authentication and access control. Without it: plain TCP.
+    #[arg(long)]
+    tls: Option<PathBuf>,
+    /// A fault plan TOML: its `[[link]]` and `[[partition]]` tables apply to what this bridge
+    /// receives.
+    #[arg(long)]
+    link_faults: Option<PathBuf>,
+    /// Delay every received state by this many milliseconds (fixed part).
+    #[arg(long, allow_negative_numbers = true)]
+    delay_ms: Option<f64>,
+    /// Plus a uniform draw in [-jitter, +jitter] milliseconds.
+    #[arg(long, allow_negative_numbers = true)]
+    jitter_ms: Option<f64>,
+    /// Drop a received state with this probability.
+    #[arg(long, allow_negative_numbers = true)]
+    loss: Option<f64>,
+    /// Deliver a received state twice with this probability.
+    #[arg(long, allow_negative_numbers = true)]
+    duplicate: Option<f64>,
+    /// Hold a received state back behind the link's next one with this probability.
+    #[arg(long, allow_negative_numbers = true)]
+    reorder: Option<f64>,
+    /// Seed of the fault draws (default: the fault plan's, else 1).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Realtime: how often to look for new local states, microseconds (default: a fiftieth of
+    /// the period, within 50..1000).
+    #[arg(long, default_value_t = 0)]
+    poll_us: u64,
+}
+
+#[derive(Args, Debug)]
+pub struct CertsArgs {
+    /// A run spec with the host plan (any host's).
+    #[arg(long)]
+    spec: PathBuf,
+    /// The folder to create (it must not exist) for the CA's and the hosts' certificates.
+    #[arg(long)]
+    dir: PathBuf,
+}
+
+fn failure(e: BridgeError) -> Failure {
+    if e.is_bad_input() {
+        Failure::BadInput(e.to_string())
+    } else {
+        Failure::Run(e.to_string())
+    }
+}
+
+pub fn run(a: BridgeArgs) -> Result<(), Failure> {
+    let flags = [a.delay_ms, a.jitter_ms, a.loss, a.duplicate, a.reorder];
+    let every_link = flags.iter().any(Option::is_some).then(|| LinkFault {
+        delay_ms: a.delay_ms.unwrap_or(0.0),
+        jitter_ms: a.jitter_ms.unwrap_or(0.0),
+        loss: a.loss.unwrap_or(0.0),
+        duplicate: a.duplicate.unwrap_or(0.0),
+        reorder: a.reorder.unwrap_or(0.0),
+        ..LinkFault::default()
+    });
+    covey_bridge::serve_bridge(&BridgeOptions {
+        spec: a.spec,
+        host: a.host,
+        incarnation: a.incarnation,
+        tls: a.tls,
+        link_faults: a.link_faults,
+        every_link,
+        seed: a.seed,
+        poll_us: a.poll_us,
+    })
+    .map_err(failure)
+}
+
+pub fn certs(a: CertsArgs) -> Result<(), Failure> {
+    covey_bridge::make_certs(&a.spec, &a.dir).map_err(failure)
+}
+
+/// `covey bridge-probe`: a Zenoh or UDP peer for the tests and `covey bench --hosts`.
+#[derive(clap::Subcommand, Debug)]
+pub enum ProbeArgs {
+    /// Try to join a run as host `as_host` and publish forged batches (security tests).
+    Rogue {
+        #[arg(long)]
+        connect: String,
+        #[arg(long)]
+        tls: Option<PathBuf>,
+        #[arg(long)]
+        as_host: u32,
+        #[arg(long)]
+        key_host: u32,
+        #[arg(long)]
+        header_host: u32,
+        #[arg(long)]
+        robot: u32,
+        #[arg(long, default_value_t = 9)]
+        basis_len: usize,
+        #[arg(long, default_value_t = 10)]
+        count: u32,
+    },
+    /// Raw Zenoh publisher of one-state batches with the bridge's QoS.
+    ZenohPub {
+        #[arg(long)]
+        connect: String,
+        #[arg(long)]
+        count: u32,
+        #[arg(long)]
+        interval_us: u64,
+        #[arg(long, default_value_t = 9)]
+        basis_len: usize,
+    },
+    /// Raw Zenoh subscriber: one-way latency of what the publisher sends.
+    ZenohSub {
+        #[arg(long)]
+        listen: String,
+        #[arg(long)]
+        count: u32,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// UDP sender of the same bytes.
+    UdpPub {
+        #[arg(long)]
+        to: String,
+        #[arg(long)]
+        count: u32,
+        #[arg(long)]
+        interval_us: u64,
+        #[arg(long, default_value_t = 9)]
+        basis_len: usize,
+    },
+    /// UDP receiver: one-way latency.
+    UdpSub {
+        #[arg(long)]
+        bind: String,
+        #[arg(long)]
+        count: u32,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+pub fn probe(a: ProbeArgs) -> Result<(), Failure> {
+    use covey_bridge::probe::Probe;
+    let p = match a {
+        ProbeArgs::Rogue { connect, tls, as_host, key_host, header_host, robot, basis_len, count } => {
+            Probe::Rogue { connect, tls, as_host, key_host, header_host, robot, basis_len, count }
+        }
+        ProbeArgs::ZenohPub { connect, count, interval_us, basis_len } => {
+            Probe::ZenohPub { connect, count, interval_us, basis_len }
+        }
+        ProbeArgs::ZenohSub { listen, count, out } => Probe::ZenohSub { listen, count, out },
+        ProbeArgs::UdpPub { to, count, interval_us, basis_len } => {
+            Probe::UdpPub { to, count, interval_us, basis_len }
+        }
+        ProbeArgs::UdpSub { bind, count, out } => Probe::UdpSub { bind, count, out },
+    };
+    covey_bridge::probe::run(&p).map_err(failure)
+}
