@@ -1,6 +1,13 @@
 //! The lockstep loop: step k+1 from the states of step k and the graph of epoch k, exactly as the
 //! simulator computes it. A lockstep robot never holds: it waits for what its step needs.
 //!
+//! One wake-up a step: the robot sends its request for phi(p(k)), publishes its state of step k
+//! and announces it at the barrier (covey-node's `links::lockstep`), then sleeps. Graph k goes out
+//! only once every live robot's state k is in and the oracle has answered step k, so when
+//! discovery's notification wakes the robot, its neighbours' states and its measurement are
+//! already there: the waits below return at their first look. They still wait, for the paths
+//! where something failed (a neighbour died after the graph was built, the oracle is down).
+//!
 //! Nothing in it allocates per step: every phase is charged to the allocation meter, so that a
 //! step that does allocate says where.
 
@@ -11,18 +18,23 @@ use covey_core::{Point, RobotState};
 use covey_node::clock::monotonic_ns;
 use std::time::Duration;
 
-/// How long a lockstep robot waits for its graph, subscriptions and measurement before giving up.
+/// How long a lockstep robot waits for its graph and subscriptions before giving up.
 const LOCKSTEP_WAIT: Duration = Duration::from_secs(20);
-/// How long to wait for one missing neighbour sample before stepping without it (it died).
+/// The longest sleep between looks at what a step waits for.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(5);
+/// How long to wait for one missing neighbour sample before stepping without it (it died), and
+/// for a measurement discovery's graph did not wait for (the oracle is down: discovery waited).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
 
 impl Robot {
     /// Runs every step of the scenario from `state` (step 0).
     pub(crate) fn lockstep(&mut self, mut state: RobotState) -> Result<(), RobotError> {
         let steps = self.scenario.steps;
-        self.publish(0, &state, Point::ORIGIN, true)?;
-        self.ports.notify_discovery();
+        // The request first: discovery and the oracle take a counted state as proof that its
+        // request is sent.
         self.ports.request(0, state.position, &mut self.acc)?;
+        self.publish(0, &state, Point::ORIGIN, true)?;
+        self.ports.announce(0);
         self.beat(0, true);
         self.connect_all();
         self.acc.meter.start();
@@ -46,19 +58,19 @@ impl Robot {
             charged!(self.acc.meter, Phase::Record, self.record.write(k, &state))?;
             self.acc.counters.steps += 1;
             state = out.next;
-            // 6. Step k+1 out: the state, discovery woken, the next question to the oracle.
+            // 6. Step k+1 out: the next question to the oracle, the state, its announcement.
             let next = k + 1;
-            charged!(
-                self.acc.meter,
-                Phase::Publish,
-                self.publish(next, &state, out.control, measurement.is_some())
-            )?;
-            charged!(self.acc.meter, Phase::Notify, self.ports.notify_discovery());
             charged!(self.acc.meter, Phase::Oracle, {
                 if next < steps {
                     self.ports.request(next, state.position, &mut self.acc)?;
                 }
             });
+            charged!(
+                self.acc.meter,
+                Phase::Publish,
+                self.publish(next, &state, out.control, measurement.is_some())
+            )?;
+            charged!(self.acc.meter, Phase::Notify, self.ports.announce(next));
             charged!(self.acc.meter, Phase::Watch, self.beat(next, false));
         }
         self.end(steps, &state)
@@ -109,7 +121,7 @@ impl Robot {
     /// the wait, or for an error status: counted).
     fn await_measurement(&mut self, k: u64) -> Result<Option<f64>, RobotError> {
         let mut answer = None;
-        self.wait_until(LOCKSTEP_WAIT, |r| {
+        self.wait_until(NEIGHBOUR_WAIT, |r| {
             answer = r.ports.poll_measurement(k, &mut r.acc);
             answer.is_some()
         })?;
@@ -128,7 +140,6 @@ impl Robot {
         mut ready: impl FnMut(&mut Self) -> bool,
     ) -> Result<bool, RobotError> {
         let deadline = monotonic_ns() + limit.as_nanos() as u64;
-        let mut rounds = 0u32;
         loop {
             if ready(self) {
                 return Ok(true);
@@ -139,12 +150,11 @@ impl Robot {
             if monotonic_ns() > deadline {
                 return Ok(false);
             }
-            self.ports.sleep(Duration::from_millis(2));
-            rounds += 1;
-            if rounds % 8 == 0 {
-                // Lets a neighbour that subscribed late receive this robot's history.
-                self.ports.refresh_publisher();
-            }
+            // Discovery's graph wakes the robot; the timeout is for the paths where something
+            // failed (a robot that stepped a graph it needs is not woken again).
+            self.ports.sleep(LOCKSTEP_POLL);
+            // Lets a neighbour that subscribed late receive this robot's history.
+            self.ports.refresh_publisher();
         }
     }
 }

@@ -8,11 +8,11 @@ use crate::graph::{GraphView, Offer};
 use crate::watch::{charged, Phase};
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
-use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake, WakeNotifier};
+use covey_node::links::lockstep::Announcer;
+use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake};
 use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::EventId;
 use std::time::Duration;
 
 type Pending = PendingResponse<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
@@ -27,13 +27,11 @@ pub struct Ports {
     oracle: OracleClient,
     /// The request in flight: its step and its pending response.
     pending: Option<(u64, Pending)>,
-    /// Lockstep only: this robot's wake event, and the events that wake discovery and the
-    /// oracle (realtime processes poll at their own rate instead of paying two system calls per
-    /// message).
+    /// Lockstep only: this robot's wake event (discovery's graph), and the barrier its states
+    /// are announced at (realtime processes poll at their own rate instead of paying system
+    /// calls per message).
     wake: Wake,
-    discovery_wake: WakeNotifier,
-    oracle_wake: WakeNotifier,
-    lockstep: bool,
+    announcer: Option<Announcer>,
 }
 
 impl Ports {
@@ -55,9 +53,7 @@ impl Ports {
             oracle: links.oracle_client()?,
             pending: None,
             wake: links.robot_wake(id)?,
-            discovery_wake: links.discovery_waker()?,
-            oracle_wake: links.oracle_waker()?,
-            lockstep,
+            announcer: if lockstep { Some(Announcer::open(links)?) } else { None },
         })
     }
 
@@ -90,9 +86,13 @@ impl Ports {
         Ok(())
     }
 
-    /// Lockstep: tells discovery this robot published.
-    pub fn notify_discovery(&self) {
-        let _ = self.discovery_wake.notify_with_custom_event_id(EventId::new(self.id as usize));
+    /// Lockstep: announces this robot's state of `step`, published after its request of `step`
+    /// ([`Announcer::announce_published_state`]: the last robot of the step wakes discovery and
+    /// the oracle).
+    pub fn announce(&self, step: u64) {
+        if let Some(a) = &self.announcer {
+            a.announce_published_state(step);
+        }
     }
 
     /// Asks the oracle for phi at `p` for `step`; a request still unanswered is given up first
@@ -110,9 +110,6 @@ impl Ports {
         let request = request.write_payload(MeasurementRequest::new(self.id, step, [p.x, p.y]));
         let sent = charged!(acc.meter, Phase::Iceoryx2Connections, request.send());
         let pending = sent.map_err(|e| link_err("a measurement request", e))?;
-        if self.lockstep {
-            let _ = self.oracle_wake.notify();
-        }
         self.pending = Some((step, pending));
         Ok(())
     }

@@ -44,6 +44,8 @@ pub struct RobotArgs<'a> {
 
 /// Heartbeats of a lockstep robot: every this many steps.
 const LOCKSTEP_BEAT_STEPS: u64 = 100;
+/// A lockstep robot's record writer wakes at most this often (not once per step).
+const LOCKSTEP_RECORD_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
 
 /// Joins the run described by `args.spec` as robot `args.id` and steps with it until its last
 /// step or a stop request.
@@ -95,6 +97,9 @@ pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         let last = if spec.resume { record::last_state(&record_path, m) } else { None };
         (Record::append(&record_path, m)?, last)
     };
+    if spec.mode == Mode::Lockstep {
+        record.batch_writes(LOCKSTEP_RECORD_PERIOD);
+    }
     let mut counters = ProcessCounters::new("robot", Some(id));
     counters.rt = Some(applied);
     counters.incarnation = args.incarnation;

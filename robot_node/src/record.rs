@@ -37,6 +37,10 @@ pub enum Spooled {
     BeatFile(HeartbeatWriter),
     /// Flush everything written so far and acknowledge.
     Flush(Sender<std::io::Result<()>>),
+    /// From now on, after taking what is queued, sleep this long before looking again: a loop
+    /// that writes a line per step faster than this then wakes the writer once a period, not
+    /// once a line (lockstep; a realtime loop keeps the wake-up per line, at its own rate).
+    Batch(std::time::Duration),
 }
 
 /// A sender into the writer thread (the heartbeats hold one).
@@ -65,6 +69,12 @@ impl Record {
         let worker =
             std::thread::Builder::new().name("record-writer".into()).spawn(move || write_loop(out, rx))?;
         Ok(Record { tx, worker: Some(worker) })
+    }
+
+    /// Lets the writer take lines in batches, waking at most once per `period`
+    /// ([`Spooled::Batch`]); flushes wait up to `period` longer.
+    pub fn batch_writes(&self, period: std::time::Duration) {
+        let _ = self.tx.send(Spooled::Batch(period));
     }
 
     /// A sender for heartbeats, written by the same thread into `beats`.
@@ -136,34 +146,55 @@ fn writer(file: File) -> csv::Writer<File> {
 fn write_loop(mut out: csv::Writer<File>, rx: Receiver<Spooled>) {
     let mut beats: Option<HeartbeatWriter> = None;
     let mut failed: Option<std::io::Error> = None;
-    while let Ok(msg) = rx.recv() {
-        let result = match msg {
-            Spooled::Line { step, x, y, len, a } => {
-                let line = RecordLine { step, x: Num(x), y: Num(y), a: Nums(&a[..len]) };
-                out.serialize(line).map_err(std::io::Error::from)
+    let mut batch: Option<std::time::Duration> = None;
+    while let Ok(first) = rx.recv() {
+        for msg in std::iter::once(first).chain(rx.try_iter()) {
+            let result = take(msg, &mut out, &mut beats, &mut failed, &mut batch);
+            if let Err(e) = result {
+                failed.get_or_insert(e);
             }
-            Spooled::Beat(beat) => match &mut beats {
-                Some(w) => w.write(&beat),
-                None => Ok(()),
-            },
-            Spooled::BeatFile(w) => {
-                beats = Some(w);
-                Ok(())
-            }
-            Spooled::Flush(ack) => {
-                let r = match failed.take() {
-                    Some(e) => Err(e),
-                    None => out.flush(),
-                };
-                let _ = ack.send(r);
-                Ok(())
-            }
-        };
-        if let Err(e) = result {
-            failed.get_or_insert(e);
+        }
+        if let Some(period) = batch {
+            std::thread::sleep(period);
         }
     }
     let _ = out.flush();
+}
+
+/// One message of the loop: a line formatted into the record, a beat written, a flush acknowledged.
+fn take(
+    msg: Spooled,
+    out: &mut csv::Writer<File>,
+    beats: &mut Option<HeartbeatWriter>,
+    failed: &mut Option<std::io::Error>,
+    batch: &mut Option<std::time::Duration>,
+) -> std::io::Result<()> {
+    match msg {
+        Spooled::Line { step, x, y, len, a } => {
+            let line = RecordLine { step, x: Num(x), y: Num(y), a: Nums(&a[..len]) };
+            out.serialize(line).map_err(std::io::Error::from)
+        }
+        Spooled::Beat(beat) => match beats {
+            Some(w) => w.write(&beat),
+            None => Ok(()),
+        },
+        Spooled::BeatFile(w) => {
+            *beats = Some(w);
+            Ok(())
+        }
+        Spooled::Batch(period) => {
+            *batch = Some(period);
+            Ok(())
+        }
+        Spooled::Flush(ack) => {
+            let r = match failed.take() {
+                Some(e) => Err(e),
+                None => out.flush(),
+            };
+            let _ = ack.send(r);
+            Ok(())
+        }
+    }
 }
 
 /// The length of `file` up to and including its last newline.

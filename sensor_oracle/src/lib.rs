@@ -16,11 +16,10 @@ use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::ProcessCounters;
 use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
-use covey_node::links::{LinkError, Links, WakeNotifier};
+use covey_node::links::{LinkError, Links};
 use covey_node::measure::SensorModel;
 use covey_node::{rt, RunSpec};
 use covey_wire::{MeasurementResponse, MeasurementStatus};
-use std::collections::HashMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -64,7 +63,6 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         noise: scenario.noise,
         seed: scenario.seed,
     };
-    let mut wakers: HashMap<u32, WakeNotifier> = HashMap::new();
     let mut counters = ProcessCounters::new("oracle", None);
     counters.rt = Some(applied);
     let mut beats = HeartbeatWriter::create(&beat_path(&spec.dir, "oracle"))
@@ -74,10 +72,17 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
 
     spec.handshake("oracle").map_err(OracleError::Handshake)?;
 
-    // Lockstep robots wake the oracle per request and are woken back; realtime robots poll, so the
-    // oracle polls too (every millisecond) rather than pay two system calls per measurement.
-    let lockstep = spec.mode == covey_node::Mode::Lockstep;
-    let poll = if lockstep { Duration::from_millis(50) } else { Duration::from_millis(1) };
+    // Lockstep: the last robot of a step (or discovery) wakes the oracle once for the whole step
+    // at the barrier (covey_node::links::lockstep); the oracle answers every request and marks
+    // the step answered, which discovery waits for before its graph wakes the robots. Realtime
+    // robots poll, so the oracle polls too (every millisecond) rather than pay two system calls
+    // per measurement.
+    let lockstep = if spec.mode == covey_node::Mode::Lockstep {
+        Some((links.lockstep_barrier()?, links.discovery_waker()?))
+    } else {
+        None
+    };
+    let poll = if lockstep.is_some() { Duration::from_millis(50) } else { Duration::from_millis(1) };
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
         if now >= last_beat + BEAT_NS {
@@ -87,6 +92,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
             }
         }
         let _ = wake.timed_wait(|_| {}, poll);
+        // Read before taking the requests: every request of the steps asked is queued by now.
+        let asked = lockstep.as_ref().map(|(barrier, _)| barrier.asked());
         loop {
             let request = match server.receive() {
                 Ok(Some(r)) => r,
@@ -106,16 +113,11 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
                 counters.samples_sent += 1;
                 counters.steps += 1;
             }
-            drop(request);
-            if lockstep && (req.robot_id as usize) < robots {
-                if let std::collections::hash_map::Entry::Vacant(e) = wakers.entry(req.robot_id) {
-                    if let Ok(n) = links.robot_waker(req.robot_id) {
-                        e.insert(n);
-                    }
-                }
-                if let Some(n) = wakers.get(&req.robot_id) {
-                    let _ = n.notify();
-                }
+        }
+        if let (Some((barrier, discovery)), Some(asked)) = (&lockstep, asked) {
+            if asked > 0 && !barrier.answered(asked - 1) {
+                barrier.mark_answered(asked);
+                let _ = discovery.notify();
             }
         }
     }

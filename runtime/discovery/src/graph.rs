@@ -14,6 +14,13 @@ use std::time::Duration;
 impl Discovery {
     /// Builds and publishes the graph of `positions` (robot id, position), waking the robots.
     pub(crate) fn publish(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
+        self.build(epoch, positions)?;
+        self.send(positions)
+    }
+
+    /// Builds the graph of `positions` into the graph sample (lockstep does it while the oracle
+    /// answers the step).
+    pub(crate) fn build(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
         let points: Vec<Point> = positions.iter().map(|(_, p)| *p).collect();
         let graph = NeighbourGraph::delaunay(&points).map_err(|e| DiscoveryError::Spec(e.to_string()))?;
         let mut lists: Vec<Option<Vec<u32>>> = vec![None; self.members.len()];
@@ -25,6 +32,12 @@ impl Discovery {
         g.epoch = epoch;
         g.sequence = self.epoch_sequence;
         self.counters.graph_overflows += g.set_lists(lists.iter().map(|l| l.as_deref())) as u64;
+        Ok(())
+    }
+
+    /// Publishes the graph sample built last and wakes the robots of `positions` (lockstep).
+    pub(crate) fn send(&mut self, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
+        let g = &mut self.graph;
         g.publish_time_ns = monotonic_ns();
         let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
         sample.write_payload(**g).send().map_err(|e| link("a graph sample", e))?;

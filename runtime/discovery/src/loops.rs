@@ -16,6 +16,11 @@ const HEARTBEAT_TIMEOUT_NS: u64 = 500_000_000;
 const BEAT_PERIOD_NS: u64 = 1_000_000_000;
 /// Lockstep: how long a live robot may take to send its state of a step.
 const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
+/// Lockstep: the longest sleep between looks (a robot that died before announcing, or an oracle
+/// that is down, wakes nobody).
+const LOCKSTEP_POLL: Duration = Duration::from_millis(10);
+/// Lockstep: how long graph k waits for the oracle to answer step k.
+const ORACLE_WAIT_NS: u64 = 20_000_000_000;
 /// Realtime: a starting (or restarted) discovery gathers robots before its first graph until
 /// every robot has spoken, or no new robot has for `GATHER_QUIET_NS` (and at least
 /// `GATHER_MIN_NS` passed), and at most `GATHER_MAX_NS`, from the first robot heard. Hundreds of
@@ -25,44 +30,16 @@ const GATHER_QUIET_NS: u64 = 1_000_000_000;
 const GATHER_MAX_NS: u64 = 10_000_000_000;
 
 impl Discovery {
-    /// Sleeps until a robot announces a sample (or 2 ms pass), then takes the samples of the
-    /// robots that announced one; every 20 ms, of all robots (a robot may have published
-    /// without being able to notify).
-    fn wait_and_drain(&mut self) {
-        let mut woken = std::mem::take(&mut self.woken);
-        woken.clear();
-        let _ = self.wake.timed_wait(|a| woken.push(a.id.as_value()), Duration::from_millis(2));
-        let now = monotonic_ns();
-        if woken.is_empty() || now > self.last_full_drain_ns + 20_000_000 {
-            self.last_full_drain_ns = now;
-            self.drain();
-        } else {
-            for &id in &woken {
-                self.drain_one(id);
-            }
-        }
-        self.woken = woken;
-        let _ = self.publisher.update_connections();
-    }
-
+    /// Lockstep, one wake-up a step: sleeps until the last live robot's announcement of step k
+    /// (`covey_node::links::lockstep`), takes every state of step k, asks the oracle if the
+    /// announcements did not (a robot died), builds graph k while the oracle answers, waits for
+    /// the oracle's mark and publishes graph k, which wakes each robot once. Before it goes out,
+    /// the barrier is told how many robots step k+1 has: those in graph k.
     pub(crate) fn lockstep(&mut self) -> Result<(), DiscoveryError> {
         let steps = self.scenario.steps;
         for k in 0..=steps {
-            let started = monotonic_ns();
-            loop {
-                self.check_liveness();
-                let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
-                match missing {
-                    None => break,
-                    Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
-                        return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
-                    }
-                    Some(_) => {}
-                }
-                if self.stopped() {
-                    return Ok(());
-                }
-                self.wait_and_drain();
+            if !self.await_states(k)? {
+                return Ok(()); // stopped
             }
             if k == steps {
                 break; // every robot has sent its final state; nobody needs a graph of it
@@ -77,9 +54,66 @@ impl Discovery {
             for &(id, _) in &positions {
                 self.join(id);
             }
-            self.publish(k, &positions)?;
+            if let Some((barrier, oracle)) = &self.lockstep {
+                if barrier.ask(k) {
+                    let _ = oracle.notify();
+                }
+            }
+            self.build(k, &positions)?;
+            self.await_oracle(k);
+            if let Some((barrier, _)) = &self.lockstep {
+                barrier.expect(k + 1, positions.len());
+            }
+            self.send(&positions)?;
         }
         Ok(())
+    }
+
+    /// Waits until every live robot's state of step `k` is in; false if stopped first.
+    ///
+    /// # Errors
+    /// A live robot sent nothing for [`LOCKSTEP_STALL_NS`].
+    fn await_states(&mut self, k: u64) -> Result<bool, DiscoveryError> {
+        let started = monotonic_ns();
+        loop {
+            self.drain();
+            self.check_liveness();
+            let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
+            match missing {
+                None => return Ok(true),
+                Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
+                    return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
+                }
+                Some(_) => {}
+            }
+            if self.stopped() {
+                return Ok(false);
+            }
+            // The last robot's announcement wakes discovery; the timeout is for a robot that
+            // died before announcing (found by the liveness check).
+            let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+            let _ = self.publisher.update_connections();
+        }
+    }
+
+    /// Waits until the oracle marked step `k` answered: a bounded spin first (the robots are all
+    /// asleep, the oracle answers on the other core), then sleeps until the oracle's
+    /// notification. Gives up after [`ORACLE_WAIT_NS`] (the oracle is down; the robots then wait
+    /// for their answers on their own and step without them).
+    fn await_oracle(&mut self, k: u64) {
+        let Some((barrier, _)) = &self.lockstep else { return };
+        let started = monotonic_ns();
+        while !barrier.answered(k) {
+            let now = monotonic_ns();
+            if self.stopped() || now > started + ORACLE_WAIT_NS {
+                return;
+            }
+            if now < started + self.oracle_spin_ns {
+                std::hint::spin_loop();
+                continue;
+            }
+            let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+        }
     }
 
     pub(crate) fn realtime(&mut self, rate: Period) -> Result<(), DiscoveryError> {

@@ -37,6 +37,14 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         eprintln!("discovery: real-time settings: {}", applied.describe());
     }
     let links = Links::open(&spec.prefix(), n, "discovery")?;
+    // Before the graph publisher: robots wait for it, and then count on step 0's expectation.
+    let lockstep = if spec.mode == Mode::Lockstep {
+        let barrier = links.lockstep_barrier()?;
+        barrier.expect(0, n);
+        Some((barrier, links.oracle_waker()?))
+    } else {
+        None
+    };
     let publisher = graph_publisher(&links, &spec)?;
     let wake = links.discovery_wake()?;
     let mut members = Vec::with_capacity(n);
@@ -71,8 +79,8 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         notify_robots: spec.mode == Mode::Lockstep,
         graph: Box::new(GraphSample::empty(n as u32)),
         started_ns: 0,
-        woken: Vec::with_capacity(n),
-        last_full_drain_ns: 0,
+        lockstep,
+        oracle_spin_ns: oracle_spin_ns(),
         first_heard_ns: None,
         heard: (0, 0),
     };
@@ -90,4 +98,20 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         eprintln!("discovery: incarnation {incarnation} stopped after {} graphs", d.counters.steps);
     }
     result
+}
+
+/// Lockstep: discovery spins this long for the oracle's answer before it sleeps, where the
+/// machine has a core for each of them (while the oracle answers a step every robot is asleep).
+const ORACLE_SPIN_NS: u64 = 100_000;
+
+fn oracle_spin_ns() -> u64 {
+    if let Some(us) = std::env::var("COVEY_LOCKSTEP_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
+        return us * 1000;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cores >= 2 {
+        ORACLE_SPIN_NS
+    } else {
+        0
+    }
 }

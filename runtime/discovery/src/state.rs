@@ -4,6 +4,7 @@
 use covey_core::Point;
 use covey_node::counters::{ProcessCounters, SequenceTracker};
 use covey_node::heartbeat::HeartbeatWriter;
+use covey_node::links::lockstep::Barrier;
 use covey_node::links::{GraphPublisher, Links, StateSubscriber, Wake, WakeNotifier};
 use covey_node::scenario::Scenario;
 use covey_wire::{GraphSample, STATE_FINISHED};
@@ -74,9 +75,11 @@ pub(crate) struct Discovery {
     pub graph: Box<GraphSample>,
     /// When the run started (robots that never spoke count as quiet from here).
     pub started_ns: u64,
-    /// Robots that announced a sample since the last drain.
-    pub woken: Vec<usize>,
-    pub last_full_drain_ns: u64,
+    /// Lockstep: the barrier the robots announce their states at, and the oracle's notifier
+    /// (discovery asks the oracle itself when a death left a step's count short).
+    pub lockstep: Option<(Barrier, WakeNotifier)>,
+    /// Lockstep: how long to spin for the oracle's mark before sleeping (0 on one core).
+    pub oracle_spin_ns: u64,
     /// Realtime: when the first robot was heard (the gathering window runs from here), and how
     /// many robots had been heard, and since when.
     pub first_heard_ns: Option<u64>,

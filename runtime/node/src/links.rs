@@ -7,6 +7,11 @@
 //! | `covey/graph` | pub/sub, 1 publisher, history 1 | discovery | every robot |
 //! | `covey/oracle` | request-response, 1 server | robots (clients) | the oracle |
 //! | `covey/robot/<i>/wake`, `covey/discovery/wake`, `covey/oracle/wake` | event | | the one listener |
+//!
+//! Lockstep counts its announcements on a barrier page beside the services ([`lockstep`]), so
+//! that only the last robot of a step wakes discovery and the oracle.
+
+pub mod lockstep;
 
 use crate::transport::RunPrefix;
 use covey_wire::{GraphSample, MeasurementRequest, MeasurementResponse, RobotStateSample, ServiceNames};
@@ -35,6 +40,9 @@ pub const STATE_WATCHER_SLOTS: usize = 3;
 /// Subscriber slots of every robot's state service for ports of killed processes (a restarted
 /// neighbour's dead predecessor), which hold their slot until dead-node clean-up.
 pub const STATE_SPARE_SLOTS: usize = 3;
+
+/// The largest event id of the wake events (they are told apart by service, not by id).
+const WAKE_EVENT_IDS: usize = 1;
 
 /// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
 /// subscriptions on a helper thread and hands them to its control loop.
@@ -86,6 +94,7 @@ pub enum PublisherRefusal {
 pub struct Links {
     pub node: Node<Ipc>,
     robots: usize,
+    prefix: RunPrefix,
 }
 
 impl fmt::Debug for Links {
@@ -109,7 +118,7 @@ impl Links {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| fail(format!("iceoryx2 node {node_name}"))(&e))?;
-        Ok(Links { node, robots })
+        Ok(Links { node, robots, prefix: prefix.clone() })
     }
 
     fn ports(&self) -> usize {
@@ -256,13 +265,23 @@ impl Links {
         self.node
             .service_builder(&name(service, what)?)
             .event()
-            // Robots notify discovery with their id as the event id.
-            .event_id_max_value(covey_wire::MAX_ROBOTS + 1)
+            // Nobody tells notifiers apart by event id, and every wait scans the ids up to the
+            // maximum (one atomic swap each: 1,025 ids cost microseconds per wake-up).
+            .event_id_max_value(WAKE_EVENT_IDS)
             .max_notifiers(self.ports())
             .max_listeners(2)
             .max_nodes(self.ports() + 4)
             .open_or_create()
             .map_err(|e| fail(what)(&e))
+    }
+
+    /// The run's lockstep barrier page ([`lockstep::Barrier`]), created zeroed by whichever
+    /// process opens it first.
+    ///
+    /// # Errors
+    /// The page cannot be created or mapped.
+    pub fn lockstep_barrier(&self) -> Result<lockstep::Barrier, LinkError> {
+        lockstep::Barrier::open(&lockstep::Barrier::path(self.prefix.as_str()))
     }
 
     /// The listener robot `id` sleeps on.

@@ -1,0 +1,248 @@
+//! Lockstep's barrier: who is the last robot of a step, so that a step costs one wake-up of
+//! discovery, one of the oracle and one of each robot, not one per announcement.
+//!
+//! A lockstep step k runs: every robot sends its measurement request for step k, publishes its
+//! state of step k and then [announces](Announcer::announce_published_state) it. The announcement
+//! counts the robot in the step's slot of a shared page; the one that completes the count (the
+//! last live robot) asks the oracle to answer step k and wakes discovery and the oracle, each once.
+//! The oracle answers every request it holds and marks step k answered, then wakes discovery;
+//! discovery, which has every state of step k by then, builds the graph while the oracle answers,
+//! waits for that mark and publishes graph k, which wakes each robot once: its neighbours' states
+//! and its measurement are already there when it wakes.
+//!
+//! Discovery sets each step's count before the graph that lets robots reach it goes out (robots
+//! of step k+1 exist only after graph k), so the count never mixes two steps: four slots, by step
+//! modulo four, keep a late announcement of step k from landing in the count of step k+1. A robot
+//! that dies before it announces leaves the count short: nobody is woken and discovery, asleep
+//! with a timeout, finds the death by its liveness check, asks the oracle itself and goes on
+//! without it.
+//!
+//! The page is one file in /dev/shm named with the run's prefix (removed with the run's other
+//! resources). Its contents are atomics only; zero is a valid state (nothing counted, nothing
+//! asked), so whichever process opens it first may create it.
+
+use super::{LinkError, Links, WakeNotifier};
+use crate::transport::SHM_DIR;
+use std::fs::OpenOptions;
+use std::path::PathBuf;
+use std::ptr::NonNull;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The page's layout (every field an atomic, so a zeroed file is a valid page).
+#[repr(C)]
+struct Page {
+    /// Per step modulo [`SLOTS`]: how many robots announced, and how many discovery expects.
+    arrived: [AtomicU64; SLOTS],
+    expected: [AtomicU64; SLOTS],
+    /// The newest step (plus one; 0: none) whose requests are all sent and that the oracle is
+    /// asked to answer.
+    asked: AtomicU64,
+    /// The newest step (plus one) the oracle answered every request of.
+    answered: AtomicU64,
+}
+
+const SLOTS: usize = 4;
+const PAGE_LEN: u64 = 4096;
+const _: () = assert!(std::mem::size_of::<Page>() as u64 <= PAGE_LEN);
+
+/// The lockstep barrier page of a run, mapped into this process.
+#[derive(Debug)]
+pub struct Barrier {
+    page: NonNull<Page>,
+}
+
+// SAFETY: the page holds atomics only, mapped shared for the life of the value.
+#[allow(unsafe_code)]
+unsafe impl Send for Barrier {}
+#[allow(unsafe_code)]
+unsafe impl Sync for Barrier {}
+
+impl Barrier {
+    /// The path of the barrier page of the run with iceoryx2 prefix `prefix`.
+    pub fn path(prefix: &str) -> PathBuf {
+        PathBuf::from(SHM_DIR).join(format!("{prefix}lockstep.barrier"))
+    }
+
+    /// Opens (or creates, zeroed) the page at `path`.
+    ///
+    /// # Errors
+    /// The file cannot be created, sized or mapped.
+    pub fn open(path: &std::path::Path) -> Result<Barrier, LinkError> {
+        let fail =
+            |e: std::io::Error| LinkError { what: "the lockstep barrier".into(), detail: e.to_string() };
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(fail)?;
+        if file.metadata().map_err(fail)?.len() < PAGE_LEN {
+            file.set_len(PAGE_LEN).map_err(fail)?;
+        }
+        Ok(Barrier { page: map(&file).map_err(fail)? })
+    }
+
+    fn page(&self) -> &Page {
+        // SAFETY: mapped for the life of `self`, and every field is an atomic.
+        #[allow(unsafe_code)]
+        unsafe {
+            self.page.as_ref()
+        }
+    }
+
+    /// Discovery: robots to expect at `step` (set before the graph of `step - 1` goes out, when
+    /// nobody can announce `step` yet).
+    pub fn expect(&self, step: u64, robots: usize) {
+        let slot = (step % SLOTS as u64) as usize;
+        let p = self.page();
+        p.arrived[slot].store(0, Ordering::SeqCst);
+        p.expected[slot].store(robots as u64, Ordering::SeqCst);
+    }
+
+    /// Counts one announcement of `step`; true for the one that completes the count.
+    pub fn arrive(&self, step: u64) -> bool {
+        let slot = (step % SLOTS as u64) as usize;
+        let p = self.page();
+        let count = p.arrived[slot].fetch_add(1, Ordering::SeqCst) + 1;
+        count == p.expected[slot].load(Ordering::SeqCst)
+    }
+
+    /// Asks the oracle to answer `step` (every request of it is sent); true if it was not asked yet.
+    pub fn ask(&self, step: u64) -> bool {
+        self.page().asked.fetch_max(step + 1, Ordering::SeqCst) < step + 1
+    }
+
+    /// The oracle: the newest step asked (plus one; 0: none), read before taking the requests.
+    pub fn asked(&self) -> u64 {
+        self.page().asked.load(Ordering::SeqCst)
+    }
+
+    /// The oracle: every request up to the step `asked` (as [`Barrier::asked`] gave it) is answered.
+    pub fn mark_answered(&self, asked: u64) {
+        self.page().answered.fetch_max(asked, Ordering::SeqCst);
+    }
+
+    /// Whether the oracle answered every request of `step`.
+    pub fn answered(&self, step: u64) -> bool {
+        self.page().answered.load(Ordering::SeqCst) > step
+    }
+}
+
+impl Drop for Barrier {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `open`, not used after this.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::munmap(self.page.as_ptr().cast(), PAGE_LEN as usize);
+        }
+    }
+}
+
+#[allow(unsafe_code)]
+fn map(file: &std::fs::File) -> std::io::Result<NonNull<Page>> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: a shared mapping of a file of at least PAGE_LEN bytes; checked for failure.
+    let ptr = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            PAGE_LEN as usize,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED,
+            file.as_raw_fd(),
+            0,
+        )
+    };
+    if ptr == libc::MAP_FAILED {
+        return Err(std::io::Error::last_os_error());
+    }
+    NonNull::new(ptr.cast()).ok_or_else(|| std::io::Error::other("mmap gave a null page"))
+}
+
+/// What a publisher of robot states does, in lockstep, after each state it publishes: a robot
+/// for its own state, and a bridge for each remote robot's state it republishes locally.
+#[derive(Debug)]
+pub struct Announcer {
+    barrier: Barrier,
+    discovery: WakeNotifier,
+    oracle: WakeNotifier,
+}
+
+impl Announcer {
+    /// Opens the run's barrier and the notifiers of discovery and the oracle.
+    ///
+    /// # Errors
+    /// The barrier or an event service cannot be opened.
+    pub fn open(links: &Links) -> Result<Announcer, LinkError> {
+        Ok(Announcer {
+            barrier: links.lockstep_barrier()?,
+            discovery: links.discovery_waker()?,
+            oracle: links.oracle_waker()?,
+        })
+    }
+
+    /// Announces in lockstep a state of `step` just published (and, before it, the publisher's
+    /// measurement request of `step`, if it makes one): counts it at the barrier and, if it is
+    /// the last live robot's, asks the oracle to answer the step and wakes the oracle and
+    /// discovery. Every other announcement costs one atomic addition and no system call.
+    ///
+    /// Call it after the state's `send` returned, never before: discovery takes the count as
+    /// proof that every state of the step is in, and the oracle that every request is.
+    pub fn announce_published_state(&self, step: u64) {
+        if self.barrier.arrive(step) {
+            self.barrier.ask(step);
+            let _ = self.oracle.notify();
+            let _ = self.discovery.notify();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let p = Barrier::path(&format!("cvytest{}x{name}_", std::process::id()));
+        let _ = std::fs::remove_file(&p);
+        p
+    }
+
+    #[test]
+    fn only_the_announcement_that_completes_a_step_is_the_last_and_steps_do_not_mix() {
+        let path = scratch("count");
+        let discovery = Barrier::open(&path).unwrap();
+        let robot = Barrier::open(&path).unwrap();
+        // A zeroed page expects nobody: no announcement is the last until discovery says how many.
+        assert!(!robot.arrive(0));
+        discovery.expect(0, 3);
+        assert_eq!([robot.arrive(0), robot.arrive(0), robot.arrive(0)], [false, false, true]);
+        // One robot died: step 1 expects two. A late announcement of step 0 counts in step 0's slot.
+        discovery.expect(1, 2);
+        assert!(!robot.arrive(1));
+        assert!(!robot.arrive(0), "a fourth announcement of step 0 is not the last of anything");
+        assert!(robot.arrive(1));
+        // Slots repeat every four steps, each reset by discovery.
+        discovery.expect(4, 1);
+        assert!(robot.arrive(4));
+        drop((discovery, robot));
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn the_oracle_marks_what_it_was_asked_and_discovery_sees_it() {
+        let path = scratch("oracle");
+        let b = Barrier::open(&path).unwrap();
+        assert_eq!(b.asked(), 0);
+        assert!(!b.answered(0));
+        assert!(b.ask(0));
+        assert!(!b.ask(0), "asked twice (the last robot, then discovery after a death)");
+        let asked = b.asked();
+        assert!(b.ask(1));
+        b.mark_answered(asked);
+        assert!(b.answered(0) && !b.answered(1), "step 1 was asked after the oracle took the requests");
+        b.mark_answered(b.asked());
+        assert!(b.answered(1));
+        drop(b);
+        std::fs::remove_file(&path).unwrap();
+    }
+}
