@@ -8,6 +8,7 @@ mod bridge;
 mod capacity;
 mod convergence;
 mod demo;
+mod record;
 mod rehearse;
 mod soak;
 mod top;
@@ -98,6 +99,16 @@ enum Command {
         #[arg(long)]
         spec: PathBuf,
     },
+    /// (internal) The recorder of a run (`--record`, `--foxglove`).
+    #[command(hide = true)]
+    Recorder {
+        #[arg(long)]
+        spec: PathBuf,
+        #[command(flatten)]
+        record: record::RecordArgs,
+        #[arg(long, default_value_t = 0)]
+        incarnation: u32,
+    },
     /// (internal) The discovery service of a run.
     #[command(hide = true)]
     Discovery {
@@ -163,6 +174,8 @@ struct SimulateArgs {
     /// Worker threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    #[command(flatten)]
+    record: record::RecordArgs,
     /// Skip the PNG figures.
     #[arg(long)]
     no_figures: bool,
@@ -202,6 +215,8 @@ struct RunArgs {
     /// test harness) with their own ports and ready file in <out>/processes.
     #[arg(long, value_delimiter = ',')]
     external_robots: Vec<u32>,
+    #[command(flatten)]
+    record: record::RecordArgs,
 }
 
 #[derive(Args, Debug)]
@@ -267,11 +282,12 @@ fn print_report(r: &SimulationReport) {
 
 fn simulate(args: SimulateArgs) -> Result<(), Failure> {
     let sc = load(&args.scenario)?;
+    args.record.sinks()?;
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(&sc.name));
     let opts = SimulateOptions { out, threads: args.threads, figures: !args.no_figures, quiet: args.quiet };
     let r = report::simulate(&sc, &opts)?;
     print_report(&r);
-    Ok(())
+    record::record_simulation(&sc, args.threads, &args.record)
 }
 
 fn paper(args: PaperArgs) -> Result<(), Failure> {
@@ -324,7 +340,8 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         exe,
         external_robots: args.external_robots,
     };
-    let outcome = launcher::run_and_gather(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
+    let extra = launcher::LaunchSettings { recording: args.record.launch()?, ..Default::default() };
+    let outcome = launcher::run_and_gather_with(&sc, &opts, &extra).map_err(|e| Failure::Run(e.to_string()))?;
     let r = &outcome.report;
     print_report(r);
     let robots: Vec<_> = outcome.counters.iter().filter(|c| c.role == "robot").collect();
@@ -473,6 +490,7 @@ fn main() -> ExitCode {
         }
         Command::Oracle { spec } => role(covey_oracle::serve_measurements(&spec)),
         Command::Discovery { spec, incarnation } => role(covey_discovery::serve_graph(&spec, incarnation)),
+        Command::Recorder { spec, record: r, incarnation } => record::recorder(&spec, &r, incarnation),
         Command::Bench(a) => bench::run(a),
         Command::Capacity(a) => capacity::run(a),
         Command::BenchPeer { spec } => bench::peer(&spec),

@@ -131,7 +131,19 @@ impl Default for LaunchSettings {
 /// # Errors
 /// A process could not start or get ready, or the results could not be gathered and written.
 pub fn run_and_gather(scenario: &Scenario, opts: &RunOptions) -> Result<RunOutcome, LaunchError> {
-    let mut swarm = launch(scenario, opts, &LaunchSettings::default())?;
+    run_and_gather_with(scenario, opts, &LaunchSettings::default())
+}
+
+/// As [`run_and_gather`], with `extra` launch settings (e.g. a recorder).
+///
+/// # Errors
+/// As [`run_and_gather`].
+pub fn run_and_gather_with(
+    scenario: &Scenario,
+    opts: &RunOptions,
+    extra: &LaunchSettings,
+) -> Result<RunOutcome, LaunchError> {
+    let mut swarm = launch(scenario, opts, extra)?;
     let run_started = Instant::now();
     let mut supervisor = Supervisor::new(SupervisorOptions::default(), &swarm);
     supervisor.supervise(&mut swarm, &mut ());

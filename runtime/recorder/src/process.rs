@@ -1,0 +1,149 @@
+//! The recorder process (`covey recorder`): subscribes to every robot's state and to the graph
+//! the way discovery does (no publisher slot, no part in the lockstep's wake-ups), hands every
+//! sample to a writer thread with its CLOCK_REALTIME arrival time, and stops at the run's end or
+//! on SIGINT/SIGTERM, finishing the file either way.
+
+use crate::outputs::{Recording, RunMetadata, Sinks};
+use crate::writer::{Arrival, Writer, WriterConfig, QUEUE};
+use covey_node::counters::SequenceTracker;
+use covey_node::links::Links;
+use covey_node::{Mode, RunSpec};
+use covey_wire::{MAX_ROBOTS, STATE_FINISHED};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Why the recorder stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error("recorder: {0}")]
+    Setup(String),
+    #[error("recorder: {0}")]
+    Link(#[from] covey_node::links::LinkError),
+    #[error("recorder: cannot install the signal handlers: {0}")]
+    Signals(std::io::Error),
+    #[error("recorder: {0}")]
+    Finish(String),
+}
+
+/// CLOCK_REALTIME now, ns.
+pub fn realtime_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The recording's file for incarnation `n`: the file itself for the first start, and
+/// `<stem>-<n>.mcap` beside it for a restarted recorder (the first file stays whole).
+pub fn file_for(sinks: &Sinks, incarnation: u32) -> Sinks {
+    let mut s = sinks.clone();
+    if incarnation > 0 {
+        s.file = s.file.map(|f| {
+            let stem = f.file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+            f.with_file_name(format!("{stem}-{incarnation}.mcap"))
+        });
+        // A restarted recorder does not take the port its predecessor may still hold.
+        s.foxglove = None;
+    }
+    s
+}
+
+/// Records the run of `spec_path` into `sinks` until its end or a stop request.
+///
+/// # Errors
+/// The spec cannot be read, a port, the file or the server cannot be opened, or the file cannot
+/// be finished.
+pub fn record_run(
+    spec_path: &Path,
+    sinks: &Sinks,
+    incarnation: u32,
+    display_hz: f64,
+) -> Result<(), RecorderError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(RecorderError::Signals)?;
+    }
+    let spec = RunSpec::load(spec_path).map_err(RecorderError::Setup)?;
+    let scenario = spec.scenario().map_err(|e| RecorderError::Setup(e.to_string()))?;
+    let n = scenario.robots();
+    if n > MAX_ROBOTS {
+        return Err(RecorderError::Setup(format!("{n} robots: a graph holds at most {MAX_ROBOTS}")));
+    }
+    let sinks = file_for(sinks, incarnation);
+    let run = RunMetadata {
+        scenario_json: serde_json::to_string(&spec.scenario)
+            .map_err(|e| RecorderError::Setup(e.to_string()))?,
+        mode: match spec.mode {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+        .to_string(),
+        rate_hz: Some(spec.rate.hz()),
+    };
+    let recording = Recording::open(&sinks, n, &run).map_err(RecorderError::Setup)?;
+    let links = Links::open(&spec.prefix(), n, "recorder")?;
+    let mut subs = Vec::with_capacity(n);
+    for id in 0..n as u32 {
+        subs.push(links.state_subscriber(id)?);
+    }
+    let graph_sub = links.graph_subscriber()?;
+    let config = WriterConfig::new(&scenario, spec.mode, display_hz, spec.dir.clone());
+    let (writer, queue) = Writer::spawn(recording, scenario, config).map_err(RecorderError::Setup)?;
+    spec.handshake("recorder").map_err(RecorderError::Setup)?;
+
+    let mut sequences = vec![SequenceTracker::default(); n];
+    let mut graph_sequence = SequenceTracker::default();
+    let mut finished = vec![false; n];
+    let mut lost = 0u64;
+    let mut queue_full = 0u64;
+    let mut ended_at: Option<std::time::Instant> = None;
+    let send = |a: Arrival, queue_full: &mut u64| {
+        if queue.len() >= QUEUE || queue.send(a).is_err() {
+            *queue_full += 1;
+        }
+    };
+    loop {
+        let mut got = 0usize;
+        for (id, sub) in subs.iter().enumerate() {
+            while let Ok(Some(sample)) = sub.receive() {
+                let s = *sample.payload();
+                drop(sample);
+                got += 1;
+                lost += sequences[id].observe(s.sequence);
+                finished[id] |= s.flags & STATE_FINISHED != 0;
+                send(Arrival::State(s, realtime_ns()), &mut queue_full);
+            }
+        }
+        while let Ok(Some(sample)) = graph_sub.receive() {
+            let g = Box::new(*sample.payload());
+            drop(sample);
+            got += 1;
+            lost += graph_sequence.observe(g.sequence);
+            send(Arrival::Graph(g, realtime_ns()), &mut queue_full);
+        }
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if ended_at.is_none() && finished.iter().all(|&f| f) {
+            ended_at = Some(std::time::Instant::now());
+        }
+        // After every robot's last sample, a last look for the graph that follows it.
+        if ended_at.is_some_and(|t| t.elapsed() > Duration::from_millis(200)) {
+            break;
+        }
+        if got == 0 {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    let _ = queue.send(Arrival::End { lost, queue_full });
+    drop(queue);
+    let report = writer
+        .join()
+        .map_err(|_| RecorderError::Finish("the writer thread panicked".into()))?
+        .map_err(RecorderError::Finish)?;
+    eprintln!("recorder: {report}");
+    // The account, beside the other processes' counters (samples lost are a failure of the run).
+    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    std::fs::write(spec.counters_path("recorder"), json + "\n")
+        .map_err(|e| RecorderError::Finish(format!("cannot write recorder.json: {e}")))?;
+    Ok(())
+}
