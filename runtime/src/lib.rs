@@ -6,6 +6,8 @@
 //! - [`swarm`]: a swarm of processes: the launcher, the supervisor (restarts, the fault plan in
 //!   `swarm::faults`) and the gathering of the robots' records;
 //! - [`soak`]: `covey soak`, a long supervised run with faults, sampled and judged by invariants;
+//! - [`hosts`]: across hosts, one host's part (`covey host`), N hosts emulated in network
+//!   namespaces or on loopback ports (`covey run --hosts N`), and the merge of their records;
 //! - [`rehearse`]: `covey rehearse`, a deployment manifest's soak and budgets, and the MCU check;
 //! - [`replay`]: `covey replay`, a recording republished into a fresh iceoryx2 domain, or
 //!   rebuilt into a run's outputs;
@@ -19,6 +21,7 @@
 
 pub mod convergence;
 pub mod history;
+pub mod hosts;
 pub mod output;
 pub mod plot;
 pub mod progress;

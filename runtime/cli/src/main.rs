@@ -8,6 +8,7 @@ mod bridge;
 mod capacity;
 mod convergence;
 mod demo;
+mod hosts;
 mod record;
 mod rehearse;
 mod soak;
@@ -80,6 +81,12 @@ enum Command {
     /// rate, misses, lateness, data age, memory and restarts, sortable; the swarm as a map; the
     /// totals and the supervisor's events. `--once --json` prints one snapshot for scripts.
     Top(top::TopArgs),
+    /// One host's part of a run across hosts (its oracle, discovery, bridge and robots), on a
+    /// real machine with the Zenoh endpoints to listen on and connect to; `covey merge` makes
+    /// the run's outputs from every host's folder.
+    Host(hosts::HostArgs),
+    /// Merge the folders of every host of a run (`covey host --out`) into the run's outputs.
+    Merge(hosts::MergeArgs),
     /// (internal) One robot process of a run.
     #[command(hide = true)]
     Robot {
@@ -215,6 +222,16 @@ struct RunArgs {
     /// test harness) with their own ports and ready file in <out>/processes.
     #[arg(long, value_delimiter = ',')]
     external_robots: Vec<u32>,
+    /// Across hosts: N hosts emulated on this machine, each in its own network namespace (or
+    /// on its own loopback port), with Zenoh bridges between them (docs/HOSTS.md).
+    #[arg(long, conflicts_with = "external_robots")]
+    hosts: Option<usize>,
+    /// With --hosts: how robots are given to hosts.
+    #[arg(long, value_enum, default_value_t = hosts::AssignArg::RoundRobin, requires = "hosts")]
+    assign: hosts::AssignArg,
+    /// With --hosts: loopback ports even where network namespaces are available.
+    #[arg(long, requires = "hosts")]
+    loopback: bool,
     #[command(flatten)]
     record: record::RecordArgs,
 }
@@ -323,6 +340,10 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         ModeArg::Realtime => Mode::Realtime,
     };
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
+    if let Some(n) = args.hosts {
+        let e = hosts::EmulatedRun { hosts: n, assign: args.assign, loopback: args.loopback };
+        return hosts::run_hosts(&sc, &e, mode, rate, out, !args.no_figures, args.quiet);
+    }
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
     if let Some(bad) = args.external_robots.iter().find(|&&id| id as usize >= sc.robots()) {
@@ -482,6 +503,8 @@ fn main() -> ExitCode {
             demo_command(out, duration, (!no_realtime).then_some(realtime_seconds), quiet)
         }
         Command::Run(a) => run(a),
+        Command::Host(a) => hosts::host(a),
+        Command::Merge(a) => hosts::merge_command(a),
         Command::Soak(a) => soak::run(a),
         Command::Rehearse(a) => rehearse::run(a),
         Command::Top(a) => top::run(a),

@@ -7,6 +7,7 @@ use super::processes::{ProcessGroup, Processes, SpawnError};
 use super::running::Swarm;
 use super::supervisor::{Supervisor, SupervisorOptions};
 use covey_node::clock::monotonic_ns;
+use covey_node::hosts::HostPlan;
 use covey_node::scenario::Scenario;
 use covey_node::spec::{Period, RateError, RoleSettings};
 use covey_node::transport::{sweep_stale_runs, RunPrefix};
@@ -157,6 +158,36 @@ pub fn run_and_gather_with(
 /// A process could not start or get ready in time, or a stop was requested meanwhile (every
 /// process started so far is stopped and the run's resources are removed).
 pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) -> Result<Swarm, LaunchError> {
+    launch_part(scenario, opts, extra, None)
+}
+
+/// One host's part of a run across hosts (`covey host`): the host's prefix and robots come from
+/// the plan, and its bridge starts after discovery, before the robots.
+#[derive(Clone, Debug)]
+pub struct HostPart {
+    pub plan: HostPlan,
+    pub host: u32,
+    /// More arguments of `covey bridge` (certificates, link faults).
+    pub bridge_args: Vec<String>,
+}
+
+impl HostPart {
+    /// The bridge's process name (and ready file, counters, beat): `bridge-<h>`.
+    pub fn bridge_name(&self) -> String {
+        format!("bridge-{}", self.host)
+    }
+}
+
+/// [`launch`], or with `part` one host's part of a run across hosts.
+///
+/// # Errors
+/// As [`launch`]; also a host or prefix the plan does not have.
+pub fn launch_part(
+    scenario: &Scenario,
+    opts: &RunOptions,
+    extra: &LaunchSettings,
+    part: Option<&HostPart>,
+) -> Result<Swarm, LaunchError> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(io("install the signal handlers"))?;
@@ -166,7 +197,13 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         None => Period::from_hz(1.0 / scenario.params.dt).map_err(LaunchError::BadRate)?,
     };
     let swept = sweep_stale_runs();
-    let prefix = RunPrefix::generate();
+    let prefix = match part {
+        Some(p) => {
+            let host = p.plan.host(p.host).map_err(|e| LaunchError::Startup(e.to_string()))?;
+            RunPrefix::parse(&host.prefix).map_err(LaunchError::Startup)?
+        }
+        None => RunPrefix::generate(),
+    };
     let dir = opts.out.join("processes");
     std::fs::create_dir_all(&dir).map_err(io(format!("create {}", dir.display())))?;
     let spec = RunSpec {
@@ -179,8 +216,8 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         watchdog_overruns: extra.watchdog_overruns,
         connect_timeout_s: extra.connect_timeout_s,
         resume: extra.resume,
-        hosts: None,
-        host: None,
+        hosts: part.map(|p| p.plan.clone()),
+        host: part.map(|p| p.host),
     };
     let spec_path = spec.save().map_err(io("write the run spec"))?;
     let run_scenario = spec.scenario().map_err(|e| LaunchError::Startup(e.to_string()))?;
@@ -197,7 +234,9 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         if swept > 0 {
             say(format!("removed {swept} iceoryx2 resources left by earlier crashed runs"));
         }
-        let robot_names: Vec<String> = (0..n).map(|i| format!("robot-{i}")).collect();
+        // Across hosts, only this host's robots (its bridge mirrors the others).
+        let robot_ids: Vec<u32> = (0..n as u32).filter(|&i| spec.is_local(i)).collect();
+        let robot_names: Vec<String> = robot_ids.iter().map(|i| format!("robot-{i}")).collect();
         let mut ready_after = Vec::new();
         for step in &extra.startup {
             let names = match step.part {
@@ -209,13 +248,21 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
                 ProcessGroup::Robots => {
                     // The recorder subscribes before the first robot publishes, so it hears every
                     // sample; it is in no wake-up chain, so nothing waits for it.
+                    if let Some(p) = part {
+                        let name = p.bridge_name();
+                        let mut args = vec!["bridge".into(), "--spec".into(), spec_arg.clone()];
+                        args.extend(["--host".into(), p.host.to_string()]);
+                        args.extend(p.bridge_args.iter().cloned());
+                        procs.spawn(&spec, &opts.exe, &name, &args)?;
+                        wait_ready(&spec, &mut procs, &[name], Duration::from_secs(20), &stop)?;
+                    }
                     if let Some(r) = &extra.recording {
                         procs.spawn(&spec, &opts.exe, "recorder", &r.args(&spec_arg))?;
                         let names = ["recorder".to_string()];
                         wait_ready(&spec, &mut procs, &names, Duration::from_secs(20), &stop)?;
                     }
-                    for (i, name) in robot_names.iter().enumerate() {
-                        if opts.external_robots.contains(&(i as u32)) {
+                    for (&i, name) in robot_ids.iter().zip(&robot_names) {
+                        if opts.external_robots.contains(&i) {
                             continue;
                         }
                         procs.spawn(
@@ -243,7 +290,8 @@ pub fn launch(scenario: &Scenario, opts: &RunOptions, extra: &LaunchSettings) ->
         }
         let connected_s = started.elapsed().as_secs_f64();
         say(format!(
-            "{n} robots, the oracle and discovery connected in {connected_s:.2} s ({:?} mode)",
+            "{} robots, the oracle and discovery connected in {connected_s:.2} s ({:?} mode)",
+            robot_names.len(),
             opts.mode
         ));
         // A common start slightly ahead, so every realtime loop begins on the same deadline.

@@ -1,0 +1,269 @@
+//! Across hosts on the command line: `covey host` (one host's part, on a real machine or as a
+//! child of `covey run --hosts N`), `covey merge` (the hosts' folders into the run's outputs) and
+//! the `--hosts` side of `covey run`.
+
+use crate::{load, print_report, Failure, ScenarioArgs};
+use clap::{Args, ValueEnum};
+use covey_node::hosts::{assign, Assignment, Host, HostPlan, Network};
+use covey_node::spec::Period;
+use covey_node::transport::RunPrefix;
+use covey_node::Mode;
+use covey_runtime::hosts::emulate::{run_emulated, EmulateOptions};
+use covey_runtime::hosts::merge::merge;
+use covey_runtime::hosts::part::{run_part, PartOptions};
+use covey_runtime::hosts::HostRun;
+use covey_runtime::swarm::gather::RunOutcome;
+use std::path::PathBuf;
+
+/// How robots are given to hosts.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub(crate) enum AssignArg {
+    /// Robot i to host i mod N.
+    RoundRobin,
+    /// Vertical strips of Q, equal in robots (westmost robots on host 0).
+    Region,
+}
+
+impl AssignArg {
+    pub(crate) fn rule(self) -> Assignment {
+        match self {
+            AssignArg::RoundRobin => Assignment::RoundRobin,
+            AssignArg::Region => Assignment::Region,
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct HostArgs {
+    /// The run every host shares (written by `covey run --hosts N`); instead of the scenario,
+    /// mode, rate, --hosts and the endpoints.
+    #[arg(long, conflicts_with_all = ["scenario", "preset", "hosts", "listen", "connect"])]
+    run: Option<PathBuf>,
+    /// A scenario TOML file (every host of the run must be given the same).
+    scenario: Option<PathBuf>,
+    /// A shipped preset instead of a file.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Simulated seconds (overrides time.duration).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// Number of robots (overrides robots.count).
+    #[arg(long)]
+    robots: Option<usize>,
+    /// Seed of the initial placement (overrides robots.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Timing mode.
+    #[arg(long, value_enum, default_value_t = crate::ModeArg::Lockstep)]
+    mode: crate::ModeArg,
+    /// Loop rate of realtime robots [default: 1 / the scenario's dt].
+    #[arg(long)]
+    rate_hz: Option<f64>,
+    /// How many hosts the run has.
+    #[arg(long)]
+    hosts: Option<usize>,
+    /// This host's id, 0..hosts.
+    #[arg(long)]
+    host: u32,
+    /// How robots are given to hosts (the same on every host).
+    #[arg(long, value_enum, default_value_t = AssignArg::RoundRobin)]
+    assign: AssignArg,
+    /// A Zenoh endpoint this host's bridge listens on (`tcp/0.0.0.0:7447`); repeatable.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// A Zenoh endpoint of another host to connect to (`tcp/192.168.1.10:7447`); repeatable.
+    #[arg(long)]
+    connect: Vec<String>,
+    /// This host's folder: its records for `covey merge`.
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+    /// One more argument of the bridge (`--bridge-arg=--tls --bridge-arg=DIR`); repeatable.
+    #[arg(long, allow_hyphen_values = true)]
+    bridge_arg: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct MergeArgs {
+    /// Every host's folder (`covey host --out`), in any order.
+    #[arg(required = true)]
+    hosts: Vec<PathBuf>,
+    /// Where the run's outputs go.
+    #[arg(long)]
+    out: PathBuf,
+    /// Skip the PNG figures.
+    #[arg(long)]
+    no_figures: bool,
+}
+
+fn mode_of(m: crate::ModeArg) -> Mode {
+    match m {
+        crate::ModeArg::Lockstep => Mode::Lockstep,
+        crate::ModeArg::Realtime => Mode::Realtime,
+    }
+}
+
+fn rate_of(hz: Option<f64>) -> Result<Option<Period>, Failure> {
+    hz.map(Period::from_hz).transpose().map_err(|e| Failure::BadInput(format!("--rate-hz: {e}")))
+}
+
+fn exe() -> Result<PathBuf, Failure> {
+    std::env::current_exe().map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))
+}
+
+/// The run of a real machine's host: the plan by the rule, this host's endpoints and prefix.
+fn machine_run(args: &HostArgs) -> Result<HostRun, Failure> {
+    let scenario_args = ScenarioArgs {
+        scenario: args.scenario.clone(),
+        preset: args.preset.clone(),
+        duration: args.duration,
+        robots: args.robots,
+        seed: args.seed,
+    };
+    let sc = load(&scenario_args)?;
+    let n = args.hosts.ok_or_else(|| Failure::BadInput("give --hosts N (or --run FILE)".into()))?;
+    if args.host as usize >= n {
+        return Err(Failure::BadInput(format!("--host {} is not below --hosts {n}", args.host)));
+    }
+    if args.listen.is_empty() && args.connect.is_empty() && n > 1 {
+        return Err(Failure::BadInput("give this host's --listen or --connect endpoints".into()));
+    }
+    let rule = args.assign.rule();
+    let lists = assign(&rule, n, &sc.initial_positions).map_err(|e| Failure::BadInput(e.to_string()))?;
+    let prefix = RunPrefix::generate();
+    let hosts = lists
+        .into_iter()
+        .enumerate()
+        .map(|(h, robots)| {
+            let me = h as u32 == args.host;
+            Host {
+                id: h as u32,
+                robots,
+                listen: if me { args.listen.clone() } else { Vec::new() },
+                connect: if me { args.connect.clone() } else { Vec::new() },
+                prefix: if me { prefix.as_str().to_string() } else { String::new() },
+                netns: None,
+            }
+        })
+        .collect();
+    Ok(HostRun {
+        scenario: sc.file.clone(),
+        mode: mode_of(args.mode),
+        rate: rate_of(args.rate_hz)?,
+        plan: HostPlan { network: Network::Machines, assignment: rule, hosts },
+    })
+}
+
+/// `covey host`.
+pub(crate) fn host(args: HostArgs) -> Result<(), Failure> {
+    let run = match &args.run {
+        Some(path) => HostRun::load(path).map_err(Failure::BadInput)?,
+        None => machine_run(&args)?,
+    };
+    let opts = PartOptions {
+        host: args.host,
+        dir: args.out.clone(),
+        exe: exe()?,
+        quiet: args.quiet,
+        bridge_args: args.bridge_arg.clone(),
+    };
+    let facts = run_part(&run, &opts).map_err(|e| match e {
+        covey_runtime::hosts::part::PartError::Invalid(m) => Failure::BadInput(m),
+        e => Failure::Run(e.to_string()),
+    })?;
+    if !args.quiet {
+        println!(
+            "host {}: robots {:?}, connected in {:.2} s, ran {:.2} s; records in {} (merge them with `covey merge`)",
+            facts.host,
+            facts.robots,
+            facts.connected_s,
+            facts.wall_s,
+            args.out.display()
+        );
+    }
+    if !facts.leftover_resources.is_empty() {
+        return Err(Failure::Run(format!(
+            "iceoryx2 resources of host {} were left behind: {}",
+            facts.host,
+            facts.leftover_resources.join(", ")
+        )));
+    }
+    Ok(())
+}
+
+/// `covey merge`.
+pub(crate) fn merge_command(args: MergeArgs) -> Result<(), Failure> {
+    let outcome = merge(&args.hosts, &args.out, !args.no_figures).map_err(|e| Failure::Run(e.to_string()))?;
+    print_report(&outcome.report);
+    report_failed(&outcome);
+    Ok(())
+}
+
+fn report_failed(outcome: &RunOutcome) {
+    for f in &outcome.failed {
+        eprintln!("  {f}");
+    }
+}
+
+/// `covey run --hosts N`.
+pub(crate) struct EmulatedRun {
+    pub hosts: usize,
+    pub assign: AssignArg,
+    pub loopback: bool,
+}
+
+/// `covey run --hosts N`: the emulated hosts, merged.
+pub(crate) fn run_hosts(
+    sc: &covey_node::scenario::Scenario,
+    e: &EmulatedRun,
+    mode: Mode,
+    rate: Option<Period>,
+    out: PathBuf,
+    figures: bool,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let opts = EmulateOptions {
+        hosts: e.hosts,
+        assignment: e.assign.rule(),
+        mode,
+        rate,
+        out,
+        figures,
+        quiet,
+        exe: exe()?,
+        loopback: e.loopback,
+        bridge_args: Vec::new(),
+    };
+    let done = run_emulated(sc, &opts).map_err(|err| match err {
+        covey_runtime::hosts::emulate::EmulateError::Plan(m) => Failure::BadInput(m),
+        err => Failure::Run(err.to_string()),
+    })?;
+    print_report(&done.outcome.report);
+    let net = match &done.why_loopback {
+        None => "network namespaces joined by veth pairs".to_string(),
+        Some(why) => format!("loopback ports (no network namespaces: {why})"),
+    };
+    println!("  {} hosts on {net}", done.plan.hosts.len());
+    for h in &done.plan.hosts {
+        println!("  host {}: robots {:?}, listens on {}", h.id, h.robots, h.listen.join(" "));
+    }
+    report_failed(&done.outcome);
+    if !done.namespaces_left.is_empty() {
+        return Err(Failure::Run(format!(
+            "namespaces were left behind: {}",
+            done.namespaces_left.join(", ")
+        )));
+    }
+    if !done.outcome.facts.leftover_resources.is_empty() {
+        return Err(Failure::Run(format!(
+            "iceoryx2 resources of the run were left behind: {}",
+            done.outcome.facts.leftover_resources.join(", ")
+        )));
+    }
+    if done.outcome.facts.interrupted {
+        return Err(Failure::Run("the run was interrupted; the outputs hold what was recorded".into()));
+    }
+    Ok(())
+}
