@@ -7,9 +7,10 @@
 //! run is live exactly while the replay runs. The beats are written by the replay about once a
 //! second from what it republished: for `robot-<i>` the last state's step and position, the
 //! states sent and the degree in the last graph; for `discovery` the graphs sent and the last
-//! graph's members and edges. Their pid is the replay's. A recording holds no counters of the
-//! processes (misses, lateness, data age, losses), so those fields stay 0, and the oracle, which
-//! nothing replays, has no beat.
+//! graph's members and edges. Their pid is the replay's. The processes' own counters (misses,
+//! lateness, data age, losses, incarnation) come from the recording's `/covey/counters` channel
+//! as they were at that point of the run; a recording without one leaves them 0, and then the
+//! oracle, which nothing replays, has no beat.
 
 use super::recording::Recording;
 use super::ReplayError;
@@ -20,7 +21,7 @@ use covey_node::spec::Period;
 use covey_node::transport::RunPrefix;
 use covey_node::{Mode, RunSpec};
 use covey_wire::{GraphSample, RobotStateSample};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The keys of a run spec a replay sets; every other key takes its default.
@@ -33,8 +34,38 @@ struct SpecKeys<'a> {
     dir: &'a Path,
 }
 
+/// A `/covey/counters` message, as far as the beats use it (the recorder writes more).
+#[derive(Deserialize)]
+struct Counters {
+    processes: Vec<CounterRow>,
+}
+
+/// One process's row of `/covey/counters`.
+#[derive(Default, Deserialize)]
+#[serde(default)]
+struct CounterRow {
+    name: String,
+    incarnation: u64,
+    steps: u64,
+    deadline_misses: u64,
+    ticks_skipped: u64,
+    lateness_p99_ms: f64,
+    data_age_p50_ms: f64,
+    samples_missed: u64,
+    samples_rejected: u64,
+    measurements_missing: u64,
+}
+
 fn failed(what: String) -> impl FnOnce(std::io::Error) -> ReplayError {
     move |e| ReplayError::Replay { what, why: e.to_string() }
+}
+
+/// One beat file and what it will say; nothing is written before there is something to say.
+#[derive(Debug)]
+struct Beat {
+    writer: HeartbeatWriter,
+    beat: Heartbeat,
+    seen: bool,
 }
 
 /// A replay's run folder and its beats.
@@ -42,8 +73,9 @@ fn failed(what: String) -> impl FnOnce(std::io::Error) -> ReplayError {
 pub struct RunFolder {
     /// `processes/`.
     pub dir: PathBuf,
-    robots: Vec<(HeartbeatWriter, Heartbeat)>,
-    discovery: (HeartbeatWriter, Heartbeat),
+    robots: Vec<Beat>,
+    discovery: Beat,
+    oracle: Beat,
 }
 
 impl RunFolder {
@@ -68,17 +100,16 @@ impl RunFolder {
         prefix
             .write_config(rec.scenario.robots(), &dir)
             .map_err(failed("write the iceoryx2 config".into()))?;
-        let pid = std::process::id();
-        let writer = |name: &str| {
+        let beat = |name: &str| {
             let path = beat_path(&dir, name);
-            HeartbeatWriter::create(&path).map_err(failed(format!("create {}", path.display())))
+            let writer =
+                HeartbeatWriter::create(&path).map_err(failed(format!("create {}", path.display())))?;
+            let beat = Heartbeat { pid: std::process::id(), ..Heartbeat::default() };
+            Ok::<_, ReplayError>(Beat { writer, beat, seen: false })
         };
-        let beat = Heartbeat { pid, ..Heartbeat::default() };
-        let robots = (0..rec.scenario.robots())
-            .map(|i| Ok((writer(&format!("robot-{i}"))?, beat)))
-            .collect::<Result<_, ReplayError>>()?;
-        let discovery = (writer("discovery")?, beat);
-        Ok(RunFolder { dir, robots, discovery })
+        let robots =
+            (0..rec.scenario.robots()).map(|i| beat(&format!("robot-{i}"))).collect::<Result<_, _>>()?;
+        Ok(RunFolder { robots, discovery: beat("discovery")?, oracle: beat("oracle")?, dir })
     }
 
     /// Marks the start of the replayed ticks (CLOCK_MONOTONIC ns), as a launcher does.
@@ -92,41 +123,69 @@ impl RunFolder {
 
     /// A state was republished.
     pub fn state(&mut self, s: &RobotStateSample) {
-        if let Some((_, b)) = self.robots.get_mut(s.robot_id as usize) {
-            b.steps = s.step;
-            b.tick = s.step;
+        if let Some(r) = self.robots.get_mut(s.robot_id as usize) {
+            let b = &mut r.beat;
+            (b.steps, b.tick) = (s.step, s.step);
             b.samples_sent += 1;
             b.x_micro = Heartbeat::micro(s.position[0]);
             b.y_micro = Heartbeat::micro(s.position[1]);
+            r.seen = true;
         }
     }
 
     /// A graph was republished.
     pub fn graph(&mut self, g: &GraphSample) {
-        let b = &mut self.discovery.1;
-        b.steps += 1;
-        b.tick = b.steps;
-        b.samples_sent += 1;
-        b.neighbours = u64::from(g.members);
         let mut entries = 0;
-        for (i, (_, rb)) in self.robots.iter_mut().enumerate() {
-            let degree = g.neighbours_of(i).len() as u64;
-            rb.neighbours = degree;
-            entries += degree;
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            r.beat.neighbours = g.neighbours_of(i).len() as u64;
+            entries += r.beat.neighbours;
         }
-        b.edges = entries / 2;
+        let d = &mut self.discovery;
+        d.seen = true;
+        d.beat.steps += 1;
+        d.beat.tick = d.beat.steps;
+        d.beat.samples_sent += 1;
+        d.beat.neighbours = u64::from(g.members);
+        d.beat.edges = entries / 2;
     }
 
-    /// Rewrites every beat with the time now.
+    /// A `/covey/counters` message: each process's counters as the recorder read them. One that
+    /// is not JSON of that shape is passed over (the beats keep the last counters).
+    pub fn counters(&mut self, json: &[u8]) {
+        let Ok(c) = serde_json::from_slice::<Counters>(json) else { return };
+        for row in c.processes {
+            let target = match row.name.as_str() {
+                "oracle" => &mut self.oracle,
+                "discovery" => &mut self.discovery,
+                name => match name.strip_prefix("robot-").and_then(|i| i.parse::<usize>().ok()) {
+                    Some(i) if i < self.robots.len() => &mut self.robots[i],
+                    _ => continue,
+                },
+            };
+            if row.name == "oracle" {
+                target.seen = true;
+                (target.beat.steps, target.beat.tick) = (row.steps, row.steps);
+            }
+            let b = &mut target.beat;
+            b.incarnation = row.incarnation;
+            b.deadline_misses = row.deadline_misses;
+            b.ticks_skipped = row.ticks_skipped;
+            b.lateness_p99_ns = (row.lateness_p99_ms * 1e6).round() as u64;
+            b.data_age_p50_ns = (row.data_age_p50_ms * 1e6).round() as u64;
+            b.samples_missed = row.samples_missed;
+            b.samples_rejected = row.samples_rejected;
+            b.measurements_missing = row.measurements_missing;
+        }
+    }
+
+    /// Rewrites every beat that has something to say, with the time now.
     pub fn beat(&mut self) {
         let now = monotonic_ns();
-        for (w, b) in self.robots.iter_mut().chain(std::iter::once(&mut self.discovery)) {
-            if b.samples_sent == 0 {
-                continue; // nothing sent yet: no beat, as before a process's first
-            }
-            b.time_ns = now;
+        let all = self.robots.iter_mut().chain([&mut self.discovery, &mut self.oracle]);
+        for r in all.filter(|r| r.seen) {
+            r.beat.time_ns = now;
             // A beat that cannot be written leaves the last one: `covey top` shows it stale.
-            let _ = w.write(b);
+            let _ = r.writer.write(&r.beat);
         }
     }
 }

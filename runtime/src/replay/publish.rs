@@ -99,6 +99,7 @@ impl Ports {
                     .map_err(|e| sent(&e))?;
                 folder.graph(&g);
             }
+            Topic::Counters => folder.counters(data),
         }
         Ok(())
     }
@@ -169,6 +170,7 @@ pub fn republish(
             match sample.topic {
                 Topic::State(_) => outcome.states += 1,
                 Topic::Graph => outcome.graphs += 1,
+                Topic::Counters => {}
             }
             outcome.recorded_s = since as f64 * 1e-9;
             let now = Instant::now();

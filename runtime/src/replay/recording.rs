@@ -22,6 +22,8 @@ pub const ENCODING: &str = "covey-repr-c";
 pub const STATE_SCHEMA: &str = "covey::RobotStateSample";
 pub const GRAPH_SCHEMA: &str = "covey::GraphSample";
 pub const GRAPH_TOPIC: &str = "/covey/graph";
+/// The processes' counters about once a second (JSON rows, from their beats), if recorded.
+pub const COUNTERS_TOPIC: &str = "/covey/counters";
 
 /// The channel of robot `id`'s state.
 pub fn state_topic(id: u32) -> String {
@@ -59,6 +61,8 @@ impl RecordedMode {
 pub enum Topic {
     State(u32),
     Graph,
+    /// `/covey/counters` in JSON: what the replay's beats take their counters from.
+    Counters,
 }
 
 /// One recorded sample.
@@ -88,6 +92,8 @@ pub struct Recording {
     pub span_ns: Option<(u64, u64)>,
     /// Messages of covey's state and graph channels, from the summary's statistics.
     pub samples: Option<u64>,
+    /// The recording has the processes' counters (`/covey/counters`).
+    pub has_counters: bool,
 }
 
 impl Recording {
@@ -163,6 +169,10 @@ impl Recording {
 
         let mut channels = HashMap::new();
         for ch in summary.channels.values() {
+            if ch.topic == COUNTERS_TOPIC && ch.message_encoding == "json" {
+                channels.insert(ch.id, Topic::Counters);
+                continue;
+            }
             let (topic, schema, size) = if ch.topic == GRAPH_TOPIC {
                 (Topic::Graph, GRAPH_SCHEMA, GRAPH_BYTES)
             } else if let Some(id) = robot_of(&ch.topic) {
@@ -193,8 +203,10 @@ impl Recording {
         }
         let stats = summary.stats.as_ref();
         let samples = stats.map(|s| {
-            s.channel_message_counts.iter().filter(|(id, _)| channels.contains_key(id)).map(|(_, n)| n).sum()
+            let samples = |id: &u16| channels.get(id).is_some_and(|t| *t != Topic::Counters);
+            s.channel_message_counts.iter().filter(|(id, _)| samples(id)).map(|(_, n)| n).sum()
         });
+        let has_counters = channels.values().any(|t| *t == Topic::Counters);
         Ok(Recording {
             path: path.to_path_buf(),
             file: recorded,
@@ -205,11 +217,13 @@ impl Recording {
             channels,
             span_ns: stats.map(|s| (s.message_start_time, s.message_end_time)),
             samples,
+            has_counters,
         })
     }
 
-    /// The recorded samples of covey's state and graph channels, in file order; each is checked
-    /// (size, magic, layout version, the robot its channel names) as it is read.
+    /// The recorded samples of covey's state and graph channels (and the counters), in file
+    /// order; each state and graph is checked (size, magic, layout version, the robot its channel
+    /// names) as it is read.
     ///
     /// # Errors
     /// The file cannot be opened again.
@@ -308,6 +322,7 @@ fn check_sample(topic: Topic, data: &[u8]) -> Result<(), String> {
     let (what, size) = match topic {
         Topic::State(_) => ("state", STATE_BYTES),
         Topic::Graph => ("graph", GRAPH_BYTES),
+        Topic::Counters => return Ok(()), // JSON, read for what it gives (folder.rs)
     };
     if data.len() != size {
         return Err(format!("{} bytes, not a {what} sample's {size}", data.len()));

@@ -63,6 +63,7 @@ fn record(sc: &Scenario, path: &std::path::Path, f: &Fixture) -> Vec<Vec<Vec<u8>
         .collect();
     let graph = w.add_channel(graph_schema, GRAPH_TOPIC, ENCODING, &none).unwrap();
     let other = w.add_channel(0, "/covey/log", "json", &none).unwrap();
+    let counters = w.add_channel(0, recording::COUNTERS_TOPIC, "json", &none).unwrap();
     if f.run_metadata {
         let metadata = BTreeMap::from([
             ("scenario_json".to_string(), serde_json::to_string(&sc.file).unwrap()),
@@ -97,6 +98,11 @@ fn record(sc: &Scenario, path: &std::path::Path, f: &Fixture) -> Vec<Vec<Vec<u8>
                 sent[i].push(b);
             }
             w.write_to_known_channel(&header(other, snap.step), b"{}").unwrap();
+            let row = format!(
+                r#"{{"processes":[{{"name":"robot-1","pid":1,"deadline_misses":{},"lateness_p99_ms":1.5}}]}}"#,
+                snap.step
+            );
+            w.write_to_known_channel(&header(counters, snap.step), row.as_bytes()).unwrap();
         })
         .unwrap();
     w.finish().unwrap();
@@ -194,6 +200,10 @@ fn a_subscriber_sees_the_recorded_states_in_order_with_their_bytes() {
         let beat =
             covey_node::heartbeat::Heartbeat::read(&dir.join("replay/processes/robot-3.beat")).unwrap();
         assert_eq!((beat.steps, beat.samples_sent, beat.pid), (20, 21, std::process::id()));
+        let beat =
+            covey_node::heartbeat::Heartbeat::read(&dir.join("replay/processes/robot-1.beat")).unwrap();
+        assert_eq!((beat.deadline_misses, beat.lateness_p99_ns), (20, 1_500_000), "from /covey/counters");
+        assert!(rec.has_counters);
     });
     std::fs::remove_dir_all(&dir).unwrap();
 }
