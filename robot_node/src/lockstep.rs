@@ -128,7 +128,7 @@ impl Robot {
         Ok(self.acc.measurement(answer))
     }
 
-    /// Sleeps on the wake event until `ready` holds (false after `limit`), keeping the
+    /// Sleeps on discovery's graph signal until `ready` holds (false after `limit`), keeping the
     /// publisher's connections fresh (so late subscribers get its history) and watching for a
     /// stop request.
     ///
@@ -141,6 +141,8 @@ impl Robot {
     ) -> Result<bool, RobotError> {
         let deadline = monotonic_ns() + limit.as_nanos() as u64;
         loop {
+            // Read before the look, so that a graph signalled after it ends the sleep at once.
+            let seen = self.ports.graph_signal();
             if ready(self) {
                 return Ok(true);
             }
@@ -152,7 +154,7 @@ impl Robot {
             }
             // Discovery's graph wakes the robot; the timeout is for the paths where something
             // failed (a robot that stepped a graph it needs is not woken again).
-            self.ports.sleep(LOCKSTEP_POLL);
+            self.ports.sleep(seen, LOCKSTEP_POLL);
             // Lets a neighbour that subscribed late receive this robot's history.
             self.ports.refresh_publisher();
         }

@@ -9,7 +9,7 @@ use crate::watch::{charged, Phase};
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::lockstep::Announcer;
-use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher, Wake};
+use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher};
 use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -27,10 +27,9 @@ pub struct Ports {
     oracle: OracleClient,
     /// The request in flight: its step and its pending response.
     pending: Option<(u64, Pending)>,
-    /// Lockstep only: this robot's wake event (discovery's graph), and the barrier its states
-    /// are announced at (realtime processes poll at their own rate instead of paying system
+    /// Lockstep only: the barrier its states are announced at and it sleeps on until discovery
+    /// signals a graph (realtime processes poll at their own rate instead of paying system
     /// calls per message).
-    wake: Wake,
     announcer: Option<Announcer>,
 }
 
@@ -52,7 +51,6 @@ impl Ports {
             graph: links.graph_subscriber()?,
             oracle: links.oracle_client()?,
             pending: None,
-            wake: links.robot_wake(id)?,
             announcer: if lockstep { Some(Announcer::open(links)?) } else { None },
         })
     }
@@ -148,9 +146,17 @@ impl Ports {
         }
     }
 
-    /// Sleeps on the wake event for at most `limit`.
-    pub fn sleep(&self, limit: Duration) {
-        let _ = self.wake.timed_wait(|_| {}, limit);
+    /// Lockstep: discovery's graph signal, read before looking for a graph (0 in realtime).
+    pub fn graph_signal(&self) -> u32 {
+        self.announcer.as_ref().map_or(0, |a| a.barrier().graph_signal())
+    }
+
+    /// Lockstep: sleeps until discovery signals a graph after `seen` (as
+    /// [`Ports::graph_signal`] gave it), for at most `limit`.
+    pub fn sleep(&self, seen: u32, limit: Duration) {
+        if let Some(a) = &self.announcer {
+            a.barrier().sleep_unless_signalled(seen, limit);
+        }
     }
 
     /// Connects a neighbour that subscribed late, so that it receives this robot's history.

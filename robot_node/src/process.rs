@@ -44,8 +44,9 @@ pub struct RobotArgs<'a> {
 
 /// Heartbeats of a lockstep robot: every this many steps.
 const LOCKSTEP_BEAT_STEPS: u64 = 100;
-/// A lockstep robot's record writer wakes at most this often (not once per step).
-const LOCKSTEP_RECORD_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
+/// A lockstep robot's record writer wakes at most this often (not once per step; a flush waits
+/// up to this long).
+const LOCKSTEP_RECORD_PERIOD: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// Joins the run described by `args.spec` as robot `args.id` and steps with it until its last
 /// step or a stop request.

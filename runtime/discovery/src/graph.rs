@@ -15,7 +15,7 @@ impl Discovery {
     /// Builds and publishes the graph of `positions` (robot id, position), waking the robots.
     pub(crate) fn publish(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
         self.build(epoch, positions)?;
-        self.send(positions)
+        self.send()
     }
 
     /// Builds the graph of `positions` into the graph sample (lockstep does it while the oracle
@@ -35,8 +35,8 @@ impl Discovery {
         Ok(())
     }
 
-    /// Publishes the graph sample built last and wakes the robots of `positions` (lockstep).
-    pub(crate) fn send(&mut self, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
+    /// Publishes the graph sample built last and, in lockstep, wakes the robots.
+    pub(crate) fn send(&mut self) -> Result<(), DiscoveryError> {
         let g = &mut self.graph;
         g.publish_time_ns = monotonic_ns();
         let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
@@ -44,12 +44,9 @@ impl Discovery {
         self.epoch_sequence += 1;
         self.counters.samples_sent += 1;
         self.counters.steps += 1;
-        if self.notify_robots {
-            for &(id, _) in positions {
-                if let Some(w) = &self.members[id].waker {
-                    let _ = w.notify();
-                }
-            }
+        if let Some((barrier, _)) = &self.lockstep {
+            // One system call wakes every robot (they sleep on the barrier's futex).
+            barrier.signal_graph();
         }
         Ok(())
     }

@@ -64,7 +64,7 @@ impl Discovery {
             if let Some((barrier, _)) = &self.lockstep {
                 barrier.expect(k + 1, positions.len());
             }
-            self.send(&positions)?;
+            self.send()?;
         }
         Ok(())
     }

@@ -1,5 +1,5 @@
 //! The discovery process's start-up and end: the spec, the real-time settings, the ports (a
-//! subscriber, and in lockstep a waker, per robot), the handshake, the loop of the spec's mode,
+//! subscriber per robot; in lockstep the barrier), the handshake, the loop of the spec's mode,
 //! and the counters written at exit.
 
 use crate::error::DiscoveryError;
@@ -51,7 +51,6 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
     for id in 0..n as u32 {
         members.push(Member {
             sub: links.state_subscriber(id)?,
-            waker: if spec.mode == Mode::Lockstep { Some(links.robot_waker(id)?) } else { None },
             sequence: SequenceTracker::default(),
             recent: [None; 3],
             member: false,

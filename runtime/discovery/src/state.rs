@@ -23,9 +23,6 @@ pub(crate) struct Seen {
 /// One robot as discovery knows it.
 pub(crate) struct Member {
     pub sub: StateSubscriber,
-    /// Lockstep only (realtime robots read the newest graph at their tick): opening a port costs
-    /// milliseconds, and a restarted discovery of hundreds of robots opens them all.
-    pub waker: Option<WakeNotifier>,
     pub sequence: SequenceTracker,
     pub recent: [Option<Seen>; 3],
     /// In the graph.

@@ -8,7 +8,9 @@
 //! The oracle answers every request it holds and marks step k answered, then wakes discovery;
 //! discovery, which has every state of step k by then, builds the graph while the oracle answers,
 //! waits for that mark and publishes graph k, which wakes each robot once: its neighbours' states
-//! and its measurement are already there when it wakes.
+//! and its measurement are already there when it wakes. The robots sleep on a futex in the page
+//! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so one system call of
+//! discovery ([`Barrier::signal_graph`]) wakes them all, not one notification per robot.
 //!
 //! Discovery sets each step's count before the graph that lets robots reach it goes out (robots
 //! of step k+1 exist only after graph k), so the count never mixes two steps: four slots, by step
@@ -26,7 +28,8 @@ use crate::transport::SHM_DIR;
 use std::fs::OpenOptions;
 use std::path::PathBuf;
 use std::ptr::NonNull;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
 
 /// The page's layout (every field an atomic, so a zeroed file is a valid page).
 #[repr(C)]
@@ -39,6 +42,8 @@ struct Page {
     asked: AtomicU64,
     /// The newest step (plus one) the oracle answered every request of.
     answered: AtomicU64,
+    /// Counts the graphs discovery published; the robots sleep on it (a futex: 32 bits).
+    graphs: AtomicU32,
 }
 
 const SLOTS: usize = 4;
@@ -127,6 +132,44 @@ impl Barrier {
     pub fn answered(&self, step: u64) -> bool {
         self.page().answered.load(Ordering::SeqCst) > step
     }
+
+    /// Discovery, after a graph is published: wakes every robot asleep in
+    /// [`Barrier::sleep_unless_signalled`], in one system call.
+    pub fn signal_graph(&self) {
+        let word = &self.page().graphs;
+        word.fetch_add(1, Ordering::SeqCst);
+        futex(word, libc::FUTEX_WAKE, i32::MAX as u32, None);
+    }
+
+    /// A robot, before it looks for a new graph: the signal to sleep on if it finds none.
+    pub fn graph_signal(&self) -> u32 {
+        self.page().graphs.load(Ordering::SeqCst)
+    }
+
+    /// A robot that found no new graph: sleeps until discovery signals one after `seen` (as
+    /// [`Barrier::graph_signal`] gave it before the look), or `limit` passes. Returns at once
+    /// if one was signalled since, so no signal is missed between the look and the sleep.
+    /// False if it slept the whole `limit`.
+    pub fn sleep_unless_signalled(&self, seen: u32, limit: Duration) -> bool {
+        futex(&self.page().graphs, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT)
+    }
+}
+
+/// One futex call on `word` (shared between processes: the page is a shared mapping, so not the
+/// private variant); the error number if it failed (a wait: `ETIMEDOUT` after its limit,
+/// `EAGAIN` if the word had changed already).
+#[allow(unsafe_code)]
+fn futex(word: &AtomicU32, op: i32, val: u32, limit: Option<Duration>) -> Option<i32> {
+    let ts = limit.map(|d| libc::timespec {
+        tv_sec: d.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
+    });
+    let ts_ptr = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
+    // SAFETY: `word` lives in a mapping valid for the call; the timeout (if any) outlives it.
+    let rc = unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), 0u32)
+    };
+    (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
 }
 
 impl Drop for Barrier {
@@ -179,6 +222,11 @@ impl Announcer {
             discovery: links.discovery_waker()?,
             oracle: links.oracle_waker()?,
         })
+    }
+
+    /// The run's barrier (a robot sleeps on its graph signal).
+    pub fn barrier(&self) -> &Barrier {
+        &self.barrier
     }
 
     /// Announces in lockstep a state of `step` just published (and, before it, the publisher's
@@ -243,6 +291,32 @@ mod tests {
         b.mark_answered(b.asked());
         assert!(b.answered(1));
         drop(b);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn a_signalled_graph_wakes_a_sleeper_and_one_signalled_before_the_sleep_is_not_missed() {
+        let path = scratch("futex");
+        let discovery = Barrier::open(&path).unwrap();
+        let robot = Barrier::open(&path).unwrap();
+        // Signalled between the look and the sleep: the sleep returns at once.
+        let seen = robot.graph_signal();
+        discovery.signal_graph();
+        assert!(
+            robot.sleep_unless_signalled(seen, Duration::from_secs(30)),
+            "the sleep missed a signal before it"
+        );
+        // Nothing signalled: the sleep lasts its limit.
+        assert!(!robot.sleep_unless_signalled(robot.graph_signal(), Duration::from_millis(1)));
+        // A sleeper is woken by the signal, not by its limit.
+        let seen = robot.graph_signal();
+        std::thread::scope(|s| {
+            let sleeper = s.spawn(|| robot.sleep_unless_signalled(seen, Duration::from_secs(30)));
+            std::thread::sleep(Duration::from_millis(20));
+            discovery.signal_graph();
+            assert!(sleeper.join().unwrap(), "the sleeper was not woken by the signal");
+        });
+        drop((discovery, robot));
         std::fs::remove_file(&path).unwrap();
     }
 }
