@@ -95,6 +95,10 @@ pub trait Sink {
     /// # Errors
     /// The local transport refused it (a sentence).
     fn publish(&mut self, s: &RobotStateSample) -> Result<(), String>;
+
+    /// Keeps the local publishers' connections fresh, so that a robot that subscribes to a
+    /// mirrored neighbour late gets its history (a lockstep robot waits for it).
+    fn refresh(&mut self) {}
 }
 
 /// What happened on one incoming link (from another host to this one).
@@ -297,6 +301,7 @@ impl<S: Sink> Inbound<S> {
     /// Publishes every state due by `now_ns` (oldest first), skipping those older than what
     /// was already mirrored of their robot. Returns how many were published.
     pub fn release(&mut self, now_ns: u64) -> usize {
+        self.sink.refresh();
         let mut published = 0;
         while self.queue.peek().is_some_and(|p| p.due_ns <= now_ns) {
             let p = self.queue.pop().expect("peeked");

@@ -11,10 +11,10 @@ use crate::inbound::Sink;
 use crate::wire::BatchWriter;
 use crate::{now_ns, us32};
 use covey_node::counters::NanosHistogram;
-use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
+use covey_node::links::lockstep::Announcer;
+use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake};
 use covey_wire::RobotStateSample;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::EventId;
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -24,8 +24,9 @@ pub const LINGER_NS: u64 = 5_000_000;
 /// The publishers of the remote robots in this host's domain.
 pub struct Mirror {
     publishers: Vec<Option<StatePublisher>>,
-    /// Lockstep: what a robot does after publishing, done for each mirrored state.
-    announce: Option<WakeNotifier>,
+    /// Lockstep: what a robot does after publishing (counted at the run's barrier), done for
+    /// each mirrored state.
+    announce: Option<Announcer>,
     pid: u32,
 }
 
@@ -44,7 +45,7 @@ impl Mirror {
         for &r in remote {
             publishers[r as usize] = Some(links.state_publisher(r)?);
         }
-        let announce = if lockstep { Some(links.discovery_waker()?) } else { None };
+        let announce = if lockstep { Some(Announcer::open(links)?) } else { None };
         Ok(Mirror { publishers, announce, pid: std::process::id() })
     }
 }
@@ -59,10 +60,16 @@ impl Sink for Mirror {
         // The remote robot's pid means nothing here: the process behind the state is this one.
         sample.pid = self.pid;
         loaned.write_payload(sample).send().map_err(|e| format!("{e:?}"))?;
-        if let Some(n) = &self.announce {
-            let _ = n.notify_with_custom_event_id(EventId::new(id));
+        if let Some(a) = &self.announce {
+            a.announce_published_state(s.step);
         }
         Ok(())
+    }
+
+    fn refresh(&mut self) {
+        for p in self.publishers.iter_mut().flatten() {
+            let _ = p.update_connections();
+        }
     }
 }
 
