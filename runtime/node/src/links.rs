@@ -6,10 +6,12 @@
 //! | `covey/robot/<i>/state` | pub/sub, 1 publisher, history 2, buffer 8 | robot i | its neighbours, discovery |
 //! | `covey/graph` | pub/sub, 1 publisher, history 1 | discovery | every robot |
 //! | `covey/oracle` | request-response, 1 server | robots (clients) | the oracle |
-//! | `covey/robot/<i>/wake`, `covey/discovery/wake`, `covey/oracle/wake` | event | | the one listener |
+//! | `covey/discovery/wake`, `covey/oracle/wake` | event (lockstep) | the last robot of a step; the oracle | the one listener |
+//! | `covey/robot/<i>/wake` | event | covey bench's woken cases | the one listener |
 //!
 //! Lockstep counts its announcements on a barrier page beside the services ([`lockstep`]), so
-//! that only the last robot of a step wakes discovery and the oracle.
+//! that only the last robot of a step wakes discovery and the oracle; the robots sleep on the
+//! page's futex, which discovery signals once per graph.
 
 pub mod lockstep;
 
@@ -284,7 +286,8 @@ impl Links {
         lockstep::Barrier::open(&lockstep::Barrier::path(self.prefix.as_str()))
     }
 
-    /// The listener robot `id` sleeps on.
+    /// A listener on robot `id`'s wake event (covey bench's woken cases; a lockstep robot
+    /// sleeps on the barrier page instead).
     ///
     /// # Errors
     /// The service cannot be opened.

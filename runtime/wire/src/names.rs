@@ -14,7 +14,8 @@ impl ServiceNames {
         ServiceName::new(&format!("covey/robot/{id}/state"))
     }
 
-    /// Wakes robot `id` (event): a new graph, or the oracle's answer.
+    /// Robot `id`'s wake event (covey bench's woken cases; a lockstep robot sleeps on the run's
+    /// barrier page, `covey_node::links::lockstep`).
     pub fn robot_wake(id: u32) -> Result<ServiceName, ServiceNameError> {
         ServiceName::new(&format!("covey/robot/{id}/wake"))
     }
@@ -24,7 +25,8 @@ impl ServiceNames {
         ServiceName::new("covey/graph")
     }
 
-    /// Wakes discovery (event): a robot published.
+    /// Wakes discovery (event, lockstep): the last robot of a step announced, or the oracle
+    /// answered the step.
     pub fn discovery_wake() -> Result<ServiceName, ServiceNameError> {
         ServiceName::new("covey/discovery/wake")
     }
@@ -34,7 +36,7 @@ impl ServiceNames {
         ServiceName::new("covey/oracle")
     }
 
-    /// Wakes the oracle (event): a request was sent.
+    /// Wakes the oracle (event, lockstep): every request of a step is sent.
     pub fn oracle_wake() -> Result<ServiceName, ServiceNameError> {
         ServiceName::new("covey/oracle/wake")
     }
