@@ -16,11 +16,14 @@ pub struct RehearseArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    #[command(flatten)]
+    record: crate::record::RecordArgs,
 }
 
 /// Exit 0 on go, 1 on no-go, 2 for a bad manifest.
 pub fn run(args: RehearseArgs) -> Result<(), Failure> {
-    let deployment = Manifest::load(&args.manifest).map_err(|e| Failure::BadInput(e.to_string()))?;
+    let mut deployment = Manifest::load(&args.manifest).map_err(|e| Failure::BadInput(e.to_string()))?;
+    deployment.launch.recording = args.record.launch()?;
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from("covey-out").join(format!("rehearse-{}", deployment.manifest.name)));

@@ -65,6 +65,8 @@ pub struct SoakArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    #[command(flatten)]
+    record: crate::record::RecordArgs,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -192,7 +194,7 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
         faults,
         limits: SoakLimits { warmup_s, ..Default::default() },
         sample_every: Duration::from_secs_f64(sample_every),
-        launch: LaunchSettings::default(),
+        launch: LaunchSettings { recording: args.record.launch()?, ..Default::default() },
         figures: false,
     };
     let o = soak::soak(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;

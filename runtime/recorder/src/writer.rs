@@ -220,6 +220,9 @@ impl Writer {
     }
 
     fn metrics<'a>(&mut self, step: u64, states: impl Iterator<Item = &'a RobotStateSample>, at: u64) {
+        if !Recording::wanted(&self.rec.metrics) {
+            return;
+        }
         let states: Vec<&RobotStateSample> = states.collect();
         if states.is_empty() {
             return;
@@ -232,6 +235,9 @@ impl Writer {
     }
 
     fn scene(&mut self, positions: &[Option<Point>], at: u64) {
+        if !Recording::wanted(&self.rec.scene) {
+            return;
+        }
         let scene = build_scene(
             &self.scenario.region,
             &self.centres,
