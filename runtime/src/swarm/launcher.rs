@@ -222,6 +222,8 @@ pub fn launch_part(
     let spec_path = spec.save().map_err(io("write the run spec"))?;
     let run_scenario = spec.scenario().map_err(|e| LaunchError::Startup(e.to_string()))?;
     let n = run_scenario.robots();
+    // `iox2 service list` and `iox2 node list` run in the folder see the run (README).
+    prefix.write_config(n, &dir).map_err(io("write the iceoryx2 config"))?;
     let spec_arg = spec_path.display().to_string();
     let mut procs = Processes::default();
     let started = Instant::now();
