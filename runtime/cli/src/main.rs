@@ -11,6 +11,7 @@ mod demo;
 mod hosts;
 mod record;
 mod rehearse;
+mod replay;
 mod soak;
 mod top;
 
@@ -81,6 +82,10 @@ enum Command {
     /// rate, misses, lateness, data age, memory and restarts, sortable; the swarm as a map; the
     /// totals and the supervisor's events. `--once --json` prints one snapshot for scripts.
     Top(top::TopArgs),
+    /// Replay a recording (`--record FILE.mcap`): its states and graphs republished into a fresh
+    /// iceoryx2 domain at the recorded timing, for `covey top` or any subscriber; or, with
+    /// `--to DIR`, the run's trajectory.csv and metrics.csv rebuilt from it.
+    Replay(replay::ReplayArgs),
     /// One host's part of a run across hosts (its oracle, discovery, bridge and robots), on a
     /// real machine with the Zenoh endpoints to listen on and connect to; `covey merge` makes
     /// the run's outputs from every host's folder.
@@ -491,6 +496,7 @@ fn main() -> ExitCode {
             | Command::Convergence(_)
             | Command::Presets { .. }
             | Command::Top(_)
+            | Command::Replay(_)
     ) {
         default_sigpipe();
     }
@@ -508,6 +514,7 @@ fn main() -> ExitCode {
         Command::Soak(a) => soak::run(a),
         Command::Rehearse(a) => rehearse::run(a),
         Command::Top(a) => top::run(a),
+        Command::Replay(a) => replay::run(a),
         Command::Robot { spec, id, incarnation } => {
             role(covey_robot::join_run(&covey_robot::RobotArgs { spec: &spec, id, incarnation }))
         }
