@@ -367,7 +367,8 @@ fn run(args: RunArgs) -> Result<(), Failure> {
         external_robots: args.external_robots,
     };
     let extra = launcher::LaunchSettings { recording: args.record.launch()?, ..Default::default() };
-    let outcome = launcher::run_and_gather_with(&sc, &opts, &extra).map_err(|e| Failure::Run(e.to_string()))?;
+    let outcome =
+        launcher::run_and_gather_with(&sc, &opts, &extra).map_err(|e| Failure::Run(e.to_string()))?;
     let r = &outcome.report;
     print_report(r);
     let robots: Vec<_> = outcome.counters.iter().filter(|c| c.role == "robot").collect();
