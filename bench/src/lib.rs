@@ -18,6 +18,7 @@ pub mod case;
 pub mod children;
 pub mod env;
 pub mod error;
+pub mod hosts;
 pub mod jitter;
 pub mod latency;
 pub mod load;

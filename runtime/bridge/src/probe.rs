@@ -42,6 +42,8 @@ pub enum Probe {
         count: u32,
         interval_us: u64,
         basis_len: usize,
+        /// States per message (a host's batch).
+        states: u32,
     },
     ZenohSub {
         listen: String,
@@ -53,6 +55,8 @@ pub enum Probe {
         count: u32,
         interval_us: u64,
         basis_len: usize,
+        /// States per message (a host's batch).
+        states: u32,
     },
     UdpSub {
         bind: String,
@@ -71,26 +75,32 @@ pub struct ProbeReport {
     pub payload_bytes: usize,
 }
 
-/// A one-state batch of robot `robot` with its publish time set to now.
-fn payload(w: &mut BatchWriter, host: u32, robot: u32, basis_len: usize, tick: u64) -> Vec<u8> {
-    let mut s = RobotStateSample::new(robot, basis_len);
-    s.position = [0.5, 0.5];
-    for e in &mut s.estimate[..basis_len] {
-        *e = 0.1;
-    }
-    s.sequence = tick;
-    s.step = tick;
-    s.publish_time_ns = now_ns();
+/// The steps a rogue's forged states carry (far ahead of any run, so a test can tell them).
+pub const ROGUE_STEP: u64 = 1_000_000_000;
+
+/// A batch of `states` states of robots `robot..` with their publish time set to now.
+fn payload(w: &mut BatchWriter, host: u32, robot: u32, basis_len: usize, tick: u64, states: u32) -> Vec<u8> {
     w.begin();
-    w.push(&s);
-    w.finish(host, tick, us32(s.publish_time_ns)).to_vec()
+    let now = now_ns();
+    for r in robot..robot + states.max(1) {
+        let mut s = RobotStateSample::new(r, basis_len);
+        s.position = [0.5, 0.5];
+        for e in &mut s.estimate[..basis_len] {
+            *e = 0.1;
+        }
+        s.sequence = tick;
+        s.step = tick;
+        s.publish_time_ns = now;
+        w.push(&s);
+    }
+    w.finish(host, tick, us32(now)).to_vec()
 }
 
-/// The publish time of a one-state batch (offset of `publish_time_ns` in the state: 40).
+/// The publish time of a batch's first state (offset of `publish_time_ns` in a state: 40).
 fn sent_at(msg: &[u8]) -> Option<u64> {
     let h = wire::read_header(msg).ok()?;
     let at = HEADER_BYTES + 40;
-    (h.count == 1 && msg.len() >= at + 8)
+    (h.count >= 1 && msg.len() >= at + 8)
         .then(|| u64::from_le_bytes(msg[at..at + 8].try_into().expect("8 bytes")))
 }
 
@@ -131,7 +141,7 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
                 .map_err(|e| BridgeError::Send(e.to_string()))?;
             let mut w = BatchWriter::default();
             for k in 0..*count {
-                let msg = payload(&mut w, *header_host, *robot, *basis_len, u64::from(k));
+                let msg = payload(&mut w, *header_host, *robot, *basis_len, ROGUE_STEP + u64::from(k), 1);
                 publisher.put(msg).wait().map_err(|e| BridgeError::Send(e.to_string()))?;
                 std::thread::sleep(Duration::from_millis(20));
             }
@@ -141,14 +151,14 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
             let _ = s.close().wait();
             Ok(())
         }
-        Probe::ZenohPub { connect, count, interval_us, basis_len } => {
+        Probe::ZenohPub { connect, count, interval_us, basis_len, states } => {
             let s = session::open(&plan(Vec::new(), vec![connect.clone()], 0, None))?;
             wait_for_peer(&s, Duration::from_secs(10));
             std::thread::sleep(Duration::from_millis(300));
             let publisher = session::state_publisher(&s, 0, false)?;
             let mut w = BatchWriter::default();
             for k in 0..*count {
-                let msg = payload(&mut w, 0, 0, *basis_len, u64::from(k));
+                let msg = payload(&mut w, 0, 0, *basis_len, u64::from(k), *states);
                 publisher.put(msg).wait().map_err(|e| BridgeError::Send(e.to_string()))?;
                 std::thread::sleep(Duration::from_micros(*interval_us));
             }
@@ -177,11 +187,11 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
             let _ = s.close().wait();
             save(out, &report)
         }
-        Probe::UdpPub { to, count, interval_us, basis_len } => {
+        Probe::UdpPub { to, count, interval_us, basis_len, states } => {
             let sock = std::net::UdpSocket::bind("0.0.0.0:0")?;
             let mut w = BatchWriter::default();
             for k in 0..*count {
-                let msg = payload(&mut w, 0, 0, *basis_len, u64::from(k));
+                let msg = payload(&mut w, 0, 0, *basis_len, u64::from(k), *states);
                 sock.send_to(&msg, to)?;
                 std::thread::sleep(Duration::from_micros(*interval_us));
             }

@@ -24,6 +24,10 @@ pub struct BenchArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    /// Only the cross-host hop (root, `ip netns`): covey's bridges between two network
+    /// namespaces beside raw Zenoh and UDP; writes hosts.json and hosts.md.
+    #[arg(long)]
+    hosts: bool,
 }
 
 fn failure(e: BenchError) -> Failure {
@@ -37,6 +41,9 @@ fn failure(e: BenchError) -> Failure {
 pub fn run(args: BenchArgs) -> Result<(), Failure> {
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
+    if args.hosts {
+        return hosts(&exe, &args);
+    }
     let opts = BenchOptions {
         out: args.out,
         quick: args.quick,
@@ -66,4 +73,19 @@ pub fn run(args: BenchArgs) -> Result<(), Failure> {
 
 pub fn peer(spec: &str) -> Result<(), Failure> {
     covey_bench::peer::play_role(spec).map_err(failure)
+}
+
+/// `covey bench --hosts`.
+fn hosts(exe: &std::path::Path, args: &BenchArgs) -> Result<(), Failure> {
+    let (ticks, robots) = if args.quick { (300, 10) } else { (2000, 10) };
+    let r = covey_bench::hosts::measure(exe, &args.out, ticks, 2000, robots).map_err(failure)?;
+    let md = covey_bench::hosts::markdown(&r);
+    let write = |name: &str, text: String| {
+        let path = args.out.join(name);
+        std::fs::write(&path, text).map_err(|e| Failure::BadInput(format!("cannot write {}: {e}", path.display())))
+    };
+    write("hosts.json", serde_json::to_string_pretty(&r).expect("a report serialises"))?;
+    write("hosts.md", md.clone())?;
+    print!("{md}");
+    Ok(())
 }

@@ -127,6 +127,9 @@ pub enum ProbeArgs {
         interval_us: u64,
         #[arg(long, default_value_t = 9)]
         basis_len: usize,
+        /// States per message (a host's batch).
+        #[arg(long, default_value_t = 1)]
+        states: u32,
     },
     /// Raw Zenoh subscriber: one-way latency of what the publisher sends.
     ZenohSub {
@@ -147,6 +150,9 @@ pub enum ProbeArgs {
         interval_us: u64,
         #[arg(long, default_value_t = 9)]
         basis_len: usize,
+        /// States per datagram (a host's batch).
+        #[arg(long, default_value_t = 1)]
+        states: u32,
     },
     /// UDP receiver: one-way latency.
     UdpSub {
@@ -165,12 +171,12 @@ pub fn probe(a: ProbeArgs) -> Result<(), Failure> {
         ProbeArgs::Rogue { connect, tls, as_host, key_host, header_host, robot, basis_len, count } => {
             Probe::Rogue { connect, tls, as_host, key_host, header_host, robot, basis_len, count }
         }
-        ProbeArgs::ZenohPub { connect, count, interval_us, basis_len } => {
-            Probe::ZenohPub { connect, count, interval_us, basis_len }
+        ProbeArgs::ZenohPub { connect, count, interval_us, basis_len, states } => {
+            Probe::ZenohPub { connect, count, interval_us, basis_len, states }
         }
         ProbeArgs::ZenohSub { listen, count, out } => Probe::ZenohSub { listen, count, out },
-        ProbeArgs::UdpPub { to, count, interval_us, basis_len } => {
-            Probe::UdpPub { to, count, interval_us, basis_len }
+        ProbeArgs::UdpPub { to, count, interval_us, basis_len, states } => {
+            Probe::UdpPub { to, count, interval_us, basis_len, states }
         }
         ProbeArgs::UdpSub { bind, count, out } => Probe::UdpSub { bind, count, out },
     };
