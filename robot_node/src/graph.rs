@@ -42,7 +42,7 @@ impl GraphView {
         if self.taken && !newer {
             return Offer::Older;
         }
-        *self.graph = *g;
+        copy_used(&mut self.graph, g);
         self.taken = true;
         self.received_ns = now_ns;
         Offer::Taken
@@ -78,6 +78,30 @@ impl GraphView {
     }
 }
 
+/// Copies `g` into `into` as far as its robots use it: the header, the first `robot_count`
+/// entries of each per-robot array and the targets their offsets reach (a graph of 100 robots is
+/// 1.8 kB of the sample's 18.5 kB; copying the whole sample from shared memory was a robot's
+/// largest single cost, measured with perf). A different robot count copies everything.
+fn copy_used(into: &mut GraphSample, g: &GraphSample) {
+    let n = g.robot_count as usize;
+    if n != into.robot_count as usize || n >= covey_wire::MAX_ROBOTS {
+        *into = *g;
+        return;
+    }
+    let entries = (g.offsets[n] as usize).min(covey_wire::MAX_GRAPH_ENTRIES);
+    into.magic = g.magic;
+    into.version = g.version;
+    into.flags = g.flags;
+    into.members = g.members;
+    into.epoch = g.epoch;
+    into.sequence = g.sequence;
+    into.publish_time_ns = g.publish_time_ns;
+    into.member[..n].copy_from_slice(&g.member[..n]);
+    into.overflow[..n].copy_from_slice(&g.overflow[..n]);
+    into.offsets[..=n].copy_from_slice(&g.offsets[..=n]);
+    into.targets[..entries].copy_from_slice(&g.targets[..entries]);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,6 +132,25 @@ mod tests {
         assert!(v.neighbours_into(0, &mut ids));
         assert_eq!(ids.as_slice(), &[1, 2]);
         assert!(v.neighbours_into(2, &mut ids) && ids.is_empty(), "a robot left out has none");
+    }
+
+    #[test]
+    fn a_taken_graph_reads_as_the_whole_sample_would() {
+        let lists: [Option<&[u32]>; 4] = [Some(&[1, 2, 3]), Some(&[0]), None, Some(&[0, 1])];
+        let other: [Option<&[u32]>; 4] = [Some(&[3]), None, Some(&[3]), Some(&[0, 2])];
+        let mut v = GraphView::new(4);
+        for (seq, l) in [(1, &lists), (2, &other), (3, &lists)] {
+            let g = graph(seq, seq * 10, l);
+            assert_eq!(v.offer(&g, 7), Offer::Taken);
+            let mut ids = ArrayVec::new();
+            for id in 0..4u32 {
+                assert!(v.neighbours_into(id, &mut ids));
+                let want: Vec<u32> = g.neighbours_of(id as usize).iter().map(|&j| u32::from(j)).collect();
+                assert_eq!(ids.as_slice(), &want[..], "robot {id} after graph {seq}");
+                assert_eq!(v.seen(id, 7).map(|s| s.names_me), Some(g.member[id as usize] == 1));
+            }
+            assert_eq!(v.epoch(), Some(seq));
+        }
     }
 
     #[test]

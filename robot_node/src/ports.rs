@@ -49,7 +49,7 @@ impl Ports {
             publisher,
             sequence: 0,
             graph: links.graph_subscriber()?,
-            oracle: links.oracle_client()?,
+            oracle: links.oracle_client(id)?,
             pending: None,
             announcer: if lockstep { Some(Announcer::open(links)?) } else { None },
         })
@@ -114,15 +114,19 @@ impl Ports {
 
     /// The oracle's answer for `step`, if it has arrived.
     pub fn poll_measurement(&mut self, step: u64, acc: &mut Accounts) -> Answer {
-        let (s, pending) = self.pending.as_ref()?;
-        if *s != step {
+        let Some((_, pending)) = self.pending.as_ref().filter(|(s, _)| *s == step) else {
+            acc.counters.measurements_not_asked += 1;
             return None;
-        }
+        };
         // iceoryx2's: after the oracle was restarted, taking a response sets up the connection
         // to the new server (and allocates).
         let r = charged!(acc.meter, Phase::Iceoryx2Connections, {
             pending.receive().ok().flatten().map(|response| *response.payload())
-        })?;
+        });
+        let Some(r) = r else {
+            acc.counters.measurements_unanswered += 1;
+            return None;
+        };
         self.pending = None;
         match MeasurementStatus::from_code(r.status) {
             Some(MeasurementStatus::Ok) if r.step == step && r.value.is_finite() => Some(Ok(r.value)),

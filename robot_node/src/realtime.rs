@@ -6,12 +6,17 @@
 //! Nothing in it allocates per tick: every phase is charged to the allocation meter, so that a
 //! tick that does allocate says where.
 
+use crate::accounts::TickPhase;
 use crate::decide::{catch_up, hold_or_step, joining_tick, stale_after_ns, Decision, View};
 use crate::error::RobotError;
 use crate::robot::Robot;
 use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::{monotonic_ns, Periodic};
+
+/// How long the record's writer sleeps between batches (heartbeats ride with the lines, so a
+/// beat is at most this late; the supervisor calls a beat stale after 5 s).
+const RECORD_BATCH: std::time::Duration = std::time::Duration::from_millis(250);
 
 impl Robot {
     /// Runs the scenario's ticks from `state`, tick 0 due at `start_ns` plus this robot's phase,
@@ -28,6 +33,10 @@ impl Robot {
         let robots = self.scenario.robots() as u64;
         let phase = period_ns * u64::from(self.id) / robots.max(1);
         let clock = Periodic { start_ns: start_ns + phase, period_ns };
+        // The record's writer wakes on its own every quarter second and takes what queued: a
+        // writer woken per line cost every tick two futex calls and four sched_yields (strace)
+        // and was a third of a robot's CPU at 100 robots x 50 Hz.
+        self.record.batch_writes(RECORD_BATCH);
         self.ports.request(0, state.position, &mut self.acc)?;
         self.beat(0, true);
         self.connect_all();
@@ -56,13 +65,18 @@ impl Robot {
                 wake
             });
             tick = wake.tick;
+            // The tick's phases are timed from the wake-up on (one clock read per phase).
+            self.acc.phases.charge(TickPhase::WakeUp as usize, wake.late_ns);
+            self.acc.phases.start(clock.deadline(tick) + wake.late_ns);
             charged!(self.acc.meter, Phase::Watch, self.acc.watch(wake.overrun, self.id, tick));
+            self.acc.lap(TickPhase::Heartbeats);
             // 2. What arrived: the newest graph and who it names, the neighbours' states.
             charged!(self.acc.meter, Phase::Graph, {
                 self.ports.receive_graphs(&mut self.graph, &mut self.acc);
                 self.hood.take_ids(&self.graph, self.id, &mut self.acc.counters);
             });
             charged!(self.acc.meter, Phase::Iceoryx2Connections, self.hood.update_connections());
+            self.acc.lap(TickPhase::Graph);
             let now = charged!(self.acc.meter, Phase::Neighbours, {
                 self.hood.drain(&mut self.acc.counters);
                 let now = monotonic_ns();
@@ -71,13 +85,16 @@ impl Robot {
                 }
                 now
             });
+            self.acc.lap(TickPhase::Receive);
             // The request went out a tick ago; a late answer is not waited for (that would make
             // a late tick later still): the step runs without it and it is counted.
             let measurement = charged!(self.acc.meter, Phase::Oracle, {
                 let answer = self.ports.poll_measurement(tick, &mut self.acc);
                 self.acc.measurement(answer)
             });
+            self.acc.lap(TickPhase::Oracle);
             charged!(self.acc.meter, Phase::Record, self.record.write(tick, &state))?;
+            self.acc.lap(TickPhase::Record);
             // 3. Hold or step, on the newest states of the neighbours the graph names.
             let (next, control) = charged!(self.acc.meter, Phase::Controller, {
                 let t = self.scenario.time_of(tick);
@@ -102,18 +119,24 @@ impl Robot {
             });
             state = next;
             self.acc.counters.steps += 1;
+            self.acc.lap(TickPhase::Controller);
             // 4. Tick k+1 out: the state, and the question for phi(p(k+1)).
             let measured = measurement.is_some();
             charged!(self.acc.meter, Phase::Publish, self.publish(tick + 1, &state, control, measured))?;
+            self.acc.lap(TickPhase::Publish);
             charged!(
                 self.acc.meter,
                 Phase::Oracle,
                 self.ports.request(tick + 1, state.position, &mut self.acc)
             )?;
-            self.acc.tick_work(monotonic_ns().saturating_sub(clock.deadline(tick) + wake.late_ns));
+            let sent = self.acc.lap(TickPhase::Oracle);
+            self.acc.tick_work(sent.saturating_sub(clock.deadline(tick) + wake.late_ns));
             // 5. Off the control path: subscriptions dropped, asked for and taken, the heartbeat.
             charged!(self.acc.meter, Phase::Subscriptions, self.tend_subscriptions(tick));
+            self.acc.lap(TickPhase::Subscriptions);
             charged!(self.acc.meter, Phase::Watch, self.beat(tick, false));
+            self.acc.lap(TickPhase::Heartbeats);
+            self.acc.phases.end_tick();
             tick += 1;
         }
         self.end(steps, &state)

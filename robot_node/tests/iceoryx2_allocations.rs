@@ -23,8 +23,8 @@ fn receiving_allocates_nothing_and_each_loan_allocates_once() {
     let links = Links::open(&prefix, 4, "probe").unwrap();
     let publisher = links.state_publisher(0).unwrap();
     let subscriber = links.state_subscriber(0).unwrap();
-    let server = links.oracle_server().unwrap();
-    let client = links.oracle_client().unwrap();
+    let server = links.oracle_server(0).unwrap();
+    let client = links.oracle_client(0).unwrap();
     // Connections are set up once (this allocates): then the steady state.
     for _ in 0..2 {
         let _ = publisher.update_connections();

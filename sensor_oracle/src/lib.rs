@@ -4,6 +4,8 @@
 //! each measurement request with phi(p) = K(p)^T a (plus the scenario's seeded noise, the same
 //! function of robot and step the simulator uses). A request with a bad header, non-finite numbers,
 //! an unknown robot or a position outside Q gets an error response, and the oracle keeps serving.
+//! The requests come on shards of the service (`covey/oracle/<s>`, robots dealt round them by
+//! id), realtime ones answered by worker threads that share the shards ([`serve`]).
 //!
 //! Start-up as the robots: the run's real-time settings for the oracle (recorded in its counters
 //! as `rt`), a ready file, then `go <start_ns>` on stdin. It serves until SIGTERM or SIGINT, and
@@ -12,18 +14,18 @@
 //! It depends on covey-node, covey-core and covey-wire, never on the orchestrator (covey-runtime)
 //! or on another role.
 
-use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::ProcessCounters;
 use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
 use covey_node::links::{LinkError, Links};
 use covey_node::measure::SensorModel;
 use covey_node::{rt, RunSpec};
-use covey_wire::{MeasurementResponse, MeasurementStatus};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+
+pub mod serve;
 
 /// Why the oracle stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -55,14 +57,19 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     let scenario = spec.scenario().map_err(|e| OracleError::Spec(e.to_string()))?;
     let robots = scenario.robots();
     let links = Links::open(&spec.prefix(), robots, "oracle")?;
-    let server = links.oracle_server()?;
+    let servers = serve::open_servers(&links, robots)?;
     let wake = links.oracle_wake()?;
-    let sensor = SensorModel {
-        basis: &scenario.basis,
-        truth: &scenario.truth,
-        noise: scenario.noise,
-        seed: scenario.seed,
+    let answerer = serve::Answerer {
+        sensor: SensorModel {
+            basis: &scenario.basis,
+            truth: &scenario.truth,
+            noise: scenario.noise,
+            seed: scenario.seed,
+        },
+        region: &scenario.region,
+        robots,
     };
+    let workers = serve::threads(servers.len()).map_err(OracleError::Spec)?;
     let mut counters = ProcessCounters::new("oracle", None);
     counters.rt = Some(applied);
     let mut beats = HeartbeatWriter::create(&beat_path(&spec.dir, "oracle"))
@@ -71,6 +78,14 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     let mut last_beat = 0u64;
 
     spec.handshake("oracle").map_err(OracleError::Handshake)?;
+
+    if spec.mode == covey_node::Mode::Realtime {
+        serve::realtime(&servers, &answerer, workers, &stop, &mut counters, beats.as_mut());
+        counters.sample_resources();
+        counters.save(&spec.counters_path("oracle"))?;
+        return Ok(());
+    }
+    let tally = serve::Tally::default();
 
     // Lockstep: the last robot of a step (or discovery) wakes the oracle once for the whole step
     // at the barrier (covey_node::links::lockstep); the oracle answers every request and marks
@@ -94,25 +109,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         let _ = wake.timed_wait(|_| {}, poll);
         // Read before taking the requests: every request of the steps asked is queued by now.
         let asked = lockstep.as_ref().map(|(barrier, _)| barrier.asked());
-        loop {
-            let request = match server.receive() {
-                Ok(Some(r)) => r,
-                Ok(None) | Err(_) => break,
-            };
-            let req = *request.payload();
-            counters.samples_received += 1;
-            let status = req.check(&scenario.region, robots);
-            let value = if status == MeasurementStatus::Ok {
-                sensor.measure(Point::new(req.position[0], req.position[1]), req.robot_id, req.step)
-            } else {
-                counters.oracle_errors += 1;
-                counters.reject(format_args!("{status:?}"));
-                f64::NAN
-            };
-            if request.send_copy(MeasurementResponse::new(&req, status, value)).is_ok() {
-                counters.samples_sent += 1;
-                counters.steps += 1;
-            }
+        for server in &servers {
+            answerer.drain(server, &mut counters, &tally, |_| {});
         }
         if let (Some((barrier, discovery)), Some(asked)) = (&lockstep, asked) {
             if asked > 0 && !barrier.answered(asked - 1) {
@@ -129,8 +127,7 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     Ok(())
 }
 
-/// The oracle beats about once a second.
-const BEAT_NS: u64 = 1_000_000_000;
+use serve::BEAT_NS;
 
 fn beat(c: &ProcessCounters, now: u64) -> Heartbeat {
     Heartbeat {

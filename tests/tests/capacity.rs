@@ -74,6 +74,14 @@ fn check_cell(c: &serde_json::Value, rate: f64) {
     assert!(cpu["total_us"].as_f64().is_some_and(|v| v > 0.0), "the swarm used CPU: {cpu}");
     assert!(m["rss_median_kb"].as_u64().is_some_and(|kb| kb > 0), "{m}");
     assert!(m["lateness_p99_ns"].as_u64().is_some() && m["data_age_p99_ns"].as_u64().is_some(), "{m}");
+    // The robots' own phase timing, pooled: every phase of the tick, the controller's time > 0.
+    let phases = m["tick_phases"].as_array().expect("tick_phases");
+    let names: Vec<&str> = phases.iter().filter_map(|p| p["phase"].as_str()).collect();
+    for want in ["wake-up", "receive and checks", "controller", "publish", "heartbeats", "graph handling"] {
+        assert!(names.contains(&want), "{want} in {names:?}");
+    }
+    let controller = phases.iter().find(|p| p["phase"] == "controller").unwrap();
+    assert!(controller["mean_ns"].as_f64().is_some_and(|v| v > 0.0), "{controller}");
 }
 
 #[test]
@@ -134,6 +142,7 @@ fn a_tiny_sweep_judges_every_cell_and_writes_the_json_the_report_and_the_figure(
         "## Targets",
         "## Every cell",
         "## Where a robot tick's CPU goes",
+        "## A robot's tick by phase",
     ] {
         assert!(md.contains(part), "the report lacks {part}: {md}");
     }

@@ -52,6 +52,28 @@ fn a_realtime_swarm_allocates_nothing_in_its_control_loops() {
             by_part.keys().all(|k| k.starts_with("iceoryx2 ")),
             "robot {id}: allocations outside iceoryx2: {by_part:?}"
         );
+        // Every tick is timed by phase, in the loop's order, once per phase per tick, and the
+        // controller's phase took time.
+        let phases = c["tick_phases"].as_array().expect("tick_phases");
+        let names: Vec<&str> = phases.iter().map(|p| p["phase"].as_str().unwrap()).collect();
+        assert_eq!(
+            names,
+            [
+                "wake-up",
+                "graph handling",
+                "receive and checks",
+                "oracle",
+                "record",
+                "controller",
+                "publish",
+                "subscriptions",
+                "heartbeats"
+            ]
+        );
+        assert!(phases.iter().all(|p| p["count"].as_u64() == Some(steps)), "robot {id}: {phases:?}");
+        let controller = &phases[5];
+        assert!(controller["total_ns"].as_u64().unwrap() > 0, "robot {id}: {controller}");
+        assert!(controller["p50_ns"].as_u64() <= controller["p99_ns"].as_u64());
         // Real-time settings are recorded (none asked: inherited scheduler, nothing refused).
         assert!(c["rt"]["scheduler"].as_str().is_some_and(|s| s.starts_with("SCHED_")), "{c}");
         assert_eq!(c["incarnation"], 0);

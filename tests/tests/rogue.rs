@@ -37,7 +37,7 @@ fn malformed_samples_and_requests_are_refused_and_counted() {
     let left = Duration::from_secs(20).saturating_sub(started.elapsed());
     wait_for("robot 5 to be ready", left, || ready5.exists());
     assert!(links.state_publisher(5).is_err(), "a second publisher was allowed on robot 5's service");
-    let client = links.oracle_client().unwrap();
+    let client = links.oracle_client(ROGUE).unwrap();
     let oracle_wake = links.oracle_waker().unwrap();
     std::fs::write(spec.ready_path("robot-3"), "ready\n").unwrap();
 

@@ -64,6 +64,8 @@ pub struct Measured {
     /// A tick's work (wake-up to the last send), median over robots of each robot's p50 / p99.
     pub tick_work_p50_ns: u64,
     pub tick_work_p99_ns: u64,
+    /// A tick's phases, timed by the robots and pooled over them.
+    pub tick_phases: Vec<super::phases::PhaseShare>,
     pub oracle_requests_answered: u64,
     pub cpu: Option<CpuPerTick>,
     /// Peak RSS (VmHWM) per robot, median and largest, kB.
@@ -229,6 +231,7 @@ pub fn summarise(counters: &[ProcessCounters], hists: &[LoopHistograms]) -> Meas
         steps_held: sum(|c| c.steps_held),
         tick_work_p50_ns: median(robots.iter().map(|c| c.tick_work.p50_ns).collect()),
         tick_work_p99_ns: median(robots.iter().map(|c| c.tick_work.p99_ns).collect()),
+        tick_phases: super::phases::pool(counters),
         oracle_requests_answered: counters.iter().filter(|c| c.role == "oracle").map(|c| c.steps).sum(),
         rss_median_kb: median(robots.iter().map(|c| c.max_rss_kb).collect()),
         rss_max_kb: robots.iter().map(|c| c.max_rss_kb).max().unwrap_or(0),

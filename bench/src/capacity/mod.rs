@@ -9,6 +9,7 @@ pub mod cell;
 mod cpu;
 pub mod figure;
 pub mod grid;
+pub mod phases;
 pub mod report;
 
 use cell::{CellError, CellSettings};

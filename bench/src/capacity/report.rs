@@ -297,7 +297,7 @@ pub fn markdown(s: &Sweep) -> String {
         );
     }
     md.push_str(
-        "\n## Where a robot tick's CPU goes\n\nMicroseconds per robot tick over the /proc window: each process's time on a CPU (user + system: every thread's /proc/<pid>/task/*/schedstat in ns; the robots' split into user and system by the ratio of their /proc/<pid>/stat clock ticks, and the part of their control loop, the main thread, beside the record writer and the subscription opener), the time the robots were runnable but waited for a CPU, the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots) and the control loop's context switches per tick. The robots' counters time no phase of a tick (their `Phase` counts allocations), so the split is by process and by user / kernel time.\n\n| robots | rate | robots user | robots system | of which loop | oracle | discovery | total CPU | robots' run-queue wait | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
+        "\n## Where a robot tick's CPU goes\n\nMicroseconds per robot tick over the /proc window: each process's time on a CPU (user + system: every thread's /proc/<pid>/task/*/schedstat in ns; the robots' split into user and system by the ratio of their /proc/<pid>/stat clock ticks, and the part of their control loop, the main thread, beside the record writer and the subscription opener), the time the robots were runnable but waited for a CPU, the robot's own measure of a tick's work (wake-up to its last send, wall time, median over robots) and the control loop's context switches per tick. The robots' own timing of each phase of a tick follows in the next section.\n\n| robots | rate | robots user | robots system | of which loop | oracle | discovery | total CPU | robots' run-queue wait | tick work p50 / p99 (us) | switches per tick (voluntary / involuntary) |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
     );
     for c in &s.cells {
         let (Some(m), Some(cpu)) = (&c.measured, c.measured.as_ref().and_then(|m| m.cpu.as_ref())) else {
@@ -320,6 +320,15 @@ pub fn markdown(s: &Sweep) -> String {
             cpu.robot_voluntary_switches,
             cpu.robot_involuntary_switches
         );
+    }
+    let timed: Vec<(usize, f64, &[super::phases::PhaseShare])> = s
+        .cells
+        .iter()
+        .filter_map(|c| Some((c.robots, c.rate_hz, &c.measured.as_ref()?.tick_phases[..])))
+        .filter(|(_, _, p)| !p.is_empty())
+        .collect();
+    if !timed.is_empty() {
+        md.push_str(&super::phases::markdown(&timed));
     }
     md.push_str("\n![capacity](capacity.png)\n");
     md

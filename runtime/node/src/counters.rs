@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+mod phases;
+pub use phases::{CoarseHistogram, PhaseClock, PhaseTime};
+
 /// Percentiles of a latency-like quantity, in nanoseconds.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Percentiles {
@@ -206,6 +209,11 @@ pub struct ProcessCounters {
     pub ticks_skipped: u64,
     /// Steps that ran without a measurement (oracle unreachable or late).
     pub measurements_missing: u64,
+    /// Of those, steps whose request was out but not answered by the tick.
+    pub measurements_unanswered: u64,
+    /// Of those, steps for which no request was out (the one out was for a tick that was then
+    /// skipped, or none could be sent).
+    pub measurements_not_asked: u64,
     /// Realtime steps a robot held its position because a neighbour of the graph had no state
     /// yet (just subscribed to), or the graph did not hold the robot (not yet readmitted).
     pub steps_held: u64,
@@ -219,6 +227,9 @@ pub struct ProcessCounters {
     pub subscribe_time: Percentiles,
     /// Realtime: how long the work of one tick took (wake-up to publish).
     pub tick_work: Percentiles,
+    /// Realtime: where a tick's time went, by phase (wake-up lateness, then each part of the
+    /// tick's work up to the heartbeat), in the loop's order of its phase names.
+    pub tick_phases: Vec<PhaseTime>,
     /// Realtime: lateness of each periodic wake-up against its deadline.
     pub wake_lateness: Percentiles,
     /// Realtime: the [`WORST_WAKES`] latest wake-ups, latest first (to line a stall up with the

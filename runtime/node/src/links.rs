@@ -5,7 +5,7 @@
 //! |---|---|---|---|
 //! | `covey/robot/<i>/state` | pub/sub, 1 publisher, history 2, buffer 8 | robot i | its neighbours, discovery |
 //! | `covey/graph` | pub/sub, 1 publisher, history 1 | discovery | every robot |
-//! | `covey/oracle` | request-response, 1 server | robots (clients) | the oracle |
+//! | `covey/oracle/<shard>` | request-response, 1 server | the shard's robots (clients) | the oracle |
 //! | `covey/discovery/wake`, `covey/oracle/wake` | event (lockstep) | the last robot of a step; the oracle | the one listener |
 //! | `covey/robot/<i>/wake` | event | covey bench's woken cases | the one listener |
 //!
@@ -33,6 +33,9 @@ use std::fmt;
 /// samples; this VM's hypervisor was seen to stall a vCPU for up to 156 ms.
 pub const STATE_BUFFER: usize = 8;
 
+/// The largest event id of the wake events (they are told apart by service, not by id).
+const WAKE_EVENT_IDS: usize = 1;
+
 /// Subscriber slots of every robot's state service kept for discovery: its own subscription, and
 /// a restarted discovery's beside its dead predecessor's until those are cleaned up.
 pub const STATE_DISCOVERY_SLOTS: usize = 2;
@@ -43,8 +46,22 @@ pub const STATE_WATCHER_SLOTS: usize = 3;
 /// neighbour's dead predecessor), which hold their slot until dead-node clean-up.
 pub const STATE_SPARE_SLOTS: usize = 3;
 
-/// The largest event id of the wake events (they are told apart by service, not by id).
-const WAKE_EVENT_IDS: usize = 1;
+/// Robots one shard of the oracle's service serves at most. A server's every receive and send
+/// walks all its clients' connections inside iceoryx2 0.10 (finding a request, reclaiming
+/// returned responses, twice), so one service for 500 robots cost about 100 us per request;
+/// shards of at most this many robots cut that to a few microseconds.
+pub const ORACLE_SHARD_ROBOTS: usize = 32;
+
+/// The shards of the oracle's service in a run of `robots` (at least one).
+pub fn oracle_shards(robots: usize) -> usize {
+    robots.div_ceil(ORACLE_SHARD_ROBOTS).max(1)
+}
+
+/// The shard robot `id` asks in a run of `robots`: ids dealt round the shards, so that each
+/// shard's requests spread over the period as the robots' phases do.
+pub fn oracle_shard_of(id: u32, robots: usize) -> usize {
+    id as usize % oracle_shards(robots)
+}
 
 /// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
 /// subscriptions on a helper thread and hands them to its control loop.
@@ -353,6 +370,7 @@ impl Links {
 
     fn oracle_service(
         &self,
+        shard: usize,
         how: Opening,
     ) -> Result<
         iceoryx2::service::port_factory::request_response::PortFactory<
@@ -365,12 +383,15 @@ impl Links {
         LinkError,
     > {
         let what = "the oracle service";
+        // The shard's robots, and room for a restarted robot beside its dead predecessor's
+        // client and a monitor.
+        let clients = self.robots.div_ceil(oracle_shards(self.robots)) + 8;
         let builder = self
             .node
-            .service_builder(&name(ServiceNames::oracle(), what)?)
+            .service_builder(&name(ServiceNames::oracle(shard), what)?)
             .request_response::<MeasurementRequest, MeasurementResponse>()
             .max_servers(1)
-            .max_clients(self.ports())
+            .max_clients(clients)
             .max_nodes(self.ports() + 4)
             .max_active_requests_per_client(4);
         match how {
@@ -379,27 +400,31 @@ impl Links {
         }
     }
 
-    /// Whether the oracle's service exists and has its server (the oracle is up). Opens the
-    /// service to look (milliseconds): for start-up, not for a loop.
+    /// Whether the oracle's service exists and has its server (the oracle is up): its last
+    /// shard, which the oracle opens last. Opens the service to look (milliseconds): for
+    /// start-up, not for a loop.
     pub fn oracle_server_present(&self) -> bool {
-        self.oracle_service(Opening::Existing).is_ok_and(|f| f.dynamic_config().number_of_servers() > 0)
+        let last = oracle_shards(self.robots) - 1;
+        self.oracle_service(last, Opening::Existing).is_ok_and(|f| f.dynamic_config().number_of_servers() > 0)
     }
 
-    /// The oracle's server (one per run).
+    /// The oracle's server of `shard` (one per shard and run).
     ///
     /// # Errors
     /// The service cannot be opened or already has its server.
-    pub fn oracle_server(&self) -> Result<OracleServer, LinkError> {
-        self.oracle_service(Opening::OrCreate)?
+    pub fn oracle_server(&self, shard: usize) -> Result<OracleServer, LinkError> {
+        self.oracle_service(shard, Opening::OrCreate)?
             .server_builder()
             .create()
             .map_err(|e| fail("the oracle server")(&e))
     }
 
+    /// Robot `id`'s client of the oracle, on its shard.
+    ///
     /// # Errors
     /// The service cannot be opened.
-    pub fn oracle_client(&self) -> Result<OracleClient, LinkError> {
-        self.oracle_service(Opening::OrCreate)?
+    pub fn oracle_client(&self, id: u32) -> Result<OracleClient, LinkError> {
+        self.oracle_service(oracle_shard_of(id, self.robots), Opening::OrCreate)?
             .client_builder()
             .create()
             .map_err(|e| fail("an oracle client")(&e))

@@ -31,9 +31,9 @@ impl ServiceNames {
         ServiceName::new("covey/discovery/wake")
     }
 
-    /// Measurements (request-response, one server: the oracle).
-    pub fn oracle() -> Result<ServiceName, ServiceNameError> {
-        ServiceName::new("covey/oracle")
+    /// Measurements of one shard of the robots (request-response, one server: the oracle's).
+    pub fn oracle(shard: usize) -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new(&format!("covey/oracle/{shard}"))
     }
 
     /// Wakes the oracle (event, lockstep): every request of a step is sent.

@@ -50,6 +50,13 @@ pub struct RobotStateSample {
     pub estimate: [f64; MAX_BASIS],
 }
 
+/// This process's id, asked of the kernel once: `std::process::id` is a system call each time,
+/// and a robot builds a sample every tick.
+fn own_pid() -> u32 {
+    static PID: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
+    *PID.get_or_init(std::process::id)
+}
+
 impl RobotStateSample {
     /// A sample with a valid header and zero content.
     pub fn new(robot_id: u32, basis_len: usize) -> Self {
@@ -59,7 +66,7 @@ impl RobotStateSample {
             flags: 0,
             robot_id,
             basis_len: basis_len as u32,
-            pid: std::process::id(),
+            pid: own_pid(),
             _pad: 0,
             sequence: 0,
             step: 0,
