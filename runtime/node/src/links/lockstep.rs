@@ -12,9 +12,11 @@
 //! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so one system call of
 //! discovery ([`Barrier::signal_graph`]) wakes them all, not one notification per robot.
 //!
-//! Discovery sets each step's count before the graph that lets robots reach it goes out (robots
-//! of step k+1 exist only after graph k), so the count never mixes two steps: four slots, by step
-//! modulo four, keep a late announcement of step k from landing in the count of step k+1. A robot
+//! Discovery sets each step's expected count before the graph that lets robots reach it goes out
+//! (a local robot reaches step k+1 only after graph k). Each slot's count carries the step it
+//! counts, so a count never mixes two steps: four slots, by step modulo four, keep a late
+//! announcement of step k out of the count of step k+1, and an announcement that comes before
+//! discovery's expectation (a bridge's mirrored state of a host that is ahead) still counts. A robot
 //! that dies before it announces leaves the count short: nobody is woken and discovery, asleep
 //! with a timeout, finds the death by its liveness check, asks the oracle itself and goes on
 //! without it.
@@ -34,7 +36,8 @@ use std::time::Duration;
 /// The page's layout (every field an atomic, so a zeroed file is a valid page).
 #[repr(C)]
 struct Page {
-    /// Per step modulo [`SLOTS`]: how many robots announced, and how many discovery expects.
+    /// Per step modulo [`SLOTS`]: how many robots announced, and how many discovery expects,
+    /// each as `tag << 32 | count` with `tag` the step plus one (0: never set).
     arrived: [AtomicU64; SLOTS],
     expected: [AtomicU64; SLOTS],
     /// The newest step (plus one; 0: none) whose requests are all sent and that the oracle is
@@ -47,6 +50,11 @@ struct Page {
 }
 
 const SLOTS: usize = 4;
+
+/// A step's tag in its slot: the step plus one, in 32 bits (0 is a slot never set).
+fn tag(step: u64) -> u64 {
+    u64::from((step as u32).wrapping_add(1))
+}
 const PAGE_LEN: u64 = 4096;
 const _: () = assert!(std::mem::size_of::<Page>() as u64 <= PAGE_LEN);
 
@@ -97,20 +105,27 @@ impl Barrier {
     }
 
     /// Discovery: robots to expect at `step` (set before the graph of `step - 1` goes out, when
-    /// nobody can announce `step` yet).
+    /// no local robot can announce `step` yet).
     pub fn expect(&self, step: u64, robots: usize) {
         let slot = (step % SLOTS as u64) as usize;
-        let p = self.page();
-        p.arrived[slot].store(0, Ordering::SeqCst);
-        p.expected[slot].store(robots as u64, Ordering::SeqCst);
+        self.page().expected[slot].store(tag(step) << 32 | robots as u64, Ordering::SeqCst);
     }
 
-    /// Counts one announcement of `step`; true for the one that completes the count.
+    /// Counts one announcement of `step`; true for the one that completes the count discovery
+    /// expects (none before it set one: it looks at the states itself then).
     pub fn arrive(&self, step: u64) -> bool {
         let slot = (step % SLOTS as u64) as usize;
         let p = self.page();
-        let count = p.arrived[slot].fetch_add(1, Ordering::SeqCst) + 1;
-        count == p.expected[slot].load(Ordering::SeqCst)
+        let mut seen = p.arrived[slot].load(Ordering::SeqCst);
+        let now = loop {
+            // A count of an older step in the slot starts again at this one.
+            let next = if seen >> 32 == tag(step) { seen + 1 } else { tag(step) << 32 | 1 };
+            match p.arrived[slot].compare_exchange_weak(seen, next, Ordering::SeqCst, Ordering::SeqCst) {
+                Ok(_) => break next,
+                Err(current) => seen = current,
+            }
+        };
+        now == p.expected[slot].load(Ordering::SeqCst)
     }
 
     /// Asks the oracle to answer `step` (every request of it is sent); true if it was not asked yet.
@@ -232,7 +247,7 @@ impl Announcer {
     /// Announces in lockstep a state of `step` just published (and, before it, the publisher's
     /// measurement request of `step`, if it makes one): counts it at the barrier and, if it is
     /// the last live robot's, asks the oracle to answer the step and wakes the oracle and
-    /// discovery. Every other announcement costs one atomic addition and no system call.
+    /// discovery. Every other announcement costs one atomic compare-and-swap and no system call.
     ///
     /// Call it after the state's `send` returned, never before: discovery takes the count as
     /// proof that every state of the step is in, and the oracle that every request is.
@@ -260,10 +275,11 @@ mod tests {
         let path = scratch("count");
         let discovery = Barrier::open(&path).unwrap();
         let robot = Barrier::open(&path).unwrap();
-        // A zeroed page expects nobody: no announcement is the last until discovery says how many.
+        // A zeroed page expects nobody: no announcement is the last until discovery says how
+        // many, and one that came before counts once it does.
         assert!(!robot.arrive(0));
         discovery.expect(0, 3);
-        assert_eq!([robot.arrive(0), robot.arrive(0), robot.arrive(0)], [false, false, true]);
+        assert_eq!([robot.arrive(0), robot.arrive(0)], [false, true]);
         // One robot died: step 1 expects two. A late announcement of step 0 counts in step 0's slot.
         discovery.expect(1, 2);
         assert!(!robot.arrive(1));
