@@ -15,6 +15,14 @@ use std::time::Duration;
 
 const NETNS_DIR: &str = "/var/run/netns";
 
+/// The runs of these tests one at a time (nextest runs each test in its own process): two
+/// lockstep swarms of 20 robots and their bridges at once on two cores starve each other.
+fn one_at_a_time() -> std::fs::File {
+    let f = std::fs::File::create(std::env::temp_dir().join("covey-tests-hosts.lock")).expect("lock file");
+    f.lock().expect("lock");
+    f
+}
+
 fn namespaces_available() -> bool {
     let root = std::fs::read_to_string("/proc/self/status")
         .unwrap_or_default()
@@ -73,6 +81,7 @@ fn lockstep_on_hosts(dir: &Scratch, sub: &str, flags: &[&str]) -> Vec<u8> {
 
 #[test]
 fn two_and_three_hosts_in_namespaces_give_the_simulators_bytes() {
+    let _turn = one_at_a_time();
     if !namespaces_available() {
         eprintln!("skipped: network namespaces need root and `ip`");
         return;
@@ -87,6 +96,7 @@ fn two_and_three_hosts_in_namespaces_give_the_simulators_bytes() {
 
 #[test]
 fn without_namespaces_loopback_ports_give_the_same_bytes() {
+    let _turn = one_at_a_time();
     let dir = Scratch::new("hosts-loopback");
     let want = simulated(&dir, 2.0);
     let got = lockstep_on_hosts(&dir, "lo", &["--hosts", "2", "--loopback"]);
@@ -124,6 +134,7 @@ fn start_long_run(dir: &Scratch, out: &Path) -> std::process::Child {
 
 #[test]
 fn sigint_leaves_no_namespace_veth_shared_memory_or_child() {
+    let _turn = one_at_a_time();
     let dir = Scratch::new("hosts-sigint");
     let out = dir.join("run");
     let mut child = start_long_run(&dir, &out);
@@ -136,6 +147,7 @@ fn sigint_leaves_no_namespace_veth_shared_memory_or_child() {
 
 #[test]
 fn a_crashed_launchers_namespaces_and_memory_are_swept_at_the_next_start() {
+    let _turn = one_at_a_time();
     if !namespaces_available() {
         eprintln!("skipped: network namespaces need root and `ip`");
         return;

@@ -11,8 +11,7 @@ use crate::inbound::Sink;
 use crate::wire::BatchWriter;
 use crate::{now_ns, us32};
 use covey_node::counters::NanosHistogram;
-use covey_node::links::lockstep::Announcer;
-use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake};
+use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
 use covey_wire::RobotStateSample;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
@@ -20,13 +19,20 @@ use zenoh::Wait;
 
 /// Lockstep: how long a partial batch waits for the host's missing robots.
 pub const LINGER_NS: u64 = 5_000_000;
+/// Lockstep: the last batch is sent again after this long without a new one. A put made before
+/// Zenoh knew a peer's subscriber reaches nobody, and lockstep never sends that step again: the
+/// peer's robots would wait for it. The copy is dropped by the receiver as not newer.
+pub const RESEND_NS: u64 = 50_000_000;
 
 /// The publishers of the remote robots in this host's domain.
 pub struct Mirror {
     publishers: Vec<Option<StatePublisher>>,
-    /// Lockstep: what a robot does after publishing (counted at the run's barrier), done for
-    /// each mirrored state.
-    announce: Option<Announcer>,
+    /// Lockstep: wakes this host's discovery after each mirrored state. Not the barrier's
+    /// announcement: a mirrored state can come before this host's discovery set the step's
+    /// count, and an early count could ask the oracle to answer a step before the local robots'
+    /// requests are in; so the count is the local robots' only, never complete, and discovery
+    /// asks the oracle itself once every state (local and mirrored) of the step is in.
+    announce: Option<WakeNotifier>,
     pid: u32,
 }
 
@@ -45,7 +51,7 @@ impl Mirror {
         for &r in remote {
             publishers[r as usize] = Some(links.state_publisher(r)?);
         }
-        let announce = if lockstep { Some(Announcer::open(links)?) } else { None };
+        let announce = if lockstep { Some(links.discovery_waker()?) } else { None };
         Ok(Mirror { publishers, announce, pid: std::process::id() })
     }
 }
@@ -60,8 +66,8 @@ impl Sink for Mirror {
         // The remote robot's pid means nothing here: the process behind the state is this one.
         sample.pid = self.pid;
         loaned.write_payload(sample).send().map_err(|e| format!("{e:?}"))?;
-        if let Some(a) = &self.announce {
-            a.announce_published_state(s.step);
+        if let Some(n) = &self.announce {
+            let _ = n.notify();
         }
         Ok(())
     }
@@ -82,6 +88,8 @@ pub struct Outbound {
     /// Lockstep: the robots announce on discovery's wake event; the bridge listens there too.
     wake: Option<Wake>,
     pending_since: Option<u64>,
+    /// Lockstep: the last batch sent, and when (see [`RESEND_NS`]).
+    last: (Vec<u8>, u64),
     pub batches: u64,
     pub states: u64,
     pub bytes: u64,
@@ -106,6 +114,7 @@ impl Outbound {
             lockstep,
             wake,
             pending_since: None,
+            last: (Vec::new(), 0),
             batches: 0,
             states: 0,
             bytes: 0,
@@ -137,7 +146,14 @@ impl Outbound {
                 self.pending_since.get_or_insert(now);
             }
         }
-        let Some(since) = self.pending_since else { return Ok(()) };
+        let Some(since) = self.pending_since else {
+            if self.lockstep && !self.last.0.is_empty() && now > self.last.1 + RESEND_NS {
+                self.last.1 = now;
+                let again = self.last.0.clone();
+                publisher.put(again).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
+            }
+            return Ok(());
+        };
         let whole = self.fresh.iter().all(|&f| f);
         if self.lockstep && !whole && now < since + LINGER_NS {
             return Ok(());
@@ -145,6 +161,9 @@ impl Outbound {
         let count = u64::from(self.writer.count());
         let msg = self.writer.finish(host, self.batches, us32(now_ns()));
         self.bytes += msg.len() as u64;
+        if self.lockstep {
+            self.last = (msg.to_vec(), now);
+        }
         publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
         self.work.record(now_ns().saturating_sub(now));
         self.batches += 1;
