@@ -16,11 +16,29 @@ use std::time::Duration;
 const NETNS_DIR: &str = "/var/run/netns";
 
 /// The runs of these tests one at a time (nextest runs each test in its own process): two
-/// lockstep swarms of 20 robots and their bridges at once on two cores starve each other.
-fn one_at_a_time() -> std::fs::File {
-    let f = std::fs::File::create(std::env::temp_dir().join("covey-tests-hosts.lock")).expect("lock file");
-    f.lock().expect("lock");
-    f
+/// lockstep swarms of 20 robots and their bridges at once on two cores starve each other. The
+/// turn is a folder made atomically, holding its owner's pid (a dead owner's is taken over).
+struct Turn(std::path::PathBuf);
+
+fn one_at_a_time() -> Turn {
+    let dir = std::env::temp_dir().join("covey-tests-hosts.turn");
+    loop {
+        if std::fs::create_dir(&dir).is_ok() {
+            std::fs::write(dir.join("pid"), std::process::id().to_string()).expect("turn pid");
+            return Turn(dir);
+        }
+        let owner = std::fs::read_to_string(dir.join("pid")).ok().and_then(|p| p.trim().parse::<u32>().ok());
+        if owner.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+impl Drop for Turn {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 fn namespaces_available() -> bool {
