@@ -88,8 +88,10 @@ pub struct Outbound {
     /// Lockstep: the robots announce on discovery's wake event; the bridge listens there too.
     wake: Option<Wake>,
     pending_since: Option<u64>,
-    /// Lockstep: the last batch sent, and when (see [`RESEND_NS`]).
-    last: (Vec<u8>, u64),
+    /// Lockstep: each local robot's newest state, and when a batch last went (see
+    /// [`RESEND_NS`]).
+    newest: Vec<Option<RobotStateSample>>,
+    last_sent_ns: u64,
     pub batches: u64,
     pub states: u64,
     pub bytes: u64,
@@ -114,7 +116,8 @@ impl Outbound {
             lockstep,
             wake,
             pending_since: None,
-            last: (Vec::new(), 0),
+            newest: vec![None; local.len()],
+            last_sent_ns: 0,
             batches: 0,
             states: 0,
             bytes: 0,
@@ -142,15 +145,21 @@ impl Outbound {
                 let s = sample.payload();
                 self.pickup.record(now.saturating_sub(s.publish_time_ns));
                 self.writer.push(s);
+                self.newest[i] = Some(*s);
                 self.fresh[i] = true;
                 self.pending_since.get_or_insert(now);
             }
         }
         let Some(since) = self.pending_since else {
-            if self.lockstep && !self.last.0.is_empty() && now > self.last.1 + RESEND_NS {
-                self.last.1 = now;
-                let again = self.last.0.clone();
-                publisher.put(again).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
+            if self.lockstep && self.last_sent_ns > 0 && now > self.last_sent_ns + RESEND_NS {
+                // Every local robot's newest state, so a lost partial batch is covered too.
+                self.last_sent_ns = now;
+                for st in self.newest.iter().flatten() {
+                    self.writer.push(st);
+                }
+                let msg = self.writer.finish(host, self.batches, us32(now_ns()));
+                publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
+                self.writer.begin();
             }
             return Ok(());
         };
@@ -161,9 +170,7 @@ impl Outbound {
         let count = u64::from(self.writer.count());
         let msg = self.writer.finish(host, self.batches, us32(now_ns()));
         self.bytes += msg.len() as u64;
-        if self.lockstep {
-            self.last = (msg.to_vec(), now);
-        }
+        self.last_sent_ns = now;
         publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
         self.work.record(now_ns().saturating_sub(now));
         self.batches += 1;
