@@ -82,7 +82,8 @@ fn hosts(exe: &std::path::Path, args: &BenchArgs) -> Result<(), Failure> {
     let md = covey_bench::hosts::markdown(&r);
     let write = |name: &str, text: String| {
         let path = args.out.join(name);
-        std::fs::write(&path, text).map_err(|e| Failure::BadInput(format!("cannot write {}: {e}", path.display())))
+        std::fs::write(&path, text)
+            .map_err(|e| Failure::BadInput(format!("cannot write {}: {e}", path.display())))
     };
     write("hosts.json", serde_json::to_string_pretty(&r).expect("a report serialises"))?;
     write("hosts.md", md.clone())?;
