@@ -54,8 +54,8 @@ pub(crate) struct HostArgs {
     #[arg(long)]
     seed: Option<u64>,
     /// Timing mode.
-    #[arg(long, value_enum, default_value_t = crate::ModeArg::Lockstep)]
-    mode: crate::ModeArg,
+    #[arg(long, value_enum, default_value_t = crate::run::ModeArg::Lockstep)]
+    mode: crate::run::ModeArg,
     /// Loop rate of realtime robots [default: 1 / the scenario's dt].
     #[arg(long)]
     rate_hz: Option<f64>,
@@ -98,14 +98,7 @@ pub(crate) struct MergeArgs {
     no_figures: bool,
 }
 
-fn mode_of(m: crate::ModeArg) -> Mode {
-    match m {
-        crate::ModeArg::Lockstep => Mode::Lockstep,
-        crate::ModeArg::Realtime => Mode::Realtime,
-    }
-}
-
-fn rate_of(hz: Option<f64>) -> Result<Option<Period>, Failure> {
+pub(crate) fn rate_of(hz: Option<f64>) -> Result<Option<Period>, Failure> {
     hz.map(Period::from_hz).transpose().map_err(|e| Failure::BadInput(format!("--rate-hz: {e}")))
 }
 
@@ -150,7 +143,7 @@ fn machine_run(args: &HostArgs) -> Result<HostRun, Failure> {
         .collect();
     Ok(HostRun {
         scenario: sc.file.clone(),
-        mode: mode_of(args.mode),
+        mode: Mode::from(args.mode),
         rate: rate_of(args.rate_hz)?,
         plan: HostPlan { network: Network::Machines, assignment: rule, hosts },
     })
