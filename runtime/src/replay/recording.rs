@@ -168,7 +168,11 @@ impl Recording {
         };
 
         let mut channels = HashMap::new();
-        for ch in summary.channels.values() {
+        // In channel id order, so that a file with several bad channels is always refused
+        // naming the same one (the summary's map has no order).
+        let mut in_order: Vec<_> = summary.channels.values().collect();
+        in_order.sort_by_key(|ch| ch.id);
+        for ch in in_order {
             if ch.topic == COUNTERS_TOPIC && ch.message_encoding == "json" {
                 channels.insert(ch.id, Topic::Counters);
                 continue;
