@@ -113,9 +113,15 @@ pub struct LinkCounters {
     /// Gaps in a robot's sequence numbers among the states that arrived (lost in transit or by
     /// the sender), counted per robot.
     pub lost: u64,
+    /// Delivered, but older than one period of the run when published here (the robot's
+    /// publish to this publish; emulated hosts share the clock): a neighbour ticking at the run's
+    /// rate had a period of its own to use a fresher state. Always 0 without a period.
+    pub late: u64,
     /// Arrived after a newer state of the same robot was mirrored (reordered, duplicated or
     /// delayed past it): not published.
-    pub late: u64,
+    pub superseded: u64,
+    /// Still waiting out a fault's delay or held for reordering when the bridge stopped.
+    pub pending: u64,
     pub refused: u64,
     pub dropped_fault: u64,
     pub dropped_partition: u64,
@@ -172,6 +178,8 @@ pub struct Inbound<S: Sink> {
     scratch: Vec<RobotStateSample>,
     /// The run's start (CLOCK_MONOTONIC ns): partitions are timed from it.
     pub start_ns: u64,
+    /// The run's period (ns): a delivered state older than this is late (0: none is).
+    pub period_ns: u64,
     pub counters: ProcessCounters,
     /// Receipt of a batch to the last of its states published (the bridge's own time).
     pub work: NanosHistogram,
@@ -200,6 +208,7 @@ impl<S: Sink> Inbound<S> {
             order: 0,
             scratch: Vec::with_capacity(robots),
             start_ns: 0,
+            period_ns: 0,
             counters: ProcessCounters::new("bridge", None),
             work: NanosHistogram::default(),
             transit: NanosHistogram::default(),
@@ -293,6 +302,20 @@ impl<S: Sink> Inbound<S> {
         }
     }
 
+    /// Settles every link's summaries, with what still waits in the queue or is held back
+    /// counted as pending (at the bridge's end).
+    pub fn settle(&mut self) {
+        for l in &mut self.links {
+            l.pending = u64::from(l.held.is_some());
+        }
+        for p in &self.queue {
+            self.links[p.link].pending += 1;
+        }
+        for l in &mut self.links {
+            l.settle();
+        }
+    }
+
     /// When the next delayed state is due (None: nothing waits).
     pub fn next_due(&self) -> Option<u64> {
         self.queue.peek().map(|p| p.due_ns)
@@ -308,7 +331,7 @@ impl<S: Sink> Inbound<S> {
             let id = p.sample.robot_id as usize;
             let key = (p.sample.step, p.sample.sequence);
             if self.newest[id].is_some_and(|n| key <= n) {
-                self.links[p.link].late += 1;
+                self.links[p.link].superseded += 1;
                 continue;
             }
             match self.sink.publish(&p.sample) {
@@ -316,7 +339,11 @@ impl<S: Sink> Inbound<S> {
                     self.newest[id] = Some(key);
                     let l = &mut self.links[p.link];
                     l.delivered += 1;
-                    l.age_hist.record(crate::now_ns().saturating_sub(p.sample.publish_time_ns));
+                    let age = crate::now_ns().saturating_sub(p.sample.publish_time_ns);
+                    l.age_hist.record(age);
+                    if self.period_ns > 0 && age > self.period_ns {
+                        l.late += 1;
+                    }
                     self.counters.samples_sent += 1;
                     published += 1;
                 }

@@ -104,13 +104,13 @@ fn every_state_passes_the_receivers_checks() {
 }
 
 #[test]
-fn gaps_are_lost_and_older_states_are_late() {
+fn gaps_are_lost_and_older_states_are_superseded() {
     let mut i = inbound(LinkFaults::default());
     i.receive("covey/state/0", &batch(0, &[state(0, 1)]), 10);
     i.receive("covey/state/0", &batch(0, &[state(0, 4)]), 20);
     i.receive("covey/state/0", &batch(0, &[state(0, 3), state(0, 4)]), 30);
     assert_eq!(i.sink.0, vec![(0, 1), (0, 4)]);
-    assert_eq!((i.links[0].lost, i.links[0].late), (2, 2));
+    assert_eq!((i.links[0].lost, i.links[0].superseded), (2, 2));
 }
 
 #[test]
@@ -146,7 +146,33 @@ fn loss_duplication_and_reordering_are_counted_on_their_link() {
     let l = &i.links[0];
     assert!(l.dropped_fault > 300 && l.dropped_fault < 500, "{l:?}");
     assert!(l.duplicated > 250 && l.reordered > 200, "{l:?}");
-    assert!(l.late >= l.duplicated, "a copy never overtakes its state's successor: {l:?}");
-    assert_eq!(l.delivered + l.late + l.dropped_fault, 2000 + l.duplicated - u64::from(l.held.is_some()));
+    assert!(l.superseded >= l.duplicated, "a copy never overtakes its state's successor: {l:?}");
+    assert_eq!(
+        l.delivered + l.superseded + l.dropped_fault,
+        2000 + l.duplicated - u64::from(l.held.is_some())
+    );
     assert!(i.sink.0.windows(2).all(|w| w[0].1 < w[1].1), "never an older state after a newer one");
+}
+
+#[test]
+fn a_state_older_than_a_period_is_late_and_what_still_waits_is_pending() {
+    let faults = LinkFaults {
+        seed: Some(1),
+        links: vec![LinkFault { from: Some(2), delay_ms: 2.0, ..Default::default() }],
+        partitions: vec![],
+    };
+    let mut i = inbound(faults);
+    i.period_ns = 20_000_000;
+    let now = crate::now_ns();
+    let mut fresh = state(0, 1);
+    fresh.publish_time_ns = now;
+    let mut old = state(3, 1);
+    old.publish_time_ns = now.saturating_sub(50_000_000);
+    i.receive("covey/state/0", &batch(0, &[fresh, old]), now);
+    assert_eq!((i.links[0].delivered, i.links[0].late), (2, 1), "{:?}", i.links[0]);
+    i.receive("covey/state/2", &batch(2, &[state(2, 1)]), now);
+    i.settle();
+    assert_eq!((i.links[2].delivered, i.links[2].pending), (0, 1), "the delayed state still waits");
+    assert_eq!(i.links[0].pending, 0);
+    assert!(i.links[0].age.max_ns >= 50_000_000, "{:?}", i.links[0].age);
 }

@@ -20,8 +20,9 @@
 //!   publisher of each remote robot's state, the Zenoh session), writes `bridge-<h>.ready`, waits
 //!   for `go <start_ns>` on stdin, beats into `bridge-<h>.beat`, and writes its counters to
 //!   `bridge-<h>.json` at exit (`covey_node::counters::ProcessCounters`, role `bridge`, with the
-//!   refusals by reason, plus `links`: per incoming link delivered / lost / late / dropped by
-//!   fault / duplicated / refused counts and the age of the remote data). It runs until SIGTERM
+//!   refusals by reason, plus `links`: per incoming link delivered / lost / late / superseded /
+//!   dropped by fault / duplicated / refused / pending counts and the age of the remote data;
+//!   late: delivered older than one period, realtime only). It runs until SIGTERM
 //!   or SIGINT (exit 0): the launcher ends it after the host's robots and discovery are done,
 //!   since its publishers must outlive the last mirrored state. Exit 1 on a failure after start,
 //!   2 on bad input (one line).

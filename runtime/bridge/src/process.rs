@@ -128,7 +128,12 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
     let name = process_name(o.host);
     let mut beat = HeartbeatWriter::create(&beat_path(&spec.dir, &name))?;
     let start_ns = spec.handshake(&name).map_err(BridgeError::Handshake)?;
-    lock(&inbound).start_ns = start_ns;
+    {
+        let mut i = lock(&inbound);
+        i.start_ns = start_ns;
+        // Late means older than a period only where there is one (realtime).
+        i.period_ns = if lockstep { 0 } else { spec.rate.ns() };
+    }
     let poll_ns =
         if o.poll_us > 0 { o.poll_us * 1000 } else { (spec.rate.ns() / 50).clamp(50_000, 1_000_000) };
     let mut last_beat = 0u64;

@@ -47,9 +47,7 @@ impl BridgeCounters {
         process.incarnation = incarnation;
         process.steps = out.batches;
         process.sample_resources();
-        for l in &mut i.links {
-            l.settle();
-        }
+        i.settle();
         BridgeCounters {
             process,
             host,
