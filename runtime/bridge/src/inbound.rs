@@ -180,6 +180,9 @@ pub struct Inbound<S: Sink> {
     pub start_ns: u64,
     /// The run's period (ns): a delivered state older than this is late (0: none is).
     pub period_ns: u64,
+    /// Realtime: the age of the neighbour data this host holds, sampled (told of each
+    /// mirrored state here, of each local one by the loop).
+    pub freshness: Option<crate::freshness::Freshness>,
     pub counters: ProcessCounters,
     /// Receipt of a batch to the last of its states published (the bridge's own time).
     pub work: NanosHistogram,
@@ -209,6 +212,7 @@ impl<S: Sink> Inbound<S> {
             scratch: Vec::with_capacity(robots),
             start_ns: 0,
             period_ns: 0,
+            freshness: None,
             counters: ProcessCounters::new("bridge", None),
             work: NanosHistogram::default(),
             transit: NanosHistogram::default(),
@@ -343,6 +347,9 @@ impl<S: Sink> Inbound<S> {
                     l.age_hist.record(age);
                     if self.period_ns > 0 && age > self.period_ns {
                         l.late += 1;
+                    }
+                    if let Some(f) = &mut self.freshness {
+                        f.saw(p.sample.robot_id, p.sample.step, p.sample.publish_time_ns);
                     }
                     self.counters.samples_sent += 1;
                     published += 1;

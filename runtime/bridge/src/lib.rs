@@ -42,6 +42,7 @@
 
 mod error;
 pub mod faults;
+pub mod freshness;
 pub mod inbound;
 pub mod outbound;
 pub mod probe;

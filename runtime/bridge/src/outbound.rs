@@ -126,6 +126,12 @@ impl Outbound {
         })
     }
 
+    /// Each local robot's newest state the bridge has picked up, in the order of the robots
+    /// it was opened with.
+    pub fn newest(&self) -> &[Option<RobotStateSample>] {
+        &self.newest
+    }
+
     pub fn subscriptions(&self) -> usize {
         self.subs.len()
     }

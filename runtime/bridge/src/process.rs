@@ -3,6 +3,7 @@
 
 use crate::error::BridgeError;
 use crate::faults::{LinkFault, LinkFaults};
+use crate::freshness::Freshness;
 use crate::inbound::{Admission, Inbound, ALL_STATES};
 use crate::now_ns;
 use crate::outbound::{Mirror, Outbound};
@@ -133,6 +134,10 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         i.start_ns = start_ns;
         // Late means older than a period only where there is one (realtime).
         i.period_ns = if lockstep { 0 } else { spec.rate.ns() };
+        if !lockstep {
+            let owners = i.admission.owners.clone();
+            i.freshness = Some(Freshness::new(owners, plan.hosts.len(), o.host, scenario.steps));
+        }
     }
     let poll_ns =
         if o.poll_us > 0 { o.poll_us * 1000 } else { (spec.rate.ns() / 50).clamp(50_000, 1_000_000) };
@@ -148,6 +153,17 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         if let Err(e) = out.drain_and_send(&publisher, o.host, now) {
             failure = Some(e);
             break;
+        }
+        if !lockstep {
+            let mut i = lock(&inbound);
+            if let Some(f) = &mut i.freshness {
+                for (&r, s) in me.robots.iter().zip(out.newest()) {
+                    if let Some(s) = s {
+                        f.saw(r, s.step, s.publish_time_ns);
+                    }
+                }
+                f.sample(now_ns());
+            }
         }
         if now > last_beat + 1_000_000_000 {
             last_beat = now;

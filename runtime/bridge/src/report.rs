@@ -2,6 +2,7 @@
 //! refusals by reason) and, beside them, each incoming link's accounts and the bridge's own
 //! times.
 
+use crate::freshness::HostAges;
 use crate::inbound::{Inbound, LinkCounters, Sink};
 use crate::outbound::Outbound;
 use covey_node::counters::{Percentiles, ProcessCounters};
@@ -33,6 +34,10 @@ pub struct BridgeCounters {
     pub receive_work: Percentiles,
     /// The sender's put to the arrival here (emulated hosts share the clock).
     pub transit: Percentiles,
+    /// Realtime: the age of the neighbour data this host holds, by the host that runs the
+    /// robots (this host's own: local data), sampled every millisecond (`freshness`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub neighbour_age: Vec<HostAges>,
 }
 
 impl BridgeCounters {
@@ -57,6 +62,7 @@ impl BridgeCounters {
             send_work: out.work.summary(),
             receive_work: i.work.summary(),
             transit: i.transit.summary(),
+            neighbour_age: i.freshness.as_mut().map(|f| f.settle()).unwrap_or_default(),
         }
     }
 
