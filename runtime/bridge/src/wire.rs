@@ -28,7 +28,7 @@ pub const WIRE_VERSION: u16 = 1;
 pub const LITTLE_ENDIAN: u8 = 1;
 pub const HEADER_BYTES: usize = 32;
 /// A state's bytes before its estimate entries.
-pub const STATE_FIXED_BYTES: usize = 80;
+pub const STATE_FIXED_BYTES: usize = covey_wire::bytes::STATE_FIXED_BYTES;
 
 /// A batch's header.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,20 +87,8 @@ impl BatchWriter {
     /// Appends one state (its estimate cut to `basis_len`, at most [`MAX_BASIS`]).
     pub fn push(&mut self, s: &RobotStateSample) {
         let m = (s.basis_len as usize).min(MAX_BASIS);
-        let b = &mut self.buf;
-        b.extend_from_slice(&s.magic.to_le_bytes());
-        b.extend_from_slice(&s.version.to_le_bytes());
-        b.extend_from_slice(&s.flags.to_le_bytes());
-        b.extend_from_slice(&s.robot_id.to_le_bytes());
-        b.extend_from_slice(&(m as u32).to_le_bytes());
-        b.extend_from_slice(&s.pid.to_le_bytes());
-        b.extend_from_slice(&0u32.to_le_bytes());
-        b.extend_from_slice(&s.sequence.to_le_bytes());
-        b.extend_from_slice(&s.step.to_le_bytes());
-        b.extend_from_slice(&s.publish_time_ns.to_le_bytes());
-        for v in s.position.iter().chain(&s.control).chain(&s.estimate[..m]) {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
+        let cut = RobotStateSample { basis_len: m as u32, _pad: 0, ..*s };
+        covey_wire::bytes::put_state(&cut, m, &mut self.buf);
         self.count += 1;
     }
 
@@ -121,32 +109,6 @@ impl BatchWriter {
     }
 }
 
-struct Reader<'a> {
-    b: &'a [u8],
-    at: usize,
-}
-
-impl Reader<'_> {
-    fn take<const N: usize>(&mut self) -> [u8; N] {
-        let mut out = [0u8; N];
-        out.copy_from_slice(&self.b[self.at..self.at + N]);
-        self.at += N;
-        out
-    }
-    fn u16(&mut self) -> u16 {
-        u16::from_le_bytes(self.take())
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take())
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take())
-    }
-    fn f64(&mut self) -> f64 {
-        f64::from_le_bytes(self.take())
-    }
-}
-
 /// Reads a batch's header and checks that the rest of the message is exactly its states.
 ///
 /// # Errors
@@ -155,7 +117,7 @@ pub fn read_header(msg: &[u8]) -> Result<Header, WireError> {
     if msg.len() < HEADER_BYTES {
         return Err(WireError::Short);
     }
-    let mut r = Reader { b: msg, at: 0 };
+    let mut r = covey_wire::bytes::LeReader::new(msg);
     if r.u32() != BATCH_MAGIC {
         return Err(WireError::BadMagic);
     }
@@ -206,35 +168,13 @@ fn read_states(msg: &[u8], header: &Header, out: &mut Vec<RobotStateSample>) -> 
         if msg.len() < end {
             return Err(WireError::BadLength);
         }
-        out.push(decode(&msg[at..end], m));
+        out.push(covey_wire::bytes::take_state(&msg[at..end], m).expect("the length was checked"));
         at = end;
     }
     if at != msg.len() {
         return Err(WireError::BadLength);
     }
     Ok(())
-}
-
-fn decode(b: &[u8], m: usize) -> RobotStateSample {
-    let mut r = Reader { b, at: 0 };
-    let mut s = RobotStateSample::new(0, 0);
-    s.magic = r.u32();
-    s.version = r.u16();
-    s.flags = r.u16();
-    s.robot_id = r.u32();
-    s.basis_len = r.u32();
-    s.pid = r.u32();
-    s._pad = r.u32();
-    s.sequence = r.u64();
-    s.step = r.u64();
-    s.publish_time_ns = r.u64();
-    s.position = [r.f64(), r.f64()];
-    s.control = [r.f64(), r.f64()];
-    s.estimate = [0.0; MAX_BASIS];
-    for e in &mut s.estimate[..m] {
-        *e = r.f64();
-    }
-    s
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! - `outputs`: the one foxglove context, its two sinks (the MCAP file, the WebSocket server)
 //!   and the channels;
 //! - `mcap_file`: the MCAP sink (zstd chunks, index, summary; the samples' own header fields);
-//! - `schema`, `bytes`: the `covey-repr-c` schema text and a sample's bytes;
+//! - `schema`: the `covey-repr-c` schema text (a sample's bytes are covey_wire::bytes);
 //! - `scene`: the swarm as a `foxglove.SceneUpdate` (a pure function);
 //! - `metrics`: the metrics of Figs. 4-7 from states, as gather computes them;
 //! - `watch`: counters from the beats, the event logs as `foxglove.Log`;
@@ -12,7 +12,6 @@
 //!
 //! It depends on covey-node, covey-core and covey-wire, never on the orchestrator or a role.
 
-pub mod bytes;
 pub mod mcap_file;
 pub mod metrics;
 pub mod outputs;

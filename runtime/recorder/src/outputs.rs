@@ -1,9 +1,9 @@
 //! The recording's one foxglove context and its sinks: the MCAP file (`--record`) and the live
 //! WebSocket server (`--foxglove`), and the channels every writer of a recording logs to.
 
-use crate::bytes::{encode_graph, encode_state};
 use crate::mcap_file::{FileTotals, McapFile};
 use crate::schema::{graph_schema, robot_state_schema, REPR_C};
+use covey_wire::bytes::{write_graph, write_state};
 use covey_wire::{GraphSample, RobotStateSample};
 use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle};
 use std::collections::BTreeMap;
@@ -172,14 +172,14 @@ impl Recording {
     /// Logs robot `s.robot_id`'s state at `log_time_ns` (CLOCK_REALTIME).
     pub fn state(&mut self, s: &RobotStateSample, log_time_ns: u64) {
         if let Some(ch) = self.states.get(s.robot_id as usize) {
-            encode_state(s, &mut self.buf);
+            write_state(s, &mut self.buf);
             ch.log_with_meta(&self.buf, PartialMetadata::with_log_time(log_time_ns));
         }
     }
 
     /// Logs a graph at `log_time_ns`.
     pub fn graph(&mut self, g: &GraphSample, log_time_ns: u64) {
-        encode_graph(g, &mut self.buf);
+        write_graph(g, &mut self.buf);
         self.graph.log_with_meta(&self.buf, PartialMetadata::with_log_time(log_time_ns));
     }
 

@@ -121,9 +121,7 @@ mod tests {
         let mut s = RobotStateSample::new(3, 9);
         s.sequence = 0x0102_0304_0506_0708;
         s.publish_time_ns = 42;
-        let mut bytes = Vec::new();
-        crate::bytes::encode_state(&s, &mut bytes);
-        let bytes = &bytes[..];
+        let bytes = &covey_wire::bytes::state_bytes(&s)[..];
         let (seq, publish) = header_offsets("covey::RobotStateSample").unwrap();
         assert_eq!(u64_at(bytes, seq), s.sequence);
         assert_eq!(u64_at(bytes, publish), 42);

@@ -9,9 +9,8 @@
 //! - `--to DIR` ([`rebuild`]): trajectory.csv, metrics.csv and the figures rebuilt from the
 //!   recorded states by gather's own step loop (`swarm::gather::write_outputs`).
 //!
-//! [`bytes`] turns samples into the recorded bytes and back without `unsafe`.
+//! A sample's recorded bytes are covey_wire's byte form (`covey_wire::bytes`).
 
-pub mod bytes;
 pub mod folder;
 pub mod publish;
 pub mod recording;

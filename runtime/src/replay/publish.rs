@@ -3,13 +3,13 @@
 //! opens them with, and is their one publisher; each sample goes out at its recorded time (its
 //! log_time after the first, divided by the speed), with its recorded bytes.
 
-use super::bytes::{graph_from, state_from};
 use super::folder::RunFolder;
 use super::recording::{Recording, Topic};
 use super::ReplayError;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::{GraphPublisher, Links, StatePublisher};
 use covey_node::transport::{sweep_stale_runs, RunPrefix};
+use covey_wire::bytes::{graph_from, state_from};
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

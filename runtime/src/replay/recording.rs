@@ -2,12 +2,12 @@
 //! the `covey.run` metadata (scenario, mode, rate, layout version) and the schemas of the state
 //! and graph channels; then its messages, streamed in file order.
 
-use super::bytes::{self, GRAPH_BYTES, STATE_BYTES};
 use super::ReplayError;
 use covey_core::{ParamVector, Point, RobotState};
 use covey_node::scenario::{Overrides, Scenario, ScenarioFile};
 use covey_node::spec::Period;
 use covey_node::Mode;
+use covey_wire::bytes::{self, GRAPH_BYTES, STATE_BYTES};
 use covey_wire::{LAYOUT_VERSION, MAGIC};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use std::collections::HashMap;

@@ -1,13 +1,13 @@
 //! Recordings written here with the mcap crate per docs/RECORDING.md, from a real simulation's
 //! states, then read back: rebuilt outputs, refusals, and a subscriber of the republished states.
 
-use super::bytes::{graph_bytes, state_bytes};
 use super::recording::{state_topic, ENCODING, GRAPH_SCHEMA, GRAPH_TOPIC, RUN_METADATA, STATE_SCHEMA};
 use super::*;
 use crate::report::{self, SimulateOptions};
 use crate::simulate::Simulator;
 use covey_node::links::Links;
 use covey_node::scenario::{load_preset, Overrides, Scenario};
+use covey_wire::bytes::{self, graph_bytes, state_bytes};
 use covey_wire::{GraphSample, RobotStateSample, LAYOUT_VERSION};
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -9,6 +9,7 @@
 
 #![deny(unsafe_code)]
 
+pub mod bytes;
 mod names;
 mod samples;
 mod validate;
