@@ -100,17 +100,14 @@ fn a_lockstep_run_recorded_reads_back_whole() {
     let v = read_back(&file);
     check_common(&v, robots, steps, "lockstep");
     assert_eq!(v["metadata"]["covey.run"]["rate_hz"], "100");
-    // Discovery's graphs: one per step in lockstep, every one recorded.
-    assert!(
-        v["counts"]["/covey/graph"].as_u64().unwrap() >= steps,
-        "graphs: {}",
-        v["counts"]["/covey/graph"]
-    );
+    let rec = &v["recorder"];
+    assert_eq!(rec["lost"], 0, "the recorder lost samples: {rec}");
+    // Discovery's graphs: one per step in lockstep (graph k lets the robots take step k+1),
+    // every one recorded: graphs wait for the recorder.
+    assert_eq!(v["counts"]["/covey/graph"].as_u64(), Some(steps), "graphs: {rec}");
     // Scenes at 20 Hz of scenario time: every 5th step of dt = 0.01 s, steps 0..=steps.
     assert_eq!(v["counts"]["/covey/scene"].as_u64(), Some(steps / 5 + 1));
     check_metrics_are_the_csv(&v, &out);
-    let rec = &v["recorder"];
-    assert_eq!(rec["lost"], 0, "the recorder lost samples: {rec}");
     assert_eq!(rec["queue_full"], 0);
     assert_eq!(rec["states"].as_u64(), Some((steps + 1) * robots as u64));
 }

@@ -21,6 +21,11 @@ const LOCKSTEP_STALL_NS: u64 = 30_000_000_000;
 const LOCKSTEP_POLL: Duration = Duration::from_millis(10);
 /// Lockstep: how long graph k waits for the oracle to answer step k.
 const ORACLE_WAIT_NS: u64 = 20_000_000_000;
+/// Lockstep with a recorder: how long graph k waits for the recorder to take graph k-1 before
+/// graphs stop waiting for it (a recorder that died or stalls must not stop the swarm).
+pub(crate) const RECORDER_WAIT_NS: u64 = 5_000_000_000;
+/// Lockstep with a recorder: the sleep between looks at its mark (it polls every 200 us).
+const RECORDER_POLL: Duration = Duration::from_micros(20);
 /// Realtime: a starting (or restarted) discovery gathers robots before its first graph until
 /// every robot has spoken, or no new robot has for `GATHER_QUIET_NS` (and at least
 /// `GATHER_MIN_NS` passed), and at most `GATHER_MAX_NS`, from the first robot heard. Hundreds of
@@ -61,6 +66,7 @@ impl Discovery {
             }
             self.build(k, &positions)?;
             self.await_oracle(k);
+            self.await_recorder(k);
             if let Some((barrier, _)) = &self.lockstep {
                 barrier.expect(k + 1, positions.len());
             }
@@ -113,6 +119,31 @@ impl Discovery {
                 continue;
             }
             let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+        }
+    }
+
+    /// Holds graph `k` until a recorder that records the run has taken graph k-1: a lockstep
+    /// swarm runs as fast as its slowest process, and the recorder's graph buffer holds two.
+    /// A recorder behind by [`RECORDER_WAIT_NS`] is let go: graphs stop waiting for it.
+    fn await_recorder(&mut self, k: u64) {
+        let Some((barrier, _)) = &self.lockstep else { return };
+        if !self.recorder_waits || barrier.recorder_ready_for(k) {
+            return;
+        }
+        let started = monotonic_ns();
+        while !barrier.recorder_ready_for(k) {
+            if self.stopped() {
+                return;
+            }
+            if monotonic_ns() > started + RECORDER_WAIT_NS {
+                eprintln!(
+                    "discovery: the recorder did not take graph {} in 5 s; graphs no longer wait for it",
+                    k - 1
+                );
+                self.recorder_waits = false;
+                return;
+            }
+            std::thread::sleep(RECORDER_POLL);
         }
     }
 

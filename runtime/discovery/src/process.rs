@@ -80,6 +80,7 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         started_ns: 0,
         lockstep,
         oracle_spin_ns: oracle_spin_ns(),
+        recorder_waits: true,
         first_heard_ns: None,
         heard: (0, 0),
     };

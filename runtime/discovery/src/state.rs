@@ -77,6 +77,9 @@ pub(crate) struct Discovery {
     pub lockstep: Option<(Barrier, WakeNotifier)>,
     /// Lockstep: how long to spin for the oracle's mark before sleeping (0 on one core).
     pub oracle_spin_ns: u64,
+    /// Lockstep with a recorder: graphs still wait for it (false once it fell behind by
+    /// [`crate::loops::RECORDER_WAIT_NS`]: then its losses are counted, not prevented).
+    pub recorder_waits: bool,
     /// Realtime: when the first robot was heard (the gathering window runs from here), and how
     /// many robots had been heard, and since when.
     pub first_heard_ns: Option<u64>,

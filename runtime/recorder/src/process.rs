@@ -1,7 +1,10 @@
 //! The recorder process (`covey recorder`): subscribes to every robot's state and to the graph
 //! the way discovery does (no publisher slot, no part in the lockstep's wake-ups), hands every
 //! sample to a writer thread with its CLOCK_REALTIME arrival time, and stops at the run's end or
-//! on SIGINT/SIGTERM, finishing the file either way.
+//! on SIGINT/SIGTERM, finishing the file either way. In lockstep it marks each graph it takes on
+//! the run's barrier page, and discovery holds graph k until graph k-1 is marked, so a recorder
+//! that falls behind slows the swarm instead of losing samples (its buffers hold two graphs and
+//! eight states, and no robot gets more than a step ahead of the newest graph).
 
 use crate::outputs::{Recording, RunMetadata, Sinks};
 use crate::writer::{Arrival, Writer, WriterConfig, QUEUE};
@@ -86,6 +89,13 @@ pub fn record_run(
         subs.push(links.state_subscriber(id)?);
     }
     let graph_sub = links.graph_subscriber()?;
+    let barrier = match spec.mode {
+        Mode::Lockstep => Some(links.lockstep_barrier()?),
+        Mode::Realtime => None,
+    };
+    if let Some(b) = &barrier {
+        b.attach_recorder();
+    }
     let config = WriterConfig::new(&scenario, spec.mode, display_hz, spec.dir.clone());
     let (writer, queue) = Writer::spawn(recording, scenario, config).map_err(RecorderError::Setup)?;
     spec.handshake("recorder").map_err(RecorderError::Setup)?;
@@ -118,6 +128,9 @@ pub fn record_run(
             drop(sample);
             got += 1;
             lost += graph_sequence.observe(g.sequence);
+            if let Some(b) = &barrier {
+                b.recorded(g.epoch);
+            }
             send(Arrival::Graph(g, realtime_ns()), &mut queue_full);
         }
         if stop.load(Ordering::Relaxed) {

@@ -47,6 +47,11 @@ struct Page {
     answered: AtomicU64,
     /// Counts the graphs discovery published; the robots sleep on it (a futex: 32 bits).
     graphs: AtomicU32,
+    /// 1 while a recorder records the run: discovery then holds graph k until the recorder has
+    /// taken graph k-1, so that the recorder's two-sample graph buffer never overflows.
+    recorder: AtomicU32,
+    /// The newest graph epoch (plus one; 0: none) the recorder took.
+    recorded: AtomicU64,
 }
 
 const SLOTS: usize = 4;
@@ -146,6 +151,23 @@ impl Barrier {
     /// Whether the oracle answered every request of `step`.
     pub fn answered(&self, step: u64) -> bool {
         self.page().answered.load(Ordering::SeqCst) > step
+    }
+
+    /// The recorder, once subscribed and before the first robot publishes: graphs wait for it.
+    pub fn attach_recorder(&self) {
+        self.page().recorder.store(1, Ordering::SeqCst);
+    }
+
+    /// The recorder: it took the graph of epoch `epoch`.
+    pub fn recorded(&self, epoch: u64) {
+        self.page().recorded.fetch_max(epoch + 1, Ordering::SeqCst);
+    }
+
+    /// Discovery: whether graph `epoch` may go out as far as the recorder is concerned (no
+    /// recorder, or it took every graph before `epoch`).
+    pub fn recorder_ready_for(&self, epoch: u64) -> bool {
+        let p = self.page();
+        p.recorder.load(Ordering::SeqCst) == 0 || p.recorded.load(Ordering::SeqCst) >= epoch
     }
 
     /// Discovery, after a graph is published: wakes every robot asleep in
@@ -306,6 +328,23 @@ mod tests {
         assert!(b.answered(0) && !b.answered(1), "step 1 was asked after the oracle took the requests");
         b.mark_answered(b.asked());
         assert!(b.answered(1));
+        drop(b);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn graphs_wait_for_an_attached_recorder_only() {
+        let path = scratch("recorder");
+        let b = Barrier::open(&path).unwrap();
+        assert!(b.recorder_ready_for(5), "no recorder: nothing waits");
+        b.attach_recorder();
+        assert!(b.recorder_ready_for(0), "the first graph has nothing before it");
+        assert!(!b.recorder_ready_for(1));
+        b.recorded(0);
+        assert!(b.recorder_ready_for(1) && !b.recorder_ready_for(2));
+        b.recorded(3);
+        b.recorded(1);
+        assert!(b.recorder_ready_for(4), "a late report does not move the mark back");
         drop(b);
         std::fs::remove_file(&path).unwrap();
     }
