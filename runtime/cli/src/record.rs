@@ -20,7 +20,14 @@ pub struct RecordArgs {
     /// Serve the run live to Foxglove over its WebSocket protocol [default address: 127.0.0.1:8765].
     #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = FOXGLOVE_DEFAULT)]
     pub foxglove: Option<String>,
+    /// With --record or --foxglove: the scene's display rate (lockstep and simulate: of scenario
+    /// time; realtime: of wall time, and the realtime metrics' too) [default: 20].
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    pub display_hz: Option<f64>,
 }
+
+/// The highest display rate accepted, Hz.
+pub const DISPLAY_HZ_MAX: f64 = 1000.0;
 
 impl RecordArgs {
     /// The sinks, checked: the file's folder exists, the address has a port.
@@ -46,6 +53,16 @@ impl RecordArgs {
                 )));
             }
         }
+        if let Some(hz) = self.display_hz {
+            if self.record.is_none() && self.foxglove.is_none() {
+                return Err(Failure::BadInput("--display-hz needs --record or --foxglove".into()));
+            }
+            if !(hz.is_finite() && hz > 0.0 && hz <= DISPLAY_HZ_MAX) {
+                return Err(Failure::BadInput(format!(
+                    "--display-hz must be above 0 and at most {DISPLAY_HZ_MAX}, got {hz}"
+                )));
+            }
+        }
         // The recorder runs in the run's folder: a relative path is made absolute here.
         let file = match &self.record {
             Some(f) if f.is_relative() => {
@@ -62,14 +79,24 @@ impl RecordArgs {
     /// As [`RecordArgs::sinks`].
     pub fn launch(&self) -> Result<Option<RecordOptions>, Failure> {
         let s = self.sinks()?;
-        Ok(s.any().then_some(RecordOptions { file: s.file, foxglove: s.foxglove }))
+        Ok(s.any().then_some(RecordOptions {
+            file: s.file,
+            foxglove: s.foxglove,
+            display_hz: self.display_hz,
+        }))
+    }
+
+    /// The scene's display rate, Hz.
+    pub fn display_hz(&self) -> f64 {
+        self.display_hz.unwrap_or(DISPLAY_HZ)
     }
 }
 
 /// The hidden `covey recorder` role.
 pub fn recorder(spec: &std::path::Path, args: &RecordArgs, incarnation: u32) -> Result<(), Failure> {
     let sinks = args.sinks()?;
-    covey_recorder::record_run(spec, &sinks, incarnation, DISPLAY_HZ).map_err(|e| Failure::Run(e.to_string()))
+    covey_recorder::record_run(spec, &sinks, incarnation, args.display_hz())
+        .map_err(|e| Failure::Run(e.to_string()))
 }
 
 /// `simulate --record`: the scenario simulated again in process (deterministic: the same bits as
@@ -79,7 +106,7 @@ pub fn record_simulation(scenario: &Scenario, threads: usize, args: &RecordArgs)
     if !sinks.any() {
         return Ok(());
     }
-    let mut rec = SimulationRecording::open(scenario, &sinks, DISPLAY_HZ).map_err(Failure::Run)?;
+    let mut rec = SimulationRecording::open(scenario, &sinks, args.display_hz()).map_err(Failure::Run)?;
     let mut sim = Simulator::new(scenario, threads);
     sim.run(|snap| rec.step(snap.step, snap.states, snap.graph, &snap.metrics))
         .map_err(|e| Failure::Run(format!("the recorded simulation: {e}")))?;

@@ -78,10 +78,12 @@ pub struct LaunchSettings {
 
 /// Where the recorder (`covey recorder`, crate covey-recorder) writes: an MCAP file, a live
 /// Foxglove server, or both (docs/RECORDING.md).
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct RecordOptions {
     pub file: Option<PathBuf>,
     pub foxglove: Option<String>,
+    /// The scene's display rate, Hz (None: the recorder's default).
+    pub display_hz: Option<f64>,
 }
 
 impl RecordOptions {
@@ -93,6 +95,9 @@ impl RecordOptions {
         }
         if let Some(a) = &self.foxglove {
             args.extend(["--foxglove".to_string(), a.clone()]);
+        }
+        if let Some(hz) = self.display_hz {
+            args.extend(["--display-hz".to_string(), hz.to_string()]);
         }
         args
     }
