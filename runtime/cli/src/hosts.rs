@@ -98,6 +98,82 @@ pub(crate) struct MergeArgs {
     no_figures: bool,
 }
 
+/// `covey run --hosts N`'s link faults, handed to every host's bridge (docs/HOSTS.md).
+#[derive(Args, Debug, Default)]
+pub(crate) struct LinkFaultArgs {
+    /// With --hosts: a fault plan TOML whose `[[link]]` and `[[partition]]` tables apply to
+    /// what each bridge receives (`seed` too); the flags below come on top for every link.
+    #[arg(long, requires = "hosts")]
+    link_faults: Option<PathBuf>,
+    /// With --hosts: delay every state between hosts by this many milliseconds (fixed part).
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    delay_ms: Option<f64>,
+    /// With --hosts: plus a uniform draw in [-jitter, +jitter] milliseconds.
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    jitter_ms: Option<f64>,
+    /// With --hosts: drop a state between hosts with this probability.
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    loss: Option<f64>,
+    /// With --hosts: deliver a state between hosts twice with this probability.
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    duplicate: Option<f64>,
+    /// With --hosts: hold a state back behind its link's next one with this probability.
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    reorder: Option<f64>,
+    /// With --hosts: seed of the link-fault draws [default: the plan's seed, else 1].
+    #[arg(long, requires = "hosts")]
+    link_seed: Option<u64>,
+}
+
+impl LinkFaultArgs {
+    /// The bridges' arguments for these faults, checked against a run of `hosts` hosts.
+    fn bridge_args(&self, hosts: usize) -> Result<Vec<String>, Failure> {
+        use covey_bridge::faults::{FaultError, LinkFault, LinkFaults};
+        let mut args = Vec::new();
+        if let Some(plan) = &self.link_faults {
+            let shown = |e: FaultError| match e {
+                e @ (FaultError::Read { .. } | FaultError::Parse { .. }) => Failure::BadInput(e.to_string()),
+                e => Failure::BadInput(format!("--link-faults {}: {e}", plan.display())),
+            };
+            LinkFaults::load(plan).and_then(|f| f.validate(hosts)).map_err(shown)?;
+            // The bridges run in other folders (and namespaces): the plan's absolute path.
+            let abs = std::path::absolute(plan)
+                .map_err(|e| Failure::BadInput(format!("--link-faults {}: {e}", plan.display())))?;
+            args.extend(["--link-faults".to_string(), abs.display().to_string()]);
+        }
+        let flags = [
+            ("delay-ms", self.delay_ms),
+            ("jitter-ms", self.jitter_ms),
+            ("loss", self.loss),
+            ("duplicate", self.duplicate),
+            ("reorder", self.reorder),
+        ];
+        let every = LinkFault {
+            delay_ms: self.delay_ms.unwrap_or(0.0),
+            jitter_ms: self.jitter_ms.unwrap_or(0.0),
+            loss: self.loss.unwrap_or(0.0),
+            duplicate: self.duplicate.unwrap_or(0.0),
+            reorder: self.reorder.unwrap_or(0.0),
+            ..LinkFault::default()
+        };
+        LinkFaults { links: vec![every], ..Default::default() }.validate(hosts).map_err(|e| match e {
+            FaultError::Value { key, what, value } => {
+                Failure::BadInput(format!("--{} must be {what}, got {value}", key.replace('_', "-")))
+            }
+            e => Failure::BadInput(e.to_string()),
+        })?;
+        for (flag, v) in flags {
+            if let Some(v) = v {
+                args.extend([format!("--{flag}"), v.to_string()]);
+            }
+        }
+        if let Some(seed) = self.link_seed {
+            args.extend(["--seed".to_string(), seed.to_string()]);
+        }
+        Ok(args)
+    }
+}
+
 pub(crate) fn rate_of(hz: Option<f64>) -> Result<Option<Period>, Failure> {
     hz.map(Period::from_hz).transpose().map_err(|e| Failure::BadInput(format!("--rate-hz: {e}")))
 }
@@ -190,8 +266,18 @@ pub(crate) fn host(args: HostArgs) -> Result<(), Failure> {
 pub(crate) fn merge_command(args: MergeArgs) -> Result<(), Failure> {
     let outcome = merge(&args.hosts, &args.out, !args.no_figures).map_err(|e| Failure::Run(e.to_string()))?;
     print_report(&outcome.report);
+    print_links(&args.out);
     report_failed(&outcome);
     Ok(())
+}
+
+/// The links' table and the neighbour data's ages the merge wrote (links.md), indented.
+fn print_links(out: &std::path::Path) {
+    if let Some(r) = covey_runtime::hosts::links::load(out) {
+        for line in covey_runtime::hosts::links::text(&r).lines() {
+            println!("  {line}");
+        }
+    }
 }
 
 fn report_failed(outcome: &RunOutcome) {
@@ -201,16 +287,17 @@ fn report_failed(outcome: &RunOutcome) {
 }
 
 /// `covey run --hosts N`.
-pub(crate) struct EmulatedRun {
+pub(crate) struct EmulatedRun<'a> {
     pub hosts: usize,
     pub assign: AssignArg,
     pub loopback: bool,
+    pub faults: &'a LinkFaultArgs,
 }
 
 /// `covey run --hosts N`: the emulated hosts, merged.
 pub(crate) fn run_hosts(
     sc: &covey_node::scenario::Scenario,
-    e: &EmulatedRun,
+    e: &EmulatedRun<'_>,
     mode: Mode,
     rate: Option<Period>,
     out: PathBuf,
@@ -227,7 +314,7 @@ pub(crate) fn run_hosts(
         quiet,
         exe: exe()?,
         loopback: e.loopback,
-        bridge_args: Vec::new(),
+        bridge_args: e.faults.bridge_args(e.hosts.max(1))?,
     };
     let done = run_emulated(sc, &opts).map_err(|err| match err {
         covey_runtime::hosts::emulate::EmulateError::Plan(m) => Failure::BadInput(m),
@@ -242,6 +329,7 @@ pub(crate) fn run_hosts(
     for h in &done.plan.hosts {
         println!("  host {}: robots {:?}, listens on {}", h.id, h.robots, h.listen.join(" "));
     }
+    print_links(&done.outcome.report.out);
     report_failed(&done.outcome);
     if !done.namespaces_left.is_empty() {
         return Err(Failure::Run(format!(

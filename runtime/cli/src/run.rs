@@ -55,6 +55,8 @@ pub struct RunArgs {
     #[arg(long, requires = "hosts")]
     loopback: bool,
     #[command(flatten)]
+    link_faults: hosts::LinkFaultArgs,
+    #[command(flatten)]
     record: record::RecordArgs,
 }
 
@@ -66,7 +68,12 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let mode = Mode::from(args.mode);
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
     if let Some(n) = args.hosts {
-        let e = hosts::EmulatedRun { hosts: n, assign: args.assign, loopback: args.loopback };
+        let e = hosts::EmulatedRun {
+            hosts: n,
+            assign: args.assign,
+            loopback: args.loopback,
+            faults: &args.link_faults,
+        };
         return hosts::run_hosts(&sc, &e, mode, rate, out, !args.no_figures, args.quiet);
     }
     let exe = std::env::current_exe()

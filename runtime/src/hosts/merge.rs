@@ -3,7 +3,8 @@
 //! the host that ran it (the plan says which) into `<out>/processes`, and gathered as a one-host
 //! run's are (trajectory.csv, metrics.csv, processes.csv, summary.json, the figures); the hosts'
 //! own processes (oracle, discovery, bridge) are listed by host in processes.csv and in
-//! `<out>/hosts.json`.
+//! `<out>/hosts.json`; the links between hosts (from the bridges' counters, [`super::links`])
+//! go into summary.json's `across_hosts` and `<out>/links.md`.
 
 use super::HostFacts;
 use crate::swarm::gather::{self, GatherError, RunFacts, RunOutcome};
@@ -126,7 +127,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path, figures: bool) -> Result<RunOutcome, 
         leftover_resources: by_host.iter().flat_map(|f| f.facts.leftover_resources.clone()).collect(),
         interrupted: by_host.iter().any(|f| f.facts.interrupted),
     };
-    let outcome = gather::gather(&scenario, &spec, out, figures, facts)?;
+    let mut outcome = gather::gather(&scenario, &spec, out, figures, facts)?;
+    let bridges: Vec<PathBuf> =
+        by_host.iter().map(|f| f.spec.counters_path(&format!("bridge-{}", f.facts.host))).collect();
+    let period_ns = if spec.mode == covey_node::Mode::Realtime { spec.rate.ns() } else { 0 };
+    super::links::write(out, &super::links::report(&bridges, period_ns)).map_err(MergeError::Folder)?;
+    outcome.report.files.push(out.join("links.md"));
     let hosts: Vec<&HostFacts> = by_host.iter().map(|f| &f.facts).collect();
     let path = out.join("hosts.json");
     std::fs::write(&path, serde_json::to_string_pretty(&hosts).expect("host facts serialise"))

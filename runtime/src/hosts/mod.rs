@@ -8,6 +8,7 @@
 //! emulated run puts host h's folder at `<out>/hosts/host-<h>` and the merged outputs in `<out>`.
 
 pub mod emulate;
+pub mod links;
 pub mod merge;
 pub mod netns;
 pub mod part;
