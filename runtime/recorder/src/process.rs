@@ -35,6 +35,12 @@ pub fn realtime_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// Realtime: the pause between two looks over every subscription, a quarter of the robots'
+/// period (from 200 us to 10 ms): a subscriber holds 8 states and 2 graphs.
+fn realtime_look(rate_hz: f64) -> Duration {
+    Duration::from_secs_f64(0.25 / rate_hz).clamp(Duration::from_micros(200), Duration::from_millis(10))
+}
+
 /// The recording's file for incarnation `n`: the file itself for the first start, and
 /// `<stem>-<n>.mcap` beside it for a restarted recorder (the first file stays whole).
 pub fn file_for(sinks: &Sinks, incarnation: u32) -> Sinks {
@@ -106,6 +112,7 @@ pub fn record_run(
     let mut lost = 0u64;
     let mut queue_full = 0u64;
     let mut ended_at: Option<std::time::Instant> = None;
+    let realtime_look = realtime_look(spec.rate.hz());
     let send = |a: Arrival, queue_full: &mut u64| {
         if queue.len() >= QUEUE || queue.send(a).is_err() {
             *queue_full += 1;
@@ -143,8 +150,15 @@ pub fn record_run(
         if ended_at.is_some_and(|t| t.elapsed() > Duration::from_millis(200)) {
             break;
         }
-        if got == 0 {
-            std::thread::sleep(Duration::from_micros(200));
+        // Lockstep: the swarm waits for the recorder's graph mark, so it looks again soon.
+        // Realtime: samples arrive all the time (the robots' phases are spread), so "sleep when
+        // nothing came" never slept and the looks over every subscription took most of a core
+        // at 200 robots; a look every quarter period is enough for buffers of 8 states and 2
+        // graphs.
+        match barrier {
+            Some(_) if got > 0 => {}
+            Some(_) => std::thread::sleep(Duration::from_micros(200)),
+            None => std::thread::sleep(realtime_look),
         }
     }
     let _ = queue.send(Arrival::End { lost, queue_full });
