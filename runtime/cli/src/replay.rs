@@ -2,6 +2,7 @@
 
 use crate::Failure;
 use clap::Args;
+use covey_runtime::replay::frame::{render_frame, FrameRequest, FrameTime};
 use covey_runtime::replay::{self, Pace, Recording, ReplayError, ReplayOptions, ReplayOutcome};
 use std::path::{Path, PathBuf};
 
@@ -11,8 +12,18 @@ pub struct ReplayArgs {
     file: PathBuf,
     /// Rebuild trajectory.csv, metrics.csv and the figures in DIR from the recorded states,
     /// instead of republishing them.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "speed", "as_fast_as_possible", "wait_subscribers"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "speed", "as_fast_as_possible", "wait_subscribers", "frame"])]
     to: Option<PathBuf>,
+    /// Draw the recorded scene (`/covey/scene`) as it stands T seconds after the recording's
+    /// start (or at its `end`) into the PNG of --png, top-down, instead of republishing.
+    #[arg(long, value_name = "T", requires = "png", conflicts_with_all = ["out", "speed", "as_fast_as_possible", "wait_subscribers"])]
+    frame: Option<FrameTime>,
+    /// With --frame: the PNG file to write.
+    #[arg(long, value_name = "FILE.png", requires = "frame")]
+    png: Option<PathBuf>,
+    /// With --frame: the picture's width and height in pixels, WxH.
+    #[arg(long, value_name = "WxH", default_value = "800x800", requires = "frame", value_parser = parse_size)]
+    size: (u32, u32),
     /// With --to: skip the PNG figures.
     #[arg(long, requires = "to")]
     no_figures: bool,
@@ -31,6 +42,41 @@ pub struct ReplayArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// `800x600` as (800, 600), each side 16 to 8192 pixels.
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let side = |v: &str| v.parse::<u32>().ok().filter(|n| (16..=8192).contains(n));
+    match s.split_once('x').map(|(w, h)| (side(w), side(h))) {
+        Some((Some(w), Some(h))) => Ok((w, h)),
+        _ => Err(format!("`{s}` is not WxH with each side 16 to 8192 pixels")),
+    }
+}
+
+fn frame(rec: &Recording, at: FrameTime, png: PathBuf, size: (u32, u32)) -> Result<(), Failure> {
+    let req = FrameRequest { at, png, size };
+    let r = render_frame(rec, &req).map_err(failure)?;
+    let v = r.view;
+    println!(
+        "drew {} at {:.3} s of {:.3} s ({} scene updates, the newest at {:.3} s): {} entities, {} lines, {} spheres in frame {}",
+        req.png.display(),
+        r.t_s,
+        r.span_s,
+        r.updates,
+        r.scene_s,
+        r.entities,
+        r.lines,
+        r.spheres,
+        r.frames.join(", ")
+    );
+    println!(
+        "  {} x {} px; pixel (col, row) = ((x - {}) * {}, ({} - y) * {})",
+        size.0, size.1, v.x0, v.scale, v.y1, v.scale
+    );
+    for (kind, n) in &r.not_drawn {
+        println!("  not drawn: {n} {kind}");
+    }
+    Ok(())
 }
 
 fn failure(e: ReplayError) -> Failure {
@@ -75,6 +121,9 @@ pub fn run(args: ReplayArgs) -> Result<(), Failure> {
     let rec = Recording::open(&args.file).map_err(failure)?;
     if let Some(to) = &args.to {
         return rebuild(&rec, to, !args.no_figures);
+    }
+    if let (Some(at), Some(png)) = (args.frame, args.png) {
+        return frame(&rec, at, png, args.size);
     }
     let out =
         args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("replay-{}", rec.scenario.name)));

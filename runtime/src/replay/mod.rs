@@ -6,14 +6,18 @@
 //!   recorded timing, replay being the one publisher of every robot's state service and of
 //!   `covey/graph` with a run's service settings, and a run folder `covey top` attaches to
 //!   ([`folder`]);
+//! - `--frame T --png OUT` ([`frame`], reading [`scene`]): the recorded scene at T drawn
+//!   top-down from the `foxglove.SceneUpdate` messages alone;
 //! - `--to DIR` ([`rebuild`]): trajectory.csv, metrics.csv and the figures rebuilt from the
 //!   recorded states by gather's own step loop (`swarm::gather::write_outputs`).
 //!
 //! A sample's recorded bytes are covey_wire's byte form (`covey_wire::bytes`).
 
 pub mod folder;
+pub mod frame;
 pub mod publish;
 pub mod recording;
+pub mod scene;
 
 pub use publish::{republish, Pace, ReplayOptions, ReplayOutcome};
 pub use recording::{RecordedMode, Recording};
@@ -47,6 +51,8 @@ pub enum ReplayError {
     NoStates { path: String },
     #[error("{path}: message {message} on `{topic}` is {why}")]
     Sample { path: String, message: u64, topic: String, why: String },
+    #[error("{path} {why}")]
+    Frame { path: String, why: String },
     #[error("cannot {what}: {why}")]
     Replay { what: String, why: String },
     #[error(transparent)]

@@ -347,7 +347,7 @@ fn check_sample(topic: Topic, data: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
-fn read_summary(file: &mut File) -> mcap::McapResult<Option<mcap::Summary>> {
+pub(super) fn read_summary(file: &mut File) -> mcap::McapResult<Option<mcap::Summary>> {
     let size = file.metadata()?.len();
     let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(size));
     while let Some(event) = reader.next_event() {
