@@ -67,6 +67,29 @@ pub struct SoakArgs {
     quiet: bool,
     #[command(flatten)]
     record: crate::record::RecordArgs,
+    /// Across this many hosts emulated on this machine (network namespaces as root, loopback
+    /// ports otherwise), as `covey run --hosts N`.
+    #[arg(long)]
+    hosts: Option<usize>,
+    /// How robots are given to hosts.
+    #[arg(long, value_enum, default_value_t = crate::hosts::AssignArg::RoundRobin, requires = "hosts")]
+    assign: crate::hosts::AssignArg,
+    /// Loopback ports even as root (the partition is then cut by the bridges).
+    #[arg(long, requires = "hosts")]
+    loopback: bool,
+    /// The host the faults across hosts hit (its bridge, its partition, its oracle and
+    /// discovery) [default: the last host].
+    #[arg(long, requires = "hosts")]
+    fault_host: Option<u32>,
+    /// SIGKILL the fault host's bridge at this second (restarted by the policy).
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    kill_bridge_at: Option<f64>,
+    /// Cut the fault host off from the others at this second ...
+    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    partition_at: Option<f64>,
+    /// ... for this many seconds, then heal.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    partition_for: f64,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -153,6 +176,54 @@ fn plan(args: &SoakArgs) -> Result<FaultPlan, Failure> {
     Ok(plan)
 }
 
+/// The soak across hosts of `--hosts N` and its faults.
+fn hosts_options(args: &SoakArgs, duration_s: f64) -> Result<Option<soak::HostsOptions>, Failure> {
+    let Some(n) = args.hosts else { return Ok(None) };
+    if n < 2 {
+        return Err(Failure::BadInput(format!(
+            "--hosts must be at least 2 for a soak across hosts, got {n}"
+        )));
+    }
+    let host = args.fault_host.unwrap_or(n as u32 - 1);
+    if host as usize >= n {
+        return Err(Failure::BadInput(format!("--fault-host {host} is not below --hosts {n}")));
+    }
+    let within = |name: &str, t: f64| {
+        if t.is_finite() && t >= 0.0 && t < duration_s {
+            Ok(t)
+        } else {
+            Err(Failure::BadInput(format!(
+                "{name} must be a second within the run (0..{duration_s}), got {t}"
+            )))
+        }
+    };
+    let kill_bridges = match args.kill_bridge_at {
+        Some(t) => vec![(host, within("--kill-bridge-at", t)?)],
+        None => Vec::new(),
+    };
+    let partitions = match args.partition_at {
+        Some(t) => {
+            let at_s = within("--partition-at", t)?;
+            let for_s = positive("--partition-for", args.partition_for)?;
+            if at_s + for_s >= duration_s {
+                return Err(Failure::BadInput(format!(
+                    "the partition ({at_s} s for {for_s} s) must heal before the run ends ({duration_s} s)"
+                )));
+            }
+            vec![soak::PartitionPlan { host, at_s, for_s }]
+        }
+        None => Vec::new(),
+    };
+    Ok(Some(soak::HostsOptions {
+        hosts: n,
+        assignment: args.assign.rule(),
+        loopback: args.loopback,
+        service_host: host,
+        kill_bridges,
+        partitions,
+    }))
+}
+
 pub fn run(args: SoakArgs) -> Result<(), Failure> {
     let duration_s = parse_duration(&args.duration).map_err(Failure::BadInput)?;
     let rate = covey_node::spec::Period::from_hz(args.rate_hz)
@@ -196,6 +267,7 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
         sample_every: Duration::from_secs_f64(sample_every),
         launch: LaunchSettings { recording: args.record.launch()?, ..Default::default() },
         figures: false,
+        hosts: hosts_options(&args, duration_s)?,
     };
     let o = soak::soak(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
     println!(

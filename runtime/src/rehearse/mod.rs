@@ -122,6 +122,7 @@ fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result
         sample_every: Duration::from_secs(1),
         launch: d.launch.clone(),
         figures: true,
+        hosts: None,
     };
     let probe = MachineProbe::start(&d.launch.settings.robot, m.rate_hz);
     let soaked = soak::soak(&d.scenario, &soak_opts);

@@ -13,11 +13,17 @@ use std::collections::BTreeSet;
 /// has always had them so.
 #[derive(Clone, Debug, Serialize)]
 pub struct SoakLimits {
+    /// Across hosts: a killed bridge's host and the others must have every robot in their graphs
+    /// again within this many seconds of the kill (restart delay included).
+    pub bridge_recovery_s: f64,
     /// Deadline misses per robot step.
     pub deadline_miss_ratio: f64,
     /// Growth of open descriptors allowed per process after warm-up (median of the last quarter
     /// of its samples minus the median of the first quarter).
     pub fd_growth: u64,
+    /// Across hosts: every host's graph must be whole again within this many seconds of a
+    /// partition's heal.
+    pub heal_s: f64,
     /// A killed robot must be out of the graph within this many seconds.
     pub leave_s: f64,
     /// The oracle / discovery must be serving again within this many seconds of being killed.
@@ -47,6 +53,8 @@ impl Default for SoakLimits {
             fd_growth: 24,
             shm_growth: 24,
             deadline_miss_ratio: 0.01,
+            heal_s: 2.0,
+            bridge_recovery_s: 15.0,
         }
     }
 }

@@ -8,11 +8,14 @@
 //! `soak-timeline.csv`, `soak-processes.csv`, `soak-process-series.csv`, and the usual outputs of
 //! a run.
 
+mod cross;
+mod hosts;
 mod invariants;
 mod report;
 mod sampler;
 mod tables;
 
+pub use hosts::{HostsOptions, HostsOutcome, PartitionPlan};
 pub use invariants::{Recovery, SoakLimits};
 #[cfg(test)]
 pub(crate) use report::{documented, fields_in_order};
@@ -45,6 +48,8 @@ pub struct SoakOptions {
     pub launch: LaunchSettings,
     /// The run's output figures (trajectories, metrics) besides the soak's own.
     pub figures: bool,
+    /// Across emulated hosts (`--hosts N`), with the faults across hosts.
+    pub hosts: Option<HostsOptions>,
 }
 
 /// Why a soak could not be carried out (a failed invariant is not an error: see `ok`).
@@ -59,6 +64,9 @@ pub enum SoakError {
     Csv { path: PathBuf, source: csv::Error },
     #[error(transparent)]
     Plot(crate::plot::PlotError),
+    /// Across hosts: the hosts could not be set up, run or merged.
+    #[error("{0}")]
+    Hosts(String),
 }
 
 /// The result of a soak.
@@ -73,6 +81,8 @@ pub struct SoakOutcome {
     pub sampler: Sampler,
     pub run: crate::swarm::gather::RunOutcome,
     pub files: Vec<PathBuf>,
+    /// Across hosts: the network, the partitions, the loss windows, what was left.
+    pub hosts: Option<HostsOutcome>,
 }
 
 /// Runs `scenario` as a realtime swarm under `opts`' fault plan and checks the invariants.
@@ -80,6 +90,9 @@ pub struct SoakOutcome {
 /// # Errors
 /// The swarm could not start, or the results could not be written.
 pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, SoakError> {
+    if let Some(h) = &opts.hosts {
+        return soak_hosts(scenario, opts, h);
+    }
     let run_opts = RunOptions {
         mode: Mode::Realtime,
         rate: Some(opts.rate),
@@ -122,8 +135,47 @@ pub fn soak(scenario: &Scenario, opts: &SoakOptions) -> Result<SoakOutcome, Soak
     };
     let (invariants, recoveries) = invariants::check(&evidence, &opts.limits);
     let ok = invariants.iter().all(|i| i.ok);
-    let mut outcome =
-        SoakOutcome { ok, robots, ready_after, invariants, recoveries, sampler, run, files: Vec::new() };
+    let mut outcome = SoakOutcome {
+        ok,
+        robots,
+        ready_after,
+        invariants,
+        recoveries,
+        sampler,
+        run,
+        files: Vec::new(),
+        hosts: None,
+    };
     outcome.files = report::write(&outcome, opts, supervisor.events(), start_ns)?;
+    Ok(outcome)
+}
+
+/// [`soak`] across emulated hosts: every host's invariants combined, then those across hosts.
+fn soak_hosts(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> Result<SoakOutcome, SoakError> {
+    let r = hosts::run(scenario, opts, h)?;
+    let per: Vec<(u32, Vec<Check>)> = r.per_host.iter().map(|(h, c, _)| (*h, c.clone())).collect();
+    let mut invariants = cross::combine(&per);
+    invariants.extend(r.cross);
+    let recoveries = r
+        .per_host
+        .into_iter()
+        .flat_map(|(h, _, rec)| {
+            rec.into_iter().map(move |x| Recovery { process: format!("host-{h}/{}", x.process), ..x })
+        })
+        .collect();
+    let ok = invariants.iter().all(|i| i.ok);
+    let start_ns = r.outcome.first_start_ns;
+    let mut outcome = SoakOutcome {
+        ok,
+        robots: r.robots,
+        ready_after: r.ready_after,
+        invariants,
+        recoveries,
+        sampler: r.sampler,
+        run: r.run,
+        files: Vec::new(),
+        hosts: Some(r.outcome),
+    };
+    outcome.files = report::write(&outcome, opts, &r.events, start_ns)?;
     Ok(outcome)
 }

@@ -1,12 +1,14 @@
 //! The soak's files: soak.json (typed: [`SoakJson`] is its schema), soak.md, the timeline figure
 //! and the CSVs ([`tables`](super::tables)).
 
+use super::cross::Window;
 use super::invariants::{Recovery, SoakLimits};
-use super::{tables, SoakError, SoakOptions, SoakOutcome};
+use super::{tables, HostsOutcome, SoakError, SoakOptions, SoakOutcome};
 use crate::plot::{timeline_figure, Marker, Panel, Series};
 use crate::swarm::faults::{Restart, ScheduledFault};
 use crate::swarm::supervisor::SupervisorEvent;
 use covey_node::check::{self, Check, TableStyle};
+use covey_node::hosts::{HostPlan, Network};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -30,6 +32,72 @@ pub(super) struct SoakJson<'a> {
     pub faults: &'a [ScheduledFault],
     pub limits: &'a SoakLimits,
     pub supervisor_events: &'a [SupervisorEvent],
+    /// Across hosts only (`--hosts N`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<HostsJson<'a>>,
+}
+
+/// soak.json's `hosts`: how the hosts were joined, who ran what, the partitions and the loss
+/// windows (seconds after the first host's start), the loss inside and outside them, what was
+/// left, and each bridge's per-link counters.
+#[derive(Debug, Serialize)]
+pub(super) struct HostsJson<'a> {
+    pub network: Network,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub why_loopback: Option<&'a str>,
+    pub plan: &'a HostPlan,
+    pub start_offsets_s: &'a [f64],
+    pub partitions: Vec<PartitionJson>,
+    pub windows: &'a [Window],
+    pub samples_lost_inside_windows: u64,
+    pub samples_lost_outside_windows: u64,
+    pub namespaces_left: &'a [String],
+    pub shm_files_left: usize,
+    pub children_left: usize,
+    pub bridge_links: &'a [serde_json::Value],
+}
+
+/// One partition as carried out.
+#[derive(Debug, Serialize)]
+pub(super) struct PartitionJson {
+    pub host: u32,
+    pub how: &'static str,
+    pub down_s: f64,
+    pub up_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed: Option<String>,
+}
+
+fn hosts_json<'a>(h: &'a HostsOutcome) -> HostsJson<'a> {
+    let rel = |ns: u64| ns.saturating_sub(h.first_start_ns) as f64 / 1e9;
+    HostsJson {
+        network: h.network,
+        why_loopback: h.why_loopback.as_deref(),
+        plan: &h.plan,
+        start_offsets_s: &h.start_offsets_s,
+        partitions: h
+            .partitions
+            .iter()
+            .map(|p| PartitionJson {
+                host: p.host,
+                how: if h.network == Network::Namespaces {
+                    "its veths set down, then up"
+                } else {
+                    "every bridge dropped what crossed the cut"
+                },
+                down_s: rel(p.down_ns),
+                up_s: rel(p.up_ns),
+                failed: p.failed.clone(),
+            })
+            .collect(),
+        windows: &h.windows,
+        samples_lost_inside_windows: h.lost_inside,
+        samples_lost_outside_windows: h.lost_outside,
+        namespaces_left: &h.namespaces_left,
+        shm_files_left: h.shm_left,
+        children_left: h.children_left,
+        bridge_links: &h.bridge_links,
+    }
 }
 
 /// soak.json's `accounts`: the swarm's totals at the last look.
@@ -98,6 +166,7 @@ pub(super) fn document<'a>(
         faults: &opts.faults,
         limits: &opts.limits,
         supervisor_events: events,
+        hosts: o.hosts.as_ref().map(hosts_json),
     }
 }
 
@@ -217,6 +286,9 @@ fn markdown(o: &SoakOutcome, opts: &SoakOptions, restarts: usize) -> String {
         opts.faults.len(),
         restarts
     );
+    if let Some(h) = &o.hosts {
+        hosts_markdown(&mut md, h);
+    }
     md.push_str(&check::table(&o.invariants, &INVARIANTS_TABLE));
     let _ = writeln!(md, "\nHow each was measured:\n");
     md.push_str(&check::details(&o.invariants));
@@ -244,6 +316,37 @@ fn markdown(o: &SoakOutcome, opts: &SoakOptions, restarts: usize) -> String {
         "\nA restarted robot resumes from the last state in its own record (position and estimate), as a robot keeps its position and its estimate in non-volatile memory; it rejoins the loop at the current tick of the run's common schedule.\n\n![timeline](soak_timeline.png)\n\nFiles: soak.json, soak-timeline.csv (the swarm over time), soak-processes.csv (each process incarnation's resources), processes/supervisor-events.jsonl, processes/discovery-events.jsonl."
     );
     md
+}
+
+fn hosts_markdown(md: &mut String, h: &HostsOutcome) {
+    let j = hosts_json(h);
+    let net = match &j.why_loopback {
+        None => "network namespaces joined by veth pairs".to_string(),
+        Some(why) => format!("loopback ports (no network namespaces: {why})"),
+    };
+    let _ = writeln!(md, "{} hosts on {net}:\n", j.plan.hosts.len());
+    for (x, off) in j.plan.hosts.iter().zip(j.start_offsets_s) {
+        let _ = writeln!(md, "- host {}: robots {:?}, started {off:.2} s after the first", x.id, x.robots);
+    }
+    for p in &j.partitions {
+        let _ = writeln!(
+            md,
+            "- partition of host {} ({}): from {:.2} s to {:.2} s{}",
+            p.host,
+            p.how,
+            p.down_s,
+            p.up_s,
+            p.failed.as_ref().map_or(String::new(), |f| format!(", FAILED: {f}"))
+        );
+    }
+    for w in j.windows {
+        let _ = writeln!(md, "- loss window: {} from {:.2} s to {:.2} s", w.cause, w.from_s, w.to_s);
+    }
+    let _ = writeln!(
+        md,
+        "\nSamples lost by robots no fault hit: {} outside the windows, {} inside them.\n",
+        j.samples_lost_outside_windows, j.samples_lost_inside_windows
+    );
 }
 
 /// The fields of `value`'s JSON object, in the order the file holds them (read off the pretty
@@ -316,6 +419,7 @@ mod tests {
             faults: &[],
             limits: &limits,
             supervisor_events: &[],
+            hosts: None,
         };
         let top = fields_in_order(&doc);
         assert_eq!(
@@ -352,7 +456,7 @@ mod tests {
         assert_eq!(check, ["name", "measured", "limit", "ok", "detail"]);
         assert!(documented(docs, &check), "docs/SOAK.md does not list an invariant's fields as {check:?}");
         let lim = fields_in_order(&limits);
-        assert_eq!((lim.len(), sorted(lim.clone())), (8, lim));
+        assert_eq!((lim.len(), sorted(lim.clone())), (10, lim));
         let rec = fields_in_order(&recoveries[0]);
         assert_eq!((rec.len(), sorted(rec.clone())), (6, rec));
         // The values are the ones given, of their JSON types.

@@ -71,6 +71,9 @@ pub struct Sampler {
     pub robot_beats: BTreeMap<u32, (String, Heartbeat)>,
     /// The last beat of the discovery (any incarnation).
     pub discovery_beat: Option<Heartbeat>,
+    /// Every look at each robot incarnation's beat, by pid: (seconds since the run's start,
+    /// steps, samples missed), so a soak across hosts can tell when gaps were seen.
+    pub robot_series: BTreeMap<u32, Vec<(f64, u64, u64)>>,
     /// Inodes of /dev/shm in use that are not the run's, from the one listing at the first look.
     foreign_inodes: Option<u64>,
 }
@@ -153,6 +156,10 @@ impl Sampler {
                 if let Some(beat) = Heartbeat::read(&beat_path(&snap.dir, name)) {
                     if beat.pid == pid {
                         subscriptions = beat.subscriptions;
+                        let series = self.robot_series.entry(pid).or_default();
+                        if series.last().is_none_or(|l| (l.1, l.2) != (beat.steps, beat.samples_missed)) {
+                            series.push((t_s, beat.steps, beat.samples_missed));
+                        }
                         self.robot_beats.insert(pid, (name.clone(), beat));
                     }
                 }
@@ -260,4 +267,49 @@ fn count_tree(dir: &std::path::Path) -> u64 {
             .map(|e| if e.file_type().is_ok_and(|t| t.is_dir()) { 1 + count_tree(&e.path()) } else { 1 })
             .sum()
     })
+}
+
+impl Sampler {
+    /// The accounts of a soak's hosts (host, its start, its accounts) as one, for the report's
+    /// tables and figure: processes named `host-<h>/<name>`, the looks of the same index added
+    /// up (at the first host's times, from `first_start_ns`), the graph the smallest of the
+    /// hosts' graphs (the swarm's graph is whole when every host's is).
+    pub fn merged(parts: &[(u32, u64, &Sampler)], first_start_ns: u64) -> Sampler {
+        let mut s = Sampler::default();
+        let looks = parts.iter().map(|(_, _, p)| p.swarm.len()).min().unwrap_or(0);
+        for i in 0..looks {
+            let (_, start0, s0) = parts[0];
+            let t_s = s0.swarm[i].t_s + start0.saturating_sub(first_start_ns) as f64 / 1e9;
+            let mut p = SwarmPoint { t_s, graph_robots: u64::MAX, ..Default::default() };
+            for q in parts.iter().map(|(_, _, x)| &x.swarm[i]) {
+                p.robots_running += q.robots_running;
+                p.rss_median_kb = p.rss_median_kb.max(q.rss_median_kb);
+                p.rss_max_kb = p.rss_max_kb.max(q.rss_max_kb);
+                p.fds_max = p.fds_max.max(q.fds_max);
+                p.shm_files += q.shm_files;
+                p.steps += q.steps;
+                p.deadline_misses += q.deadline_misses;
+                p.samples_sent += q.samples_sent;
+                p.samples_received += q.samples_received;
+                p.samples_missed += q.samples_missed;
+                p.samples_rejected += q.samples_rejected;
+                p.measurements_missing += q.measurements_missing;
+                p.watchdog_flagged += q.watchdog_flagged;
+                p.graph_robots = p.graph_robots.min(q.graph_robots);
+                p.graph_edges = p.graph_edges.max(q.graph_edges);
+                p.look_ms = p.look_ms.max(q.look_ms);
+            }
+            s.swarm.push(p);
+        }
+        for (host, _, x) in parts {
+            for ((name, inc), series) in &x.processes {
+                let mut series = series.clone();
+                series.name = format!("host-{host}/{name}");
+                s.processes.insert((series.name.clone(), *inc), series);
+            }
+            s.robot_beats.extend(x.robot_beats.iter().map(|(k, v)| (*k, v.clone())));
+            s.robot_series.extend(x.robot_series.iter().map(|(k, v)| (*k, v.clone())));
+        }
+        s
+    }
 }
