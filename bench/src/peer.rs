@@ -12,7 +12,7 @@ use crate::payload::{self, BASIS_LEN};
 use crate::transport::{Place, Rx, RxSpec, Tx, TxSpec};
 use covey_node::clock::{monotonic_ns, Periodic};
 use covey_node::counters::NanosHistogram;
-use covey_node::links::Links;
+use covey_node::links::{Links, Local};
 use covey_node::rt::{self, RtApplied, RtSettings};
 use covey_node::spec::Period;
 use covey_node::transport::RunPrefix;
@@ -248,7 +248,8 @@ fn neighbours(
 
 fn robot_loop(place: &Place, spec: &LoopSpec, stop: &AtomicBool) -> Result<PeerReport, BenchError> {
     let period = Period::from_hz(spec.rate_hz)?.ns();
-    let links = Links::open(&place.prefix, spec.robots, &format!("bench-loop-{}", spec.own))?;
+    // Single-threaded ports, as a robot's control loop owns them.
+    let links = Links::<Local>::open_as(&place.prefix, spec.robots, &format!("bench-loop-{}", spec.own))?;
     let publisher = links.state_publisher(spec.own)?;
     let subs = spec
         .neighbours

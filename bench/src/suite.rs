@@ -1,10 +1,12 @@
 //! `covey bench`: every case at every load, then the outputs.
 
+mod messaging;
+
 use crate::case::{Case, Figures, Key, Metric, Transport, WakeMode};
 use crate::env::Env;
 use crate::error::BenchError;
 use crate::jitter::{self, Swarm};
-use crate::latency::{self, PingPongBudget};
+use crate::latency::PingPongBudget;
 use crate::load::{self, Load, LoadFacts};
 use crate::report::{self, Measured};
 use crate::schema::Target;
@@ -21,9 +23,6 @@ use std::sync::Arc;
 pub const FULL_LOADS: [usize; 5] = [0, 20, 100, 200, 500];
 /// The loads of a quick run.
 pub const QUICK_LOADS: [usize; 2] = [0, 20];
-/// The cross-process transports.
-pub const CROSS_PROCESS: [Transport; 4] =
-    [Transport::Covey, Transport::Iceoryx2Raw, Transport::Uds, Transport::Udp];
 /// The fan-out cases' publishing period.
 pub const FANOUT_INTERVAL_NS: u64 = 1_000_000;
 /// The jitter loops' rates.
@@ -179,64 +178,6 @@ impl Runner<'_> {
                 self.settings.push((role, a));
             }
         }
-    }
-
-    fn messaging(&mut self, load: usize) -> Result<(), BenchError> {
-        let budget = self.plan.ping;
-        for transport in CROSS_PROCESS.into_iter().chain([Transport::Crossbeam]) {
-            for wake in [WakeMode::Poll, WakeMode::Event] {
-                self.env.check()?;
-                let what = format!("ping-pong over {} ({}) at load {load}", transport.label(), wake.label());
-                let r = if transport == Transport::Crossbeam {
-                    latency::crossbeam(self.env, wake, budget)
-                } else {
-                    latency::ping_pong(self.env, transport, wake, budget)
-                };
-                if let Some(p) = self.outcome(&what, r)? {
-                    let mut s = p.settings.into_iter();
-                    self.note(format!("{} sender", transport.label()), s.next());
-                    self.note(format!("{} echo", transport.label()), s.next());
-                    self.push(Key::new(Metric::LatencyOneway, transport, wake, 1, load, None), p.oneway);
-                    self.push(Key::new(Metric::LatencyRtt, transport, wake, 1, load, None), p.rtt);
-                }
-            }
-            self.step();
-        }
-        for n in self.plan.fanouts.clone() {
-            for transport in CROSS_PROCESS {
-                for wake in [WakeMode::Poll, WakeMode::Event] {
-                    self.env.check()?;
-                    let what = format!(
-                        "fan-out to {n} over {} ({}) at load {load}",
-                        transport.label(),
-                        wake.label()
-                    );
-                    let r = latency::fanout(
-                        self.env,
-                        transport,
-                        wake,
-                        n,
-                        self.plan.fanout_samples,
-                        FANOUT_INTERVAL_NS,
-                    );
-                    if let Some(f) = self.outcome(&what, r)? {
-                        if f.incomplete > 0 {
-                            let note = format!(
-                                "{what}: {} of {} samples missed some receiver (its buffer overflowed before it ran) and are not in the figures",
-                                f.incomplete, self.plan.fanout_samples
-                            );
-                            if !self.quiet {
-                                eprintln!("covey bench: {note}");
-                            }
-                            self.notes.push(note);
-                        }
-                        self.push(Key::new(Metric::LatencyOneway, transport, wake, n, load, None), f.to_last);
-                    }
-                    self.step();
-                }
-            }
-        }
-        Ok(())
     }
 
     fn timing(&mut self, load: usize, swarm: &Swarm) -> Result<(), BenchError> {

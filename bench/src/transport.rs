@@ -3,7 +3,9 @@
 //!
 //! Robots are numbered as in a swarm: the bench process is robot 0, its peers robots 1..=N.
 //!
-//! - `covey`: [`Links`] of the case's run prefix, robot `s`'s state publisher (a sample built and
+//! - `covey`: [`Links`] of the case's run prefix (the single-threaded variant [`Local`], as a
+//!   robot's control loop opens its own ports and the subscriptions it holds before the run),
+//!   robot `s`'s state publisher (a sample built and
 //!   sent as a robot's publish does), a subscription per receiver, and the receiver's
 //!   `covey_wire` checks (`to_state`); woken, the sender notifies each receiver's own wake event
 //!   (`covey/robot/<r>/wake`).
@@ -18,7 +20,7 @@ use crate::error::BenchError;
 use crate::payload::{self, BASIS_LEN, WIRE_BYTES};
 use covey_core::Region;
 use covey_node::clock::monotonic_ns;
-use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
+use covey_node::links::{Links, Local, StatePublisher, StateSubscriber, Wake, WakeNotifier};
 use covey_node::transport::RunPrefix;
 use covey_wire::RobotStateSample;
 use iceoryx2::prelude::*;
@@ -101,7 +103,7 @@ fn raw_event(
 }
 
 enum TxKind {
-    Covey { _links: Links, publisher: StatePublisher, wakers: Vec<WakeNotifier> },
+    Covey { _links: Links<Local>, publisher: StatePublisher<Local>, wakers: Vec<WakeNotifier<Local>> },
     Raw { _node: Box<Node<ipc::Service>>, publisher: Box<RawPublisher>, notifier: Option<Box<RawNotifier>> },
     Uds { socket: UnixDatagram, dests: Vec<PathBuf> },
     Udp { socket: UdpSocket, dests: Vec<SocketAddr> },
@@ -132,7 +134,7 @@ impl Tx {
         let event = spec.wake == WakeMode::Event;
         let kind = match spec.transport {
             Transport::Covey => {
-                let links = Links::open(&place.prefix, 16, &format!("bench-tx-{}", spec.own))?;
+                let links = Links::<Local>::open_as(&place.prefix, 16, &format!("bench-tx-{}", spec.own))?;
                 let publisher = links.state_publisher(spec.own)?;
                 let wakers = if event {
                     spec.receivers.iter().map(|(r, _)| links.robot_waker(*r)).collect::<Result<_, _>>()?
@@ -234,10 +236,24 @@ impl Tx {
 }
 
 enum RxKind {
-    Covey { _links: Links, subscriber: Box<StateSubscriber>, wake: Option<Box<Wake>>, region: Region },
-    Raw { _node: Box<Node<ipc::Service>>, subscriber: Box<RawSubscriber>, listener: Option<Box<RawListener>> },
-    Uds { socket: UnixDatagram, path: PathBuf },
-    Udp { socket: UdpSocket },
+    Covey {
+        _links: Links<Local>,
+        subscriber: Box<StateSubscriber<Local>>,
+        wake: Option<Box<Wake<Local>>>,
+        region: Region,
+    },
+    Raw {
+        _node: Box<Node<ipc::Service>>,
+        subscriber: Box<RawSubscriber>,
+        listener: Option<Box<RawListener>>,
+    },
+    Uds {
+        socket: UnixDatagram,
+        path: PathBuf,
+    },
+    Udp {
+        socket: UdpSocket,
+    },
 }
 
 /// Robot `own`'s receiver of robot `from`'s samples.
@@ -269,7 +285,7 @@ impl Rx {
         let event = spec.wake == WakeMode::Event;
         let kind = match spec.transport {
             Transport::Covey => {
-                let links = Links::open(&place.prefix, 16, &format!("bench-rx-{}", spec.own))?;
+                let links = Links::<Local>::open_as(&place.prefix, 16, &format!("bench-rx-{}", spec.own))?;
                 let subscriber = links.state_subscriber(spec.from)?;
                 let wake = if event { Some(Box::new(links.robot_wake(spec.own)?)) } else { None };
                 RxKind::Covey {

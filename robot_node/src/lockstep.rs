@@ -97,7 +97,7 @@ impl Robot {
     /// every neighbour's is open.
     fn await_subscriptions(&mut self, k: u64) -> Result<(), RobotError> {
         self.hood.ask_for_missing(&mut self.acc.counters);
-        self.hood.drop_unused(k, usize::MAX);
+        self.hood.drop_unused(k, usize::MAX, &mut self.acc.meter);
         let subscribed = self.wait_until(LOCKSTEP_WAIT, |r| {
             r.hood.collect(&mut r.acc.counters);
             r.hood.all_subscribed()

@@ -2,14 +2,20 @@
 //! fixed at start-up: the table holds at most [`LINK_CAPACITY`] subscriptions, and the opener
 //! thread that opens (and closes) them talks to the control loop through bounded channels made
 //! at start-up (`opener`), so nothing here allocates on the control thread once the run is going.
+//!
+//! A subscription opened on the control thread before the run (the initial neighbours) is of the
+//! single-threaded variant ([`Local`]: no mutex per receive); one the opener thread opened is
+//! thread-safe, as it had to move to the control thread. Closing a `Local` one happens on the
+//! control thread (it cannot move), charged to iceoryx2's connection phase.
 
 use crate::graph::GraphView;
 use crate::opener::{Opened, Opener, LINK_CAPACITY};
+use crate::watch::{charged, AllocMeter, Phase};
 use arrayvec::ArrayVec;
 use covey_core::{NeighbourState, Region, RobotState};
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::{NanosHistogram, ProcessCounters, SequenceTracker};
-use covey_node::links::{LinkError, Links, StateSubscriber};
+use covey_node::links::{LinkError, Links, Local, StateSubscriber};
 use covey_wire::MAX_DEGREE;
 use iceoryx2::port::update_connections::UpdateConnections;
 
@@ -21,10 +27,35 @@ pub struct Received {
     pub publish_ns: u64,
 }
 
+/// A subscription of either variant.
+enum Subscription {
+    /// Opened and owned by the control thread.
+    Own(StateSubscriber<Local>),
+    /// Opened by the opener thread.
+    Moved(StateSubscriber),
+}
+
+impl Subscription {
+    /// The next waiting sample, copied out (`None` also for a failed receive).
+    fn take(&self) -> Option<covey_wire::RobotStateSample> {
+        match self {
+            Subscription::Own(s) => s.receive().ok().flatten().map(|s| *s.payload()),
+            Subscription::Moved(s) => s.receive().ok().flatten().map(|s| *s.payload()),
+        }
+    }
+
+    fn update_connections(&self) {
+        let _ = match self {
+            Subscription::Own(s) => s.update_connections(),
+            Subscription::Moved(s) => s.update_connections(),
+        };
+    }
+}
+
 /// The last few samples of one subscription (a neighbour may run one step ahead in lockstep).
 struct Link {
     id: u32,
-    subscriber: StateSubscriber,
+    subscriber: Subscription,
     /// The last step at which this robot was a neighbour.
     last_needed: u64,
     sequence: SequenceTracker,
@@ -86,7 +117,7 @@ impl NeighbourTable {
     /// The subscription cannot be created.
     pub fn ensure(
         &mut self,
-        links: &Links,
+        links: &Links<Local>,
         id: u32,
         counters: &mut ProcessCounters,
     ) -> Result<(), LinkError> {
@@ -95,8 +126,10 @@ impl NeighbourTable {
         }
         let started = monotonic_ns();
         let subscriber = links.state_subscriber(id)?;
+        let _ = subscriber.update_connections();
         let took_ns = monotonic_ns() - started;
-        self.insert(Opened { id, subscriber: Ok(subscriber), took_ns }, counters);
+        self.subscribe_time.record(took_ns);
+        self.push(id, Subscription::Own(subscriber), counters);
         Ok(())
     }
 
@@ -129,23 +162,21 @@ impl NeighbourTable {
             self.pending_count -= 1;
         }
         self.subscribe_time.record(opened.took_ns);
-        let subscriber = match opened.subscriber {
-            Ok(s) => s,
-            Err(_) => {
-                counters.reject("a neighbour subscription could not be opened");
-                return;
-            }
-        };
-        let link = Link {
-            id: opened.id,
-            subscriber,
-            last_needed: 0,
-            sequence: SequenceTracker::default(),
-            recent: [None; 3],
-        };
+        match opened.subscriber {
+            Ok(s) => self.push(opened.id, Subscription::Moved(s), counters),
+            Err(_) => counters.reject("a neighbour subscription could not be opened"),
+        }
+    }
+
+    fn push(&mut self, id: u32, subscriber: Subscription, counters: &mut ProcessCounters) {
+        let link =
+            Link { id, subscriber, last_needed: 0, sequence: SequenceTracker::default(), recent: [None; 3] };
         if let Err(full) = self.links.try_push(link) {
             counters.subscriptions_refused += 1;
-            self.opener.retire(full.element().subscriber);
+            match full.element().subscriber {
+                Subscription::Moved(s) => self.opener.retire(s),
+                Subscription::Own(s) => drop(s),
+            }
         } else {
             counters.subscriptions += 1;
         }
@@ -155,7 +186,14 @@ impl NeighbourTable {
     /// have not been neighbours for `keep` steps (at most `limit`, on the opener thread): a robot's
     /// subscriptions (and the memory and file descriptors they hold, on both sides) stay about
     /// its degree, not everyone it ever met. Returns how many were closed.
-    pub fn retain_recent(&mut self, ids: &[u32], step: u64, keep: u64, limit: usize) -> usize {
+    pub fn retain_recent(
+        &mut self,
+        ids: &[u32],
+        step: u64,
+        keep: u64,
+        limit: usize,
+        meter: &mut AllocMeter,
+    ) -> usize {
         for l in self.links.as_mut_slice() {
             if ids.contains(&l.id) {
                 l.last_needed = step;
@@ -165,8 +203,10 @@ impl NeighbourTable {
         let mut i = 0;
         while i < self.links.len() && closed < limit {
             if self.links[i].last_needed + keep < step {
-                let link = self.links.swap_remove(i);
-                self.opener.retire(link.subscriber);
+                match self.links.swap_remove(i).subscriber {
+                    Subscription::Moved(s) => self.opener.retire(s),
+                    Subscription::Own(s) => charged!(meter, Phase::Iceoryx2Connections, drop(s)),
+                }
                 closed += 1;
             } else {
                 i += 1;
@@ -179,7 +219,7 @@ impl NeighbourTable {
     /// it inside `receive` otherwise; called apart so that its cost is accounted apart).
     pub fn update_connections(&self) {
         for link in self.links.iter() {
-            let _ = link.subscriber.update_connections();
+            link.subscriber.update_connections();
         }
     }
 
@@ -187,11 +227,7 @@ impl NeighbourTable {
     /// fails) and keeps the accepted ones by step.
     pub fn drain(&mut self, counters: &mut ProcessCounters) {
         for link in self.links.as_mut_slice() {
-            loop {
-                let sample = match link.subscriber.receive() {
-                    Ok(Some(s)) => *s.payload(),
-                    Ok(None) | Err(_) => break,
-                };
+            while let Some(sample) = link.subscriber.take() {
                 counters.samples_received += 1;
                 match sample.to_state(link.id, &self.region, self.basis_len) {
                     Ok(state) => {
@@ -255,7 +291,7 @@ impl Neighbourhood {
     /// The subscription cannot be created.
     pub fn subscribe_now(
         &mut self,
-        links: &Links,
+        links: &Links<Local>,
         id: u32,
         counters: &mut ProcessCounters,
     ) -> Result<(), LinkError> {
@@ -288,8 +324,8 @@ impl Neighbourhood {
 
     /// Notes the named neighbours as needed at `step` and closes at most `limit` subscriptions
     /// unused for [`KEEP_UNUSED_STEPS`] steps.
-    pub fn drop_unused(&mut self, step: u64, limit: usize) {
-        self.table.retain_recent(&self.ids, step, KEEP_UNUSED_STEPS, limit);
+    pub fn drop_unused(&mut self, step: u64, limit: usize, meter: &mut AllocMeter) {
+        self.table.retain_recent(&self.ids, step, KEEP_UNUSED_STEPS, limit, meter);
     }
 
     /// Takes the subscriptions the opener thread has finished.

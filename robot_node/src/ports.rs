@@ -1,6 +1,10 @@
 //! A robot's iceoryx2 ports apart from its neighbour subscriptions: its state publisher, the
 //! oracle's client, the graph subscriber and the wake events. Each call charges what iceoryx2
 //! allocates inside it to the meter's iceoryx2 phases, so that covey's own count stays at zero.
+//!
+//! They are opened and used by the control thread only, so they are of the single-threaded
+//! variant ([`Local`]); the lockstep announcer's notifiers come from the thread-safe node the
+//! opener thread shares.
 
 use crate::accounts::{Accounts, Answer};
 use crate::error::{link_err, RobotError};
@@ -9,22 +13,22 @@ use crate::watch::{charged, Phase};
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::lockstep::Announcer;
-use covey_node::links::{GraphSubscriber, Ipc, Links, OracleClient, StatePublisher};
+use covey_node::links::{GraphSubscriber, Links, Local, OracleClient, StatePublisher};
 use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
 
-type Pending = PendingResponse<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
+type Pending = PendingResponse<Local, MeasurementRequest, (), MeasurementResponse, ()>;
 
 /// The ports of robot `id`.
 pub struct Ports {
     id: u32,
-    publisher: StatePublisher,
+    publisher: StatePublisher<Local>,
     /// The sequence number of the next state sample.
     sequence: u64,
-    graph: GraphSubscriber,
-    oracle: OracleClient,
+    graph: GraphSubscriber<Local>,
+    oracle: OracleClient<Local>,
     /// The request in flight: its step and its pending response.
     pending: Option<(u64, Pending)>,
     /// Lockstep only: the barrier its states are announced at and it sleeps on until discovery
@@ -34,14 +38,16 @@ pub struct Ports {
 }
 
 impl Ports {
-    /// Opens the ports of robot `id` around its own `publisher`.
+    /// Opens the ports of robot `id` around its own `publisher` (the lockstep announcer on
+    /// `shared`).
     ///
     /// # Errors
     /// A port cannot be opened.
     pub fn open(
-        links: &Links,
+        links: &Links<Local>,
+        shared: &Links,
         id: u32,
-        publisher: StatePublisher,
+        publisher: StatePublisher<Local>,
         lockstep: bool,
     ) -> Result<Self, RobotError> {
         Ok(Ports {
@@ -51,7 +57,7 @@ impl Ports {
             graph: links.graph_subscriber()?,
             oracle: links.oracle_client(id)?,
             pending: None,
-            announcer: if lockstep { Some(Announcer::open(links)?) } else { None },
+            announcer: if lockstep { Some(Announcer::open(shared)?) } else { None },
         })
     }
 

@@ -18,7 +18,7 @@ use crate::watch::Beats;
 use covey_core::Controller;
 use covey_node::counters::ProcessCounters;
 use covey_node::heartbeat::{beat_path, HeartbeatWriter};
-use covey_node::links::{robot_node_name, Links};
+use covey_node::links::{robot_node_name, Links, Local};
 use covey_node::{rt, Mode, RunSpec};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -79,13 +79,23 @@ pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
             .map_err(|e| RobotError::Spec(e.to_string()))?;
     controller.reserve_neighbours(covey_wire::MAX_DEGREE);
     let deadline = Deadline::after(spec.connect_timeout_s);
-    let links = Arc::new(Links::open(&spec.prefix(), n, &robot_node_name(id))?);
+    // Two nodes: the control thread's own ports (single-threaded: no mutex per call), and a
+    // thread-safe one whose subscriptions the opener thread opens and hands to the loop.
+    let links = Links::<Local>::open_as(&spec.prefix(), n, &robot_node_name(id))?;
+    let shared = match Links::open(&spec.prefix(), n, &format!("{}-opener", robot_node_name(id))) {
+        Ok(l) => Arc::new(l),
+        Err(e) => {
+            drop(links);
+            startup::leave_no_trace(&spec.prefix(), n);
+            return Err(e.into());
+        }
+    };
     let publisher = match startup::own_publisher(&links, id, deadline, &stop)
         .and_then(|p| startup::wait_for_peers(&links, deadline, &stop).map(|()| p))
     {
         Ok(p) => p,
         Err(e) => {
-            drop(links);
+            drop((links, shared));
             startup::leave_no_trace(&spec.prefix(), n);
             return Err(e);
         }
@@ -114,11 +124,11 @@ pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         eprintln!("robot {id}: no heartbeat file: {e}");
     }
     let beats = Beats::new(beat_writer.ok().map(|w| record.spool(w)), beat_every);
-    let table = NeighbourTable::new(scenario.region.clone(), m, n, Opener::spawn(Arc::clone(&links))?);
+    let table = NeighbourTable::new(scenario.region.clone(), m, n, Opener::spawn(Arc::clone(&shared))?);
     let mut robot = Robot {
         id,
         law: Law::new(controller),
-        ports: Ports::open(&links, id, publisher, spec.mode == Mode::Lockstep)?,
+        ports: Ports::open(&links, &shared, id, publisher, spec.mode == Mode::Lockstep)?,
         graph: GraphView::new(n as u32),
         hood: Neighbourhood::new(table),
         acc: Accounts::new(counters, spec.watchdog_overruns, beats),
@@ -160,7 +170,7 @@ pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
 /// Subscribes, before the run starts, to the neighbours of the initial placement (every process
 /// knows it from the scenario): opening a subscription costs milliseconds, and tens of
 /// milliseconds when hundreds of processes do it at once, which must not happen in the loop.
-fn subscribe_initial_neighbours(robot: &mut Robot, links: &Links) -> Result<(), RobotError> {
+fn subscribe_initial_neighbours(robot: &mut Robot, links: &Links<Local>) -> Result<(), RobotError> {
     let graph = covey_core::NeighbourGraph::delaunay(&robot.scenario.initial_positions)
         .map_err(|e| RobotError::Spec(e.to_string()))?;
     for &j in graph.neighbours(robot.id as usize) {

@@ -149,7 +149,7 @@ impl Robot {
     /// the one /dev/shm directory, stalling every process of the run.
     fn tend_subscriptions(&mut self, tick: u64) {
         let close = if (tick + u64::from(self.id)) % 2 == 0 { 2 } else { 0 };
-        self.hood.drop_unused(tick, close);
+        self.hood.drop_unused(tick, close, &mut self.acc.meter);
         self.hood.ask_for_missing(&mut self.acc.counters);
         self.hood.collect(&mut self.acc.counters);
     }

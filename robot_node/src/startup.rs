@@ -7,6 +7,7 @@ use covey_node::links::{Ipc, Links, PublisherRefusal, StatePublisher};
 use covey_node::transport::RunPrefix;
 use iceoryx2::node::{Node, NodeState};
 use iceoryx2::prelude::CallbackProgression;
+use iceoryx2::service::Service;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -38,12 +39,12 @@ impl Deadline {
 ///
 /// # Errors
 /// The slot stays taken, the service cannot be opened, or a stop was requested.
-pub fn own_publisher(
-    links: &Links,
+pub fn own_publisher<S: Service>(
+    links: &Links<S>,
     id: u32,
     deadline: Deadline,
     stop: &AtomicBool,
-) -> Result<StatePublisher, RobotError> {
+) -> Result<StatePublisher<S>, RobotError> {
     loop {
         match links.try_state_publisher(id) {
             Ok(p) => return Ok(p),
@@ -70,9 +71,13 @@ pub fn own_publisher(
 ///
 /// # Errors
 /// One of them is not up by the deadline (named in the error), or a stop was requested.
-pub fn wait_for_peers(links: &Links, deadline: Deadline, stop: &AtomicBool) -> Result<(), RobotError> {
-    type Probe = fn(&Links) -> bool;
-    let peers: [(&'static str, Probe); 2] = [
+pub fn wait_for_peers<S: Service>(
+    links: &Links<S>,
+    deadline: Deadline,
+    stop: &AtomicBool,
+) -> Result<(), RobotError> {
+    type Probe<S> = fn(&Links<S>) -> bool;
+    let peers: [(&'static str, Probe<S>); 2] = [
         ("the sensor oracle (no server on its service)", Links::oracle_server_present),
         ("the discovery service (no publisher of the graph)", Links::graph_publisher_present),
     ];

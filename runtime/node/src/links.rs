@@ -24,8 +24,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc_threadsafe, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::prelude::{ipc, ipc_threadsafe, NodeBuilder, NodeName, ServiceName, SignalHandlingMode};
 use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::Service;
 use std::fmt;
 
 /// Samples a subscriber to a robot's state holds before the oldest is dropped (and counted as
@@ -63,17 +64,24 @@ pub fn oracle_shard_of(id: u32, robots: usize) -> usize {
     id as usize % oracle_shards(robots)
 }
 
-/// The thread-safe variant (same shared memory as `ipc`, ports `Send`): a robot opens
-/// subscriptions on a helper thread and hands them to its control loop.
+/// The thread-safe variant (same shared memory as `ipc`, ports `Send` and `Sync`, a mutex
+/// locked in every call): for ports that move between threads or are shared by them (the
+/// oracle's workers; a subscription a robot's helper thread opens for its control loop).
 pub type Ipc = ipc_threadsafe::Service;
-pub type StatePublisher = Publisher<Ipc, RobotStateSample, ()>;
-pub type StateSubscriber = Subscriber<Ipc, RobotStateSample, ()>;
-pub type GraphPublisher = Publisher<Ipc, GraphSample, ()>;
-pub type GraphSubscriber = Subscriber<Ipc, GraphSample, ()>;
-pub type OracleServer = Server<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
-pub type OracleClient = Client<Ipc, MeasurementRequest, (), MeasurementResponse, ()>;
-pub type Wake = Listener<Ipc>;
-pub type WakeNotifier = Notifier<Ipc>;
+/// The single-threaded variant, for ports one thread opens and owns (a robot's publisher, graph
+/// subscription, oracle client and the subscriptions it opens before its run): no mutex per call
+/// (measured in `bench/benches/ports.rs`: 30-80 ns less per receive, about 90 ns less per sample
+/// sent and received, in one process).
+pub type Local = ipc::Service;
+/// The ports of [`Links`], by service variant ([`Ipc`] unless named).
+pub type StatePublisher<S = Ipc> = Publisher<S, RobotStateSample, ()>;
+pub type StateSubscriber<S = Ipc> = Subscriber<S, RobotStateSample, ()>;
+pub type GraphPublisher<S = Ipc> = Publisher<S, GraphSample, ()>;
+pub type GraphSubscriber<S = Ipc> = Subscriber<S, GraphSample, ()>;
+pub type OracleServer<S = Ipc> = Server<S, MeasurementRequest, (), MeasurementResponse, ()>;
+pub type OracleClient<S = Ipc> = Client<S, MeasurementRequest, (), MeasurementResponse, ()>;
+pub type Wake<S = Ipc> = Listener<S>;
+pub type WakeNotifier<S = Ipc> = Notifier<S>;
 
 /// An iceoryx2 port or service could not be opened.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -109,33 +117,47 @@ pub enum PublisherRefusal {
     Other,
 }
 
-/// One process's node in a run, and the builders of its ports.
-pub struct Links {
-    pub node: Node<Ipc>,
+/// One process's node in a run, and the builders of its ports, of the service variant `S`
+/// ([`Ipc`], the thread-safe one, unless named: [`Links::open`]; [`Local`] through
+/// [`Links::open_as`]).
+pub struct Links<S: Service = Ipc> {
+    pub node: Node<S>,
     robots: usize,
     prefix: RunPrefix,
 }
 
-impl fmt::Debug for Links {
+impl<S: Service> fmt::Debug for Links<S> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Links").field("node", self.node.name()).field("robots", &self.robots).finish()
     }
 }
 
 impl Links {
-    /// Creates the node `node_name` in the run `prefix` sized for `robots` robots. Signals are
-    /// left to the process (covey's processes handle SIGTERM and SIGINT themselves).
+    /// Creates the thread-safe node `node_name` in the run `prefix` sized for `robots` robots
+    /// ([`Links::open_as`] of [`Ipc`]).
     ///
     /// # Errors
     /// The node cannot be created.
     pub fn open(prefix: &RunPrefix, robots: usize, node_name: &str) -> Result<Self, LinkError> {
+        Self::open_as(prefix, robots, node_name)
+    }
+}
+
+impl<S: Service> Links<S> {
+    /// Creates the node `node_name` of the variant `S` in the run `prefix` sized for `robots`
+    /// robots. Signals are left to the process (covey's processes handle SIGTERM and SIGINT
+    /// themselves).
+    ///
+    /// # Errors
+    /// The node cannot be created.
+    pub fn open_as(prefix: &RunPrefix, robots: usize, node_name: &str) -> Result<Self, LinkError> {
         let config = prefix.config(robots);
         let nn = NodeName::new(node_name).map_err(|e| fail(format!("node name {node_name}"))(&e))?;
         let node = NodeBuilder::new()
             .name(&nn)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
+            .create::<S>()
             .map_err(|e| fail(format!("iceoryx2 node {node_name}"))(&e))?;
         Ok(Links { node, robots, prefix: prefix.clone() })
     }
@@ -167,7 +189,7 @@ impl Links {
         &self,
         id: u32,
     ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, RobotStateSample, ()>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, RobotStateSample, ()>,
         LinkError,
     > {
         let what = format!("the state service of robot {id}");
@@ -176,7 +198,9 @@ impl Links {
             .publish_subscribe::<RobotStateSample>()
             .max_publishers(1)
             .max_subscribers(self.state_subscribers())
-            .max_nodes(self.ports() + 4)
+            // A robot may hold a subscription on each of its two nodes (links of its loop's
+            // own and of its opener thread) while one replaces the other.
+            .max_nodes(2 * self.ports() + 4)
             .history_size(2)
             .subscriber_max_buffer_size(STATE_BUFFER)
             .open_or_create()
@@ -187,7 +211,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened, or it already has its publisher.
-    pub fn state_publisher(&self, id: u32) -> Result<StatePublisher, LinkError> {
+    pub fn state_publisher(&self, id: u32) -> Result<StatePublisher<S>, LinkError> {
         self.state_service(id)?
             .publisher_builder()
             .create()
@@ -199,7 +223,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened, or its publisher cannot be created.
-    pub fn try_state_publisher(&self, id: u32) -> Result<StatePublisher, (PublisherRefusal, LinkError)> {
+    pub fn try_state_publisher(&self, id: u32) -> Result<StatePublisher<S>, (PublisherRefusal, LinkError)> {
         use iceoryx2::port::publisher::PublisherCreateError;
         let factory = self.state_service(id).map_err(|e| (PublisherRefusal::Other, e))?;
         factory.publisher_builder().create().map_err(|e| {
@@ -222,7 +246,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened or has no room for another subscriber.
-    pub fn state_subscriber(&self, id: u32) -> Result<StateSubscriber, LinkError> {
+    pub fn state_subscriber(&self, id: u32) -> Result<StateSubscriber<S>, LinkError> {
         self.state_service(id)?
             .subscriber_builder()
             .create()
@@ -232,10 +256,8 @@ impl Links {
     fn graph_service(
         &self,
         how: Opening,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, GraphSample, ()>,
-        LinkError,
-    > {
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, GraphSample, ()>, LinkError>
+    {
         let what = "the graph service";
         let builder = self
             .node
@@ -260,7 +282,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened or already has its publisher.
-    pub fn graph_publisher(&self) -> Result<GraphPublisher, LinkError> {
+    pub fn graph_publisher(&self) -> Result<GraphPublisher<S>, LinkError> {
         self.graph_service(Opening::OrCreate)?
             .publisher_builder()
             .create()
@@ -269,7 +291,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened.
-    pub fn graph_subscriber(&self) -> Result<GraphSubscriber, LinkError> {
+    pub fn graph_subscriber(&self) -> Result<GraphSubscriber<S>, LinkError> {
         self.graph_service(Opening::OrCreate)?
             .subscriber_builder()
             .create()
@@ -280,7 +302,7 @@ impl Links {
         &self,
         service: Result<ServiceName, impl fmt::Debug>,
         what: &str,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, LinkError> {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, LinkError> {
         self.node
             .service_builder(&name(service, what)?)
             .event()
@@ -308,7 +330,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened.
-    pub fn robot_wake(&self, id: u32) -> Result<Wake, LinkError> {
+    pub fn robot_wake(&self, id: u32) -> Result<Wake<S>, LinkError> {
         let what = format!("the wake event of robot {id}");
         self.event_service(ServiceNames::robot_wake(id), &what)?
             .listener_builder()
@@ -320,7 +342,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened.
-    pub fn robot_waker(&self, id: u32) -> Result<WakeNotifier, LinkError> {
+    pub fn robot_waker(&self, id: u32) -> Result<WakeNotifier<S>, LinkError> {
         let what = format!("a notifier of robot {id}");
         self.event_service(ServiceNames::robot_wake(id), &what)?
             .notifier_builder()
@@ -330,7 +352,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened.
-    pub fn discovery_wake(&self) -> Result<Wake, LinkError> {
+    pub fn discovery_wake(&self) -> Result<Wake<S>, LinkError> {
         let what = "the wake event of discovery";
         self.event_service(ServiceNames::discovery_wake(), what)?
             .listener_builder()
@@ -340,7 +362,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened.
-    pub fn discovery_waker(&self) -> Result<WakeNotifier, LinkError> {
+    pub fn discovery_waker(&self) -> Result<WakeNotifier<S>, LinkError> {
         let what = "a notifier of discovery";
         self.event_service(ServiceNames::discovery_wake(), what)?
             .notifier_builder()
@@ -350,7 +372,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened.
-    pub fn oracle_wake(&self) -> Result<Wake, LinkError> {
+    pub fn oracle_wake(&self) -> Result<Wake<S>, LinkError> {
         let what = "the wake event of the oracle";
         self.event_service(ServiceNames::oracle_wake(), what)?
             .listener_builder()
@@ -360,7 +382,7 @@ impl Links {
 
     /// # Errors
     /// The service cannot be opened.
-    pub fn oracle_waker(&self) -> Result<WakeNotifier, LinkError> {
+    pub fn oracle_waker(&self) -> Result<WakeNotifier<S>, LinkError> {
         let what = "a notifier of the oracle";
         self.event_service(ServiceNames::oracle_wake(), what)?
             .notifier_builder()
@@ -374,7 +396,7 @@ impl Links {
         how: Opening,
     ) -> Result<
         iceoryx2::service::port_factory::request_response::PortFactory<
-            Ipc,
+            S,
             MeasurementRequest,
             (),
             MeasurementResponse,
@@ -412,7 +434,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened or already has its server.
-    pub fn oracle_server(&self, shard: usize) -> Result<OracleServer, LinkError> {
+    pub fn oracle_server(&self, shard: usize) -> Result<OracleServer<S>, LinkError> {
         self.oracle_service(shard, Opening::OrCreate)?
             .server_builder()
             .create()
@@ -423,7 +445,7 @@ impl Links {
     ///
     /// # Errors
     /// The service cannot be opened.
-    pub fn oracle_client(&self, id: u32) -> Result<OracleClient, LinkError> {
+    pub fn oracle_client(&self, id: u32) -> Result<OracleClient<S>, LinkError> {
         self.oracle_service(oracle_shard_of(id, self.robots), Opening::OrCreate)?
             .client_builder()
             .create()
