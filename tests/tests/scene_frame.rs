@@ -3,6 +3,7 @@
 //! frame is a PNG of the stated size with the robots' colour where the run's last step put the
 //! robots (trajectory.csv) and not where they started; a time past the end, a time that is not
 //! one, a file that is not a recording and a recording without its scene are refused in one line.
+//! `--display-hz` sets how many scenes a recording holds.
 
 use covey_tests::{assert_refused, covey, stdout, Covey, Scratch};
 use std::path::Path;
@@ -133,4 +134,35 @@ fn copy_without(from: &Path, to: &Path, topic: &str) {
         }
     }
     w.finish().unwrap();
+}
+
+/// Messages on `topic` in the MCAP file's summary.
+fn count(file: &Path, topic: &str) -> u64 {
+    let buf = std::fs::read(file).unwrap();
+    let summary = mcap::Summary::read(&buf).unwrap().expect("a summary");
+    let stats = summary.stats.expect("statistics");
+    let ids: Vec<u16> = summary.channels.values().filter(|c| c.topic == topic).map(|c| c.id).collect();
+    ids.iter().map(|id| stats.channel_message_counts.get(id).copied().unwrap_or(0)).sum()
+}
+
+#[test]
+fn the_display_rate_sets_how_often_the_scene_is_recorded() {
+    let dir = Scratch::new("display-hz");
+    // 1 s of dt = 0.01: at 5 Hz a scene every 20th step (0, 20, ..., 100), at the default every 5th.
+    for (hz, scenes) in [(Some("5"), 6), (None, 21)] {
+        let file = dir.join(&format!("sim-{}.mcap", hz.unwrap_or("default")));
+        let mut c =
+            Covey::simulate("paper-consensus", &dir.join("sim")).duration(1.0).flag("record", file.display());
+        if let Some(hz) = hz {
+            c = c.flag("display-hz", hz);
+        }
+        c.succeeds(dir.path());
+        assert_eq!(count(&file, "/covey/scene"), scenes, "--display-hz {hz:?}");
+        assert_eq!(count(&file, "/covey/robot/0/state"), 101, "the states do not depend on it");
+    }
+    let sim = ["simulate", "--preset", "paper-consensus", "--duration", "0.1"];
+    let o = covey(&[&sim[..], &["--record", "x.mcap", "--display-hz", "0"]].concat(), dir.path());
+    assert_refused("a display rate of 0", &o, "--display-hz");
+    let o = covey(&[&sim[..], &["--display-hz", "5"]].concat(), dir.path());
+    assert_refused("a display rate with nothing to record", &o, "--display-hz needs --record");
 }
