@@ -2,7 +2,8 @@
 //! writer: the entities of a topic accumulate by `id` (a new one replaces the old), deletions
 //! remove those older than their timestamp (one `id`, or all), and an entity with a nonzero
 //! `lifetime` is gone that long after its timestamp. What is left at a time is what a frame
-//! draws (`frame.rs`).
+//! draws (`frame.rs`). The types are its own, from foxglove's schema, not the recorder's
+//! (covey-recorder's `scene`): a field the writer spelt wrong must not read back as right.
 
 use serde::Deserialize;
 
