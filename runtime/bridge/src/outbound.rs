@@ -94,6 +94,8 @@ pub struct Outbound {
     last_sent_ns: u64,
     pub batches: u64,
     pub states: u64,
+    /// Lockstep: states sent again (see [`RESEND_NS`]), not in `states`.
+    pub resent: u64,
     pub bytes: u64,
     /// First state of a batch in hand to Zenoh's put returned (the bridge's own time).
     pub work: NanosHistogram,
@@ -120,6 +122,7 @@ impl Outbound {
             last_sent_ns: 0,
             batches: 0,
             states: 0,
+            resent: 0,
             bytes: 0,
             work: NanosHistogram::default(),
             pickup: NanosHistogram::default(),
@@ -162,6 +165,7 @@ impl Outbound {
                 self.last_sent_ns = now;
                 for st in self.newest.iter().flatten() {
                     self.writer.push(st);
+                    self.resent += 1;
                 }
                 let msg = self.writer.finish(host, self.batches, us32(now_ns()));
                 publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;

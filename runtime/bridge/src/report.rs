@@ -13,6 +13,8 @@ use serde::Serialize;
 pub struct Sent {
     pub batches: u64,
     pub states: u64,
+    /// Lockstep: states sent again after a quiet 50 ms (a receiver drops them as not newer).
+    pub resent: u64,
     /// Zenoh payload bytes (headers and states; Zenoh's and TCP's framing come on top).
     pub payload_bytes: u64,
 }
@@ -56,7 +58,12 @@ impl BridgeCounters {
         BridgeCounters {
             process,
             host,
-            sent: Sent { batches: out.batches, states: out.states, payload_bytes: out.bytes },
+            sent: Sent {
+                batches: out.batches,
+                states: out.states,
+                resent: out.resent,
+                payload_bytes: out.bytes,
+            },
             links: i.links.clone(),
             pickup: out.pickup.summary(),
             send_work: out.work.summary(),

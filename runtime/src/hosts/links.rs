@@ -3,7 +3,8 @@
 //! delivered, lost, late and the rest, and the age of the neighbour data each host holds, local
 //! against remote. The merge puts it in summary.json (`across_hosts`) and `links.md`.
 //!
-//! - sent: the states host i's bridge put on Zenoh (one put reaches every other host).
+//! - sent: the states host i's bridge put on Zenoh (one put reaches every other host), with
+//!   lockstep's resent ones (which arrive superseded).
 //! - delivered: published into host j's domain (each state at most once).
 //! - lost: dropped by the link's fault draws, lost in transit (gaps in a robot's sequence
 //!   numbers among the states that arrived) and dropped during a partition.
@@ -35,6 +36,7 @@ struct BridgeFile {
 #[serde(default)]
 struct SentFile {
     states: u64,
+    resent: u64,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -133,7 +135,9 @@ fn pooled<'a>(counts: impl Iterator<Item = &'a [(u64, u64)]>) -> Percentiles {
 /// file leaves that host's links out), for a run whose period is `period_ns` (0: lockstep).
 pub fn report(files: &[PathBuf], period_ns: u64) -> LinksReport {
     let bridges: Vec<Option<BridgeFile>> = files.iter().map(|p| read_bridge(p)).collect();
-    let sent_by = |h: u32| bridges.get(h as usize).and_then(Option::as_ref).map_or(0, |b| b.sent.states);
+    let sent_by = |h: u32| {
+        bridges.get(h as usize).and_then(Option::as_ref).map_or(0, |b| b.sent.states + b.sent.resent)
+    };
     let mut links = Vec::new();
     for b in bridges.iter().flatten() {
         for l in b.links.iter().filter(|l| l.from != b.host) {
