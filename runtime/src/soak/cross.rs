@@ -32,8 +32,13 @@ pub struct HostEvidence<'a> {
 #[derive(Clone, Debug)]
 pub struct PartitionDone {
     pub host: u32,
+    /// The cut began (on loopback: the first bridge's cut; each bridge times it from its own
+    /// host's start).
     pub down_ns: u64,
+    /// The heal was complete (on loopback: the last bridge's).
     pub up_ns: u64,
+    /// The cut held until here (on loopback: the first bridge's heal; with namespaces `up_ns`).
+    pub held_until_ns: u64,
     /// Why it could not be carried out (an `ip` error), if so.
     pub failed: Option<String>,
 }
@@ -146,7 +151,7 @@ pub fn check(
         }
         let cut: BTreeSet<u32> =
             all.iter().filter(|h| h.host == p.host).flat_map(|h| h.robots.iter().copied()).collect();
-        let before_heal = p.up_ns.saturating_sub(1_000_000);
+        let before_heal = p.held_until_ns.saturating_sub(1_000_000);
         for h in all {
             let side: BTreeSet<u32> =
                 expected.iter().copied().filter(|r| cut.contains(r) == (h.host == p.host)).collect();
@@ -294,6 +299,7 @@ pub fn check(
         .collect();
     let (mut inside, mut outside, mut received) = (0u64, 0u64, 0u64);
     let mut faulted_lost = 0u64;
+    let mut where_outside: Vec<String> = Vec::new();
     for h in all {
         received += h.sampler.robot_beats.values().map(|(_, b)| b.samples_received).sum::<u64>();
         for (pid, series) in &h.sampler.robot_series {
@@ -312,6 +318,12 @@ pub fn check(
                         inside += gap;
                     } else {
                         outside += gap;
+                        where_outside.push(format!(
+                            "{gap} by pid {pid} (host {}) between {:.1} and {:.1} s",
+                            h.host,
+                            a - t0s,
+                            b - t0s
+                        ));
                     }
                 }
                 prev = (t, missed);
@@ -328,7 +340,12 @@ pub fn check(
         format!(
             "gaps in neighbours' sequence numbers seen by robots no fault hit outside the fault windows, of {received} samples received; \
              {inside} more inside the windows (a cut link or a dead bridge, until every graph was whole again and 2 s more; \
-             at the sampler's resolution) and {faulted_lost} by robots a fault hit, counted apart"
+             at the sampler's resolution) and {faulted_lost} by robots a fault hit, counted apart{}",
+            if where_outside.is_empty() {
+                String::new()
+            } else {
+                format!("; outside: {}", where_outside.iter().take(6).cloned().collect::<Vec<_>>().join(", "))
+            }
         ),
     ));
     (out, facts)

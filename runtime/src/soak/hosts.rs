@@ -335,7 +335,7 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
         for p in &h.partitions {
             let base = starts[p.host as usize].unwrap_or(0);
             let (down_ns, up_ns) = (base + (p.at_s * 1e9) as u64, base + ((p.at_s + p.for_s) * 1e9) as u64);
-            let mut done = PartitionDone { host: p.host, down_ns, up_ns, failed: None };
+            let mut done = PartitionDone { host: p.host, down_ns, up_ns, held_until_ns: up_ns, failed: None };
             if network == Network::Namespaces {
                 if !sleep_until(down_ns, &stop) {
                     break;
@@ -347,6 +347,7 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
                 }
                 let healed = sleep_until(up_ns, &stop);
                 done.up_ns = monotonic_ns();
+                done.held_until_ns = done.up_ns;
                 let heal = set_host_links(&namespaces, h.hosts, p.host, true);
                 done.failed = cut.err().or(heal.err());
                 if !opts.quiet {
@@ -357,6 +358,14 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
                     break;
                 }
             } else {
+                // Each bridge cuts and heals on its own host's clock.
+                let s: Vec<u64> = starts.iter().flatten().copied().collect();
+                let at = |base: u64, secs: f64| base + (secs * 1e9) as u64;
+                let (first, last) =
+                    (s.iter().min().copied().unwrap_or(0), s.iter().max().copied().unwrap_or(0));
+                done.down_ns = at(first, p.at_s);
+                done.held_until_ns = at(first, p.at_s + p.for_s);
+                done.up_ns = at(last, p.at_s + p.for_s);
                 partitions.push(done);
             }
         }
