@@ -322,6 +322,12 @@ pub fn wait_until_stepping(child: &mut std::process::Child, out: &Path, robot: u
     });
 }
 
+/// Whether a command line (arguments each followed by a space) starts a robot: the robot role's
+/// own executable (`covey-robot`, which the launcher uses where it is built) or `covey robot`.
+pub fn is_robot_command(cmd: &str) -> bool {
+    cmd.split(' ').next().is_some_and(|exe| exe.ends_with("/covey-robot")) || cmd.contains(" robot ")
+}
+
 /// The process of robot `robot` among the children of the launcher `launcher`.
 ///
 /// # Panics
@@ -330,7 +336,7 @@ pub fn robot_pid(launcher: &std::process::Child, robot: u32) -> nix::unistd::Pid
     let suffix = format!("--id {robot} ");
     children_of(launcher.id())
         .into_iter()
-        .find(|(_, cmd)| cmd.contains(" robot ") && cmd.ends_with(&suffix))
+        .find(|(_, cmd)| is_robot_command(cmd) && cmd.ends_with(&suffix))
         .map(|(pid, _)| nix::unistd::Pid::from_raw(pid as i32))
         .unwrap_or_else(|| panic!("robot {robot} is not a child of the launcher"))
 }

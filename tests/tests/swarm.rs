@@ -43,7 +43,10 @@ fn every_robot_is_its_own_process_and_realtime_converges() {
     while Instant::now() < deadline && child.try_wait().unwrap().is_none() {
         let robots: Vec<u32> = children_of(child.id())
             .into_iter()
-            .filter(|(_, cmd)| cmd.contains(" robot ") && cmd.contains("--id"))
+            // Robots run the robot role's own executable, built beside covey.
+            .filter(|(_, cmd)| {
+                cmd.split(' ').next().is_some_and(|exe| exe.ends_with("/covey-robot")) && cmd.contains("--id")
+            })
             .map(|(pid, _)| pid)
             .collect();
         most = most.max(robots.len());

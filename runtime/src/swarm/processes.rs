@@ -115,6 +115,23 @@ impl Proc {
     }
 }
 
+/// The robot role's own executable (`covey-robot`, built beside `covey`): a robot started from
+/// it maps none of the code of the other roles (the bridge's Zenoh, the recorder's Foxglove),
+/// which a robot that locks its memory would otherwise hold resident.
+pub const ROBOT_EXE: &str = "covey-robot";
+
+/// What runs `exe args`: `covey robot ...` as `covey-robot ...` where that sits beside `exe`,
+/// everything else as given.
+fn program<'a>(exe: &Path, args: &'a [String]) -> (std::path::PathBuf, &'a [String]) {
+    if args.first().is_some_and(|a| a == "robot") {
+        let lean = exe.with_file_name(ROBOT_EXE);
+        if lean.is_file() {
+            return (lean, &args[1..]);
+        }
+    }
+    (exe.to_path_buf(), args)
+}
+
 /// How long the recorder may take past the others' grace to finish its file.
 const RECORDER_GRACE: Duration = Duration::from_secs(60);
 
@@ -131,7 +148,8 @@ impl Processes {
             .append(true)
             .open(spec.dir.join(format!("{name}.log")))
             .map_err(io(format!("open the log of {name}")))?;
-        Command::new(exe)
+        let (exe, args) = program(exe, args);
+        Command::new(&exe)
             .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
