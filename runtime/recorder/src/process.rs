@@ -10,6 +10,7 @@ use crate::outputs::{Recording, RunMetadata, Sinks};
 use crate::writer::{Arrival, Writer, WriterConfig, QUEUE};
 use covey_node::counters::SequenceTracker;
 use covey_node::links::Links;
+use covey_node::rt::{self, Priority, RtSettings};
 use covey_node::{Mode, RunSpec};
 use covey_wire::{MAX_ROBOTS, STATE_FINISHED};
 use std::path::Path;
@@ -33,6 +34,15 @@ pub enum RecorderError {
 /// CLOCK_REALTIME now, ns.
 pub fn realtime_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The receiving loop's priority: one SCHED_FIFO level above the robots' (level 1 if they are
+/// not FIFO, which still puts it before every ordinary process).
+fn receive_priority(spec: &RunSpec) -> Priority {
+    match spec.settings.robot.priority {
+        Priority::Fifo(level) => Priority::Fifo((level + 1).min(99)),
+        Priority::Inherit | Priority::Nice(_) => Priority::Fifo(1),
+    }
 }
 
 /// Realtime: the pause between two looks over every subscription, a quarter of the robots'
@@ -104,6 +114,11 @@ pub fn record_run(
     }
     let config = WriterConfig::new(&scenario, spec.mode, display_hz, spec.dir.clone());
     let (writer, queue) = Writer::spawn(recording, scenario, config).map_err(RecorderError::Setup)?;
+    // The receiving loop is what must keep up (the writer has its queue): it runs a SCHED_FIFO
+    // level above the robots where permitted (the writer thread, made already, stays as it was),
+    // so that hundreds of runnable robots do not hold it off past its buffers. A look is short.
+    let receiving = rt::apply(&RtSettings { priority: receive_priority(&spec), ..RtSettings::default() });
+    eprintln!("recorder: receiving loop at {}", receiving.describe());
     spec.handshake("recorder").map_err(RecorderError::Setup)?;
 
     let mut sequences = vec![SequenceTracker::default(); n];
