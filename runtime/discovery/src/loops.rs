@@ -151,8 +151,11 @@ impl Discovery {
         let clock = Periodic { start_ns: monotonic_ns(), period_ns: rate.ns() };
         let mut tick = 0u64;
         while !self.stopped() {
-            clock.wait(tick);
-            tick += 1;
+            let late_ns = clock.wait(tick);
+            // A wake-up late by whole periods publishes one graph of now, not one per missed
+            // tick back to back: a burst of stale graphs overflows the watchers' buffers (the
+            // recorder's holds two) and no robot uses any but the newest.
+            tick += 1 + late_ns / clock.period_ns;
             self.drain();
             self.check_liveness();
             let now = monotonic_ns();
