@@ -6,7 +6,7 @@ use crate::state::Discovery;
 use covey_core::{NeighbourGraph, Point};
 use covey_node::clock::monotonic_ns;
 use covey_node::heartbeat::Heartbeat;
-use covey_node::links::{GraphPublisher, Links};
+use covey_node::links::{GraphPublisher, LinkError, Links};
 use covey_node::transport::remove_dead_nodes;
 use covey_node::RunSpec;
 use std::time::Duration;
@@ -41,6 +41,9 @@ impl Discovery {
         g.publish_time_ns = monotonic_ns();
         let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
         sample.write_payload(**g).send().map_err(|e| link("a graph sample", e))?;
+        // The recorder's copy, once the robots have theirs.
+        let tap = self.tap.loan_uninit().map_err(|e| link("the recorder's graph sample", e))?;
+        tap.write_payload(**g).send().map_err(|e| link("the recorder's graph sample", e))?;
         self.epoch_sequence += 1;
         self.counters.samples_sent += 1;
         self.counters.steps += 1;
@@ -74,13 +77,17 @@ impl Discovery {
     }
 }
 
-/// The graph publisher. A killed predecessor may still hold the service's single publisher
-/// slot until its resources are cleaned up: then dead nodes are removed and it is tried again,
-/// until the spec's connect timeout.
-pub(crate) fn graph_publisher(links: &Links, spec: &RunSpec) -> Result<GraphPublisher, DiscoveryError> {
+/// A graph publisher (`open`: the robots' or the recorder's). A killed predecessor may still
+/// hold the service's single publisher slot until its resources are cleaned up: then dead nodes
+/// are removed and it is tried again, until the spec's connect timeout.
+pub(crate) fn graph_publisher(
+    links: &Links,
+    spec: &RunSpec,
+    open: impl Fn(&Links) -> Result<GraphPublisher, LinkError>,
+) -> Result<GraphPublisher, DiscoveryError> {
     let until = monotonic_ns() + (spec.connect_timeout_s * 1e9) as u64;
     loop {
-        match links.graph_publisher() {
+        match open(links) {
             Ok(p) => return Ok(p),
             Err(e) if monotonic_ns() > until => return Err(DiscoveryError::Link(e)),
             Err(_) => {

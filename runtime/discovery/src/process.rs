@@ -45,7 +45,8 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
     } else {
         None
     };
-    let publisher = graph_publisher(&links, &spec)?;
+    let publisher = graph_publisher(&links, &spec, Links::graph_publisher)?;
+    let tap = graph_publisher(&links, &spec, Links::graph_tap_publisher)?;
     let wake = links.discovery_wake()?;
     let mut members = Vec::with_capacity(n);
     for id in 0..n as u32 {
@@ -66,6 +67,7 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         scenario,
         links,
         publisher,
+        tap,
         wake,
         members,
         counters: ProcessCounters::new("discovery", None),

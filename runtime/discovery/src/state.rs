@@ -56,6 +56,8 @@ pub(crate) struct Discovery {
     pub scenario: Scenario,
     pub links: Links,
     pub publisher: GraphPublisher,
+    /// The same graphs for the recorder (a deep buffer; see covey_wire's `graph_tap`).
+    pub tap: GraphPublisher,
     pub wake: Wake,
     pub members: Vec<Member>,
     pub counters: ProcessCounters,

@@ -36,6 +36,11 @@ pub const STATE_BUFFER: usize = 8;
 
 /// The largest event id of the wake events (they are told apart by service, not by id).
 const WAKE_EVENT_IDS: usize = 1;
+/// Subscribers of the recorder's graphs: the recorder and one outside tool.
+const GRAPH_TAP_SUBSCRIBERS: usize = 2;
+/// Graphs the recorder's subscription holds: 1.6 s at 20 Hz, 0.32 s at 100 Hz (2 x 32 x 18.5 kB
+/// of shared memory; the robots' graph subscriptions hold 2).
+pub const GRAPH_TAP_BUFFER: usize = 32;
 
 /// Subscriber slots of every robot's state service kept for discovery: its own subscription, and
 /// a restarted discovery's beside its dead predecessor's until those are cleaned up.
@@ -296,6 +301,47 @@ impl<S: Service> Links<S> {
             .subscriber_builder()
             .create()
             .map_err(|e| fail("a graph subscription")(&e))
+    }
+
+    /// The recorder's copy of the graphs ([`ServiceNames::graph_tap`]): few subscribers, a deep
+    /// buffer.
+    fn graph_tap_service(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, GraphSample, ()>, LinkError>
+    {
+        let what = "the recorder's graph service";
+        self.node
+            .service_builder(&name(ServiceNames::graph_tap(), what)?)
+            .publish_subscribe::<GraphSample>()
+            .max_publishers(1)
+            .max_subscribers(GRAPH_TAP_SUBSCRIBERS)
+            .max_nodes(GRAPH_TAP_SUBSCRIBERS + 4)
+            .history_size(0)
+            .subscriber_max_buffer_size(GRAPH_TAP_BUFFER)
+            .open_or_create()
+            .map_err(|e| fail(what)(&e))
+    }
+
+    /// Discovery's publisher of the recorder's copy of the graphs.
+    ///
+    /// # Errors
+    /// The service cannot be opened or already has its publisher.
+    pub fn graph_tap_publisher(&self) -> Result<GraphPublisher<S>, LinkError> {
+        self.graph_tap_service()?
+            .publisher_builder()
+            .create()
+            .map_err(|e| fail("the recorder's graph publisher")(&e))
+    }
+
+    /// The recorder's subscription to its copy of the graphs.
+    ///
+    /// # Errors
+    /// The service cannot be opened or has no room for another subscriber.
+    pub fn graph_tap_subscriber(&self) -> Result<GraphSubscriber<S>, LinkError> {
+        self.graph_tap_service()?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| fail("the recorder's graph subscription")(&e))
     }
 
     fn event_service(

@@ -61,9 +61,13 @@ impl RunPrefix {
         // after a robot died) instead of every process that opens a service or creates a node:
         // a killed oracle or discovery is attached to every robot's service, and hundreds of
         // processes trying to clean it up at once (most refused with
-        // AnotherInstanceIsCleaningUpTheNode) held restarts up for tens of seconds.
+        // AnotherInstanceIsCleaningUpTheNode) held restarts up for tens of seconds. Nor when a
+        // node ends: each scan opens every node's details file, so 500 robots ending together
+        // made a million opens and were still scanning (SIGKILLed) 40 s after the run's end.
+        // The launcher removes the run's resources at its end.
         c.global.service.cleanup_dead_nodes_on_open = false;
         c.global.node.cleanup_dead_nodes_on_creation = false;
+        c.global.node.cleanup_dead_nodes_on_destruction = false;
         let ports = robots + 8;
         let d = &mut c.defaults;
         d.publish_subscribe.max_subscribers = ports;

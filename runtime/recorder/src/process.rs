@@ -104,7 +104,9 @@ pub fn record_run(
     for id in 0..n as u32 {
         subs.push(links.state_subscriber(id)?);
     }
-    let graph_sub = links.graph_subscriber()?;
+    // The graphs' copy for the recorder, whose buffer holds 32 (the robots' subscriptions hold
+    // 2, and a graph lost there was the recorder's one loss at 500 robots).
+    let graph_sub = links.graph_tap_subscriber()?;
     let barrier = match spec.mode {
         Mode::Lockstep => Some(links.lockstep_barrier()?),
         Mode::Realtime => None,

@@ -62,6 +62,8 @@ fn link(what: &str) -> impl FnOnce(covey_node::links::LinkError) -> ReplayError 
 struct Ports {
     states: Vec<StatePublisher>,
     graph: GraphPublisher,
+    /// The graphs' copy a recorder reads, as discovery publishes it.
+    tap: GraphPublisher,
     links: Links,
 }
 
@@ -72,7 +74,8 @@ impl Ports {
             .map(|id| links.state_publisher(id).map_err(link("open a state publisher")))
             .collect::<Result<_, _>>()?;
         let graph = links.graph_publisher().map_err(link("open the graph publisher"))?;
-        Ok(Ports { states, graph, links })
+        let tap = links.graph_tap_publisher().map_err(link("open the recorder's graph publisher"))?;
+        Ok(Ports { states, graph, tap, links })
     }
 
     fn send(&mut self, topic: Topic, data: &[u8], folder: &mut RunFolder) -> Result<(), ReplayError> {
@@ -90,13 +93,10 @@ impl Ports {
             }
             Topic::Graph => {
                 let g = graph_from(data).expect("checked to be a graph");
-                let _ = self.graph.update_connections();
-                self.graph
-                    .loan_uninit()
-                    .map_err(|e| sent(&e))?
-                    .write_payload(*g)
-                    .send()
-                    .map_err(|e| sent(&e))?;
+                for p in [&self.graph, &self.tap] {
+                    let _ = p.update_connections();
+                    p.loan_uninit().map_err(|e| sent(&e))?.write_payload(*g).send().map_err(|e| sent(&e))?;
+                }
                 folder.graph(&g);
             }
             Topic::Counters => folder.counters(data),

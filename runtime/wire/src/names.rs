@@ -25,6 +25,14 @@ impl ServiceNames {
         ServiceName::new("covey/graph")
     }
 
+    /// The same graphs for the recorder (pub/sub, one publisher: discovery): a buffer deep enough
+    /// that a recorder held off for most of a second loses none, without giving every robot's
+    /// subscription of `graph` that depth (the publisher's segment grows with subscribers x
+    /// buffer, and `graph` has one subscriber per robot).
+    pub fn graph_tap() -> Result<ServiceName, ServiceNameError> {
+        ServiceName::new("covey/graph/tap")
+    }
+
     /// Wakes discovery (event, lockstep): the last robot of a step announced, or the oracle
     /// answered the step.
     pub fn discovery_wake() -> Result<ServiceName, ServiceNameError> {
