@@ -1,45 +1,23 @@
 //! Across hosts, emulated on this machine (`covey run --hosts N`): lockstep in network
-//! namespaces and on loopback ports gives `covey simulate`'s bytes; nothing is left after the
+//! namespaces and on loopback ports gives `covey simulate`'s bytes, also when one host is
+//! stopped for longer than a host was once allowed to be silent; nothing is left after the
 //! end, after SIGINT, and after a crash of the launcher (the next start sweeps it); bad input
 //! is refused in one line.
 //!
 //! The namespaces are named by the run's launcher (`cvy<pid>x<nonce>h<h>`), so each test's are
 //! its own; every test checks that they are gone.
+//!
+//! Two swarms across hosts at once on two cores starve each other: nextest's `heavy` test group
+//! (.config/nextest.toml) runs this binary, hosts_realtime and soak_hosts one test at a time.
 
 use covey_tests::{
-    assert_refused, covey, processes_matching, read_json, reap, shm_files_with_prefix, spawn_covey, stderr,
-    wait_for, Covey, Scratch,
+    assert_refused, children_of, covey, processes_matching, read_json, reap, shm_files_with_prefix,
+    spawn_covey, stderr, wait_for, Covey, Scratch,
 };
 use std::path::Path;
 use std::time::Duration;
 
 const NETNS_DIR: &str = "/var/run/netns";
-
-/// The runs of these tests one at a time (nextest runs each test in its own process): two
-/// lockstep swarms of 20 robots and their bridges at once on two cores starve each other. The
-/// turn is a folder made atomically, holding its owner's pid (a dead owner's is taken over).
-struct Turn(std::path::PathBuf);
-
-fn one_at_a_time() -> Turn {
-    let dir = std::env::temp_dir().join("covey-tests-hosts.turn");
-    loop {
-        if std::fs::create_dir(&dir).is_ok() {
-            std::fs::write(dir.join("pid"), std::process::id().to_string()).expect("turn pid");
-            return Turn(dir);
-        }
-        let owner = std::fs::read_to_string(dir.join("pid")).ok().and_then(|p| p.trim().parse::<u32>().ok());
-        if owner.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
-            let _ = std::fs::remove_dir_all(&dir);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-impl Drop for Turn {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn namespaces_available() -> bool {
     let root = std::fs::read_to_string("/proc/self/status")
@@ -99,7 +77,6 @@ fn lockstep_on_hosts(dir: &Scratch, sub: &str, flags: &[&str]) -> Vec<u8> {
 
 #[test]
 fn two_and_three_hosts_in_namespaces_give_the_simulators_bytes() {
-    let _turn = one_at_a_time();
     if !namespaces_available() {
         eprintln!("skipped: network namespaces need root and `ip`");
         return;
@@ -115,11 +92,134 @@ fn two_and_three_hosts_in_namespaces_give_the_simulators_bytes() {
 #[test]
 #[ignore = "doubtful: passes alone, but diverged in 2 of 4 runs of this file (cause not found); run with --run-ignored all"]
 fn without_namespaces_loopback_ports_give_the_same_bytes() {
-    let _turn = one_at_a_time();
     let dir = Scratch::new("hosts-loopback");
     let want = simulated(&dir, 2.0);
     let got = lockstep_on_hosts(&dir, "lo", &["--hosts", "2", "--loopback"]);
     assert!(got == want, "loopback hosts: trajectory.csv differs from covey simulate's");
+}
+
+/// The processes of host `host`'s part of the run in `out` among the descendants of `launcher`
+/// (the `covey host` child and everything it started: their command lines name the host's
+/// folder), the part first.
+fn host_processes(launcher: &std::process::Child, out: &Path, host: u32) -> Vec<nix::unistd::Pid> {
+    let folder = out.join("hosts").join(format!("host-{host}")).display().to_string();
+    let (own, inside) = (format!("{folder} "), format!("{folder}/"));
+    let mut found = Vec::new();
+    let mut next = vec![launcher.id()];
+    while let Some(pid) = next.pop() {
+        for (child, cmd) in children_of(pid) {
+            if cmd.contains(&own) || cmd.contains(&inside) {
+                found.push(nix::unistd::Pid::from_raw(child as i32));
+            }
+            next.push(child);
+        }
+    }
+    found
+}
+
+/// Processes this test stopped; continued when dropped (also when an assertion fails, so that
+/// the run can end and be reaped).
+struct Stopped(Vec<nix::unistd::Pid>);
+
+impl Stopped {
+    /// Stops each of `pids` that is still there.
+    fn stop(pids: Vec<nix::unistd::Pid>) -> Stopped {
+        let mut stopped = Stopped(Vec::new());
+        for p in pids {
+            if nix::sys::signal::kill(p, nix::sys::signal::SIGSTOP).is_ok() {
+                stopped.0.push(p);
+            }
+        }
+        stopped
+    }
+}
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        for &p in self.0.iter().rev() {
+            let _ = nix::sys::signal::kill(p, nix::sys::signal::SIGCONT);
+        }
+    }
+}
+
+/// The test's run, ended and reaped however the test ends: a run still going when an assertion
+/// failed gets SIGINT, as from a user (the launcher then removes its namespaces and memory).
+struct Run(std::process::Child);
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::SIGINT);
+            let until = std::time::Instant::now() + Duration::from_secs(30);
+            while std::time::Instant::now() < until && self.0.try_wait().ok().flatten().is_none() {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        reap(&mut self.0);
+    }
+}
+
+fn file_len(path: &Path) -> u64 {
+    std::fs::metadata(path).map_or(0, |m| m.len())
+}
+
+/// Lockstep moves by step: a host that is stopped (SIGSTOP, all its processes) for 7 s, longer
+/// than discovery once let a mirrored robot be silent before it took the robot's host as lost
+/// (5 s), holds every other host at its step until it is continued, and the run still gives
+/// `covey simulate`'s bytes.
+#[test]
+fn a_host_stopped_for_seconds_holds_the_lockstep_swarm_and_changes_no_byte() {
+    if !namespaces_available() {
+        eprintln!("skipped: network namespaces need root and `ip`");
+        return;
+    }
+    let dir = Scratch::new("hosts-stopped");
+    let duration = 10.0;
+    let want = simulated(&dir, duration);
+    let out = dir.join("stopped");
+    let line: Vec<String> = [
+        "run",
+        "--preset",
+        "paper-consensus",
+        "--mode",
+        "lockstep",
+        "--hosts",
+        "2",
+        "--no-figures",
+        "--quiet",
+        "--duration",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([duration.to_string(), "--out".into(), out.display().to_string()])
+    .collect();
+    let mut run = Run(spawn_covey(&line, dir.path()));
+    let record = out.join("hosts").join("host-0").join("processes").join("robot-0.csv");
+    wait_for("host 0's robot 0 to step", Duration::from_secs(60), || {
+        assert!(run.0.try_wait().unwrap().is_none(), "the run ended early");
+        file_len(&record) > 2000
+    });
+    let stopped = Stopped::stop(host_processes(&run.0, &out, 1));
+    assert!(stopped.0.len() >= 4, "host 1's part, oracle, discovery, bridge and robots: {:?}", stopped.0);
+    // Host 0 finishes the step in hand and its record writer (every 50 ms) catches up.
+    std::thread::sleep(Duration::from_secs(1));
+    let held_at = file_len(&record);
+    std::thread::sleep(Duration::from_secs(6));
+    assert_eq!(file_len(&record), held_at, "host 0 stepped on while host 1 was stopped");
+    assert!(run.0.try_wait().unwrap().is_none(), "the run ended while host 1 was stopped");
+    drop(stopped);
+    let status = run.0.wait().expect("the run can be waited for");
+    let mut err = String::new();
+    if let Some(mut pipe) = run.0.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut pipe, &mut err);
+    }
+    assert!(status.success(), "covey {} failed: {err}", line.join(" "));
+    let merged = out.join("processes").join("robot-0.csv");
+    assert!(file_len(&merged) > held_at, "host 0 stepped on once host 1 was continued");
+    assert_hosts_cleaned_up(&out);
+    let got = std::fs::read(out.join("trajectory.csv")).expect("the merge wrote trajectory.csv");
+    assert!(got == want, "a host stopped for 7 s: trajectory.csv differs from covey simulate's");
 }
 
 /// Starts a long realtime run on two hosts and waits until host 0's first robot records.
@@ -153,7 +253,6 @@ fn start_long_run(dir: &Scratch, out: &Path) -> std::process::Child {
 
 #[test]
 fn sigint_leaves_no_namespace_veth_shared_memory_or_child() {
-    let _turn = one_at_a_time();
     let dir = Scratch::new("hosts-sigint");
     let out = dir.join("run");
     let mut child = start_long_run(&dir, &out);
@@ -166,7 +265,6 @@ fn sigint_leaves_no_namespace_veth_shared_memory_or_child() {
 
 #[test]
 fn a_crashed_launchers_namespaces_and_memory_are_swept_at_the_next_start() {
-    let _turn = one_at_a_time();
     if !namespaces_available() {
         eprintln!("skipped: network namespaces need root and `ip`");
         return;

@@ -39,11 +39,15 @@
 //!   the veth down instead, and the bridge needs no partition.
 //! - Mirrored samples carry the bridge's pid, not the remote robot's (that pid means nothing on
 //!   this host): discovery's liveness check of a remote robot is the bridge's.
+//! - Lockstep: a remote robot is gone only when Zenoh says so (`liveness`: its liveliness
+//!   token withdrawn by its host's bridge, or all of a host's with its session), never after a
+//!   silence; the bridge lists the gone ones in `bridge-<h>.gone` for this host's discovery.
 
 mod error;
 pub mod faults;
 pub mod freshness;
 pub mod inbound;
+pub mod liveness;
 pub mod outbound;
 pub mod probe;
 pub mod process;

@@ -23,6 +23,11 @@ pub const LINGER_NS: u64 = 5_000_000;
 /// Zenoh knew a peer's subscriber reaches nobody, and lockstep never sends that step again: the
 /// peer's robots would wait for it. The copy is dropped by the receiver as not newer.
 pub const RESEND_NS: u64 = 50_000_000;
+/// Lockstep: each further copy of the same batch waits twice as long as the one before, up to
+/// this. A host that waits for a stopped or starved peer would otherwise put twenty copies a
+/// second to a peer that reads none: they fill the link, the put blocks, and Zenoh closes a
+/// link whose blocked put waited 5 s (the session ends, and the peer's robots are gone).
+pub const RESEND_MAX_NS: u64 = 1_000_000_000;
 
 /// The publishers of the remote robots in this host's domain.
 pub struct Mirror {
@@ -92,6 +97,8 @@ pub struct Outbound {
     /// [`RESEND_NS`]).
     newest: Vec<Option<RobotStateSample>>,
     last_sent_ns: u64,
+    /// Lockstep: how long after the last put the next copy goes (see [`RESEND_MAX_NS`]).
+    resend_after_ns: u64,
     pub batches: u64,
     pub states: u64,
     /// Lockstep: states sent again (see [`RESEND_NS`]), not in `states`.
@@ -120,6 +127,7 @@ impl Outbound {
             pending_since: None,
             newest: vec![None; local.len()],
             last_sent_ns: 0,
+            resend_after_ns: RESEND_NS,
             batches: 0,
             states: 0,
             resent: 0,
@@ -160,9 +168,10 @@ impl Outbound {
             }
         }
         let Some(since) = self.pending_since else {
-            if self.lockstep && self.last_sent_ns > 0 && now > self.last_sent_ns + RESEND_NS {
+            if self.lockstep && self.last_sent_ns > 0 && now > self.last_sent_ns + self.resend_after_ns {
                 // Every local robot's newest state, so a lost partial batch is covered too.
                 self.last_sent_ns = now;
+                self.resend_after_ns = (2 * self.resend_after_ns).min(RESEND_MAX_NS);
                 for st in self.newest.iter().flatten() {
                     self.writer.push(st);
                     self.resent += 1;
@@ -181,6 +190,7 @@ impl Outbound {
         let msg = self.writer.finish(host, self.batches, us32(now_ns()));
         self.bytes += msg.len() as u64;
         self.last_sent_ns = now;
+        self.resend_after_ns = RESEND_NS;
         publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
         self.work.record(now_ns().saturating_sub(now));
         self.batches += 1;

@@ -5,6 +5,7 @@ use crate::error::BridgeError;
 use crate::faults::{LinkFault, LinkFaults};
 use crate::freshness::Freshness;
 use crate::inbound::{Admission, Inbound, ALL_STATES};
+use crate::liveness::{gone_path, LocalTokens, RemoteTokens, ALIVE_ALL};
 use crate::now_ns;
 use crate::outbound::{Mirror, Outbound};
 use crate::report::BridgeCounters;
@@ -97,6 +98,13 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
     }
     let remote: Vec<u32> = (0..n as u32).filter(|r| owners[*r as usize] != o.host).collect();
     let mirror = Mirror::open(&links, n, &remote, lockstep)?;
+    // Lockstep: the remote robots known gone, for discovery (see `liveness`).
+    let remote_tokens = if lockstep {
+        let path = gone_path(&spec.dir, o.host);
+        Some(Arc::new(Mutex::new(RemoteTokens::new(o.host, owners.clone(), path)?)))
+    } else {
+        None
+    };
     let admission = Admission {
         me: o.host,
         owners,
@@ -126,6 +134,12 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         })
         .wait()
         .map_err(|e| session::SessionError::Declare { what: "subscriber", detail: e.to_string() })?;
+    let _alive = match &remote_tokens {
+        Some(tokens) => Some(follow_tokens(&zsession, Arc::clone(tokens), Arc::clone(&inbound), o.host)?),
+        None => None,
+    };
+    let mut local_tokens =
+        if lockstep { Some(LocalTokens::declare(&zsession, o.host, &me.robots)?) } else { None };
     let name = process_name(o.host);
     let mut beat = HeartbeatWriter::create(&beat_path(&spec.dir, &name))?;
     let start_ns = spec.handshake(&name).map_err(BridgeError::Handshake)?;
@@ -154,6 +168,9 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
             failure = Some(e);
             break;
         }
+        if let Some(t) = &mut local_tokens {
+            t.look(out.newest(), now);
+        }
         if !lockstep {
             let mut i = lock(&inbound);
             if let Some(f) = &mut i.freshness {
@@ -176,6 +193,7 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         out.wait(Duration::from_nanos(wait.max(1_000)));
     }
     drop(_subscriber);
+    drop(_alive);
     let counters = {
         let mut i = lock(&inbound);
         BridgeCounters::gather(&mut i, &out, o.host, o.incarnation)
@@ -184,6 +202,37 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
     counters.save(&spec.counters_path(&name))?;
     let _ = zsession.close().wait();
     failure.map_or(Ok(()), Err)
+}
+
+/// Follows the other hosts' robots' liveliness tokens into `tokens` and its list file;
+/// refusals are counted with the states' (`counts`).
+fn follow_tokens<S: crate::inbound::Sink + Send + 'static>(
+    zsession: &zenoh::Session,
+    tokens: Arc<Mutex<RemoteTokens>>,
+    counts: Arc<Mutex<Inbound<S>>>,
+    me: u32,
+) -> Result<zenoh::pubsub::Subscriber<()>, session::SessionError> {
+    zsession
+        .liveliness()
+        .declare_subscriber(ALIVE_ALL)
+        .history(true)
+        .callback(move |sample| {
+            let alive = sample.kind() == zenoh::sample::SampleKind::Put;
+            let mut t = lock(&tokens);
+            match t.saw(sample.key_expr().as_str(), alive) {
+                Ok(false) => {}
+                // Discovery logs a robot that leaves for it (finished robots' tokens go too at
+                // the end, and change nothing there).
+                Ok(true) => {
+                    if let Err(e) = t.write() {
+                        eprintln!("bridge-{me}: cannot write the list of gone robots: {e}");
+                    }
+                }
+                Err(why) => lock(&counts).counters.reject(why),
+            }
+        })
+        .wait()
+        .map_err(|e| session::SessionError::Declare { what: "liveliness subscriber", detail: e.to_string() })
 }
 
 fn heartbeat<S: crate::inbound::Sink>(

@@ -10,6 +10,7 @@
 //! would stall every neighbour of the robot for its wait and change the run's bits.
 
 use crate::inbound::{state_key, ALL_STATES};
+use crate::liveness::ALIVE_ALL;
 use crate::tls::{host_name, HostFiles};
 use serde::Serialize;
 use zenoh::qos::{CongestionControl, Priority};
@@ -72,8 +73,8 @@ struct Policy {
 }
 
 /// The access-control rules of host `me`'s session: every other host may declare subscribers
-/// to the states and publish on its own state key only; this host publishes its own key to
-/// them; everything else is denied.
+/// to the states and publish on its own state key only, and hold liveliness tokens of its own
+/// robots only; this host publishes its own key and tokens to them; everything else is denied.
 fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), SessionError> {
     let others: Vec<u32> = (0..hosts as u32).filter(|&h| h != me).collect();
     let mut rules = vec![
@@ -91,6 +92,21 @@ fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), Se
             permission: "allow",
             key_exprs: vec![state_key(me)],
         },
+        // Lockstep's robot tokens (`liveness`): everyone follows them, each host holds its own.
+        Rule {
+            id: "follow-alive".into(),
+            messages: vec!["declare_liveliness_subscriber", "liveliness_query"],
+            flows: vec!["ingress", "egress"],
+            permission: "allow",
+            key_exprs: vec![ALIVE_ALL.into()],
+        },
+        Rule {
+            id: "alive-own".into(),
+            messages: vec!["liveliness_token"],
+            flows: vec!["egress"],
+            permission: "allow",
+            key_exprs: vec![format!("covey/alive/{me}/**")],
+        },
     ];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
@@ -102,9 +118,23 @@ fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), Se
             permission: "allow",
             key_exprs: vec![state_key(h)],
         });
+        rules.push(Rule {
+            id: format!("alive-from-{h}"),
+            messages: vec!["liveliness_token"],
+            flows: vec!["ingress"],
+            permission: "allow",
+            key_exprs: vec![format!("covey/alive/{h}/**")],
+        });
         subjects.push(Subject { id: format!("host-{h}"), cert_common_names: vec![host_name(h)] });
         policies.push(Policy {
-            rules: vec!["subscribe".into(), "publish-own".into(), format!("from-{h}")],
+            rules: vec![
+                "subscribe".into(),
+                "publish-own".into(),
+                format!("from-{h}"),
+                "follow-alive".into(),
+                "alive-own".into(),
+                format!("alive-from-{h}"),
+            ],
             subjects: vec![format!("host-{h}")],
         });
     }

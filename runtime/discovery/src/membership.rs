@@ -16,10 +16,16 @@ const LIVENESS_PERIOD_LOCKSTEP_NS: u64 = 50_000_000;
 const LIVENESS_PERIOD_REALTIME_NS: u64 = 200_000_000;
 /// A robot quiet for this long makes discovery look for dead processes.
 const QUIET_NS: u64 = 60_000_000;
-/// Lockstep across hosts: a mirrored robot heard before and then silent this long is taken as
-/// lost with its host (or its link), so the hosts that remain step on without it; it comes back
-/// when it speaks again. Realtime needs no such rule: its silent robots leave the graph anyway.
-const REMOTE_LOST_NS: u64 = 5_000_000_000;
+
+/// Lockstep across hosts: the robots this host's bridge knows gone (`covey_bridge::liveness`:
+/// their liveliness tokens withdrawn, by their host's bridge when the robot died or with their
+/// host's Zenoh session). The bridge writes them as one line of ids into
+/// `bridge-<h>.gone` in this host's process folder and replaces the file whole.
+fn read_gone(path: &std::path::Path) -> Vec<u32> {
+    std::fs::read_to_string(path)
+        .map(|t| t.split_whitespace().filter_map(|w| w.parse().ok()).collect())
+        .unwrap_or_default()
+}
 
 impl Discovery {
     /// Takes every waiting sample of every robot.
@@ -102,6 +108,7 @@ impl Discovery {
     /// robots are looked at, by the process id their samples carry (a cheap /proc look-up):
     /// listing iceoryx2's nodes reads and locks files per node, far too slow to do at every tick
     /// of hundreds of robots, so it runs only once a death is seen, to clean up after it.
+    /// Lockstep across hosts also takes the remote robots the bridge lists as gone.
     pub(crate) fn check_liveness(&mut self) {
         let now = monotonic_ns();
         let period =
@@ -111,15 +118,24 @@ impl Discovery {
         }
         self.last_liveness_ns = now;
         let quiet_since = |m: &Member| now.saturating_sub(m.last_seen_ns.max(self.started_ns));
-        let lockstep = self.notify_robots;
+        // Lockstep across hosts: a quiet mirrored robot is waited for however long it takes (a
+        // slow host slows the swarm, it is not dropped), unless the bridge knows it gone. Its
+        // samples carry the bridge's pid, so a dead bridge takes it too (below). Realtime needs
+        // neither: its silent robots leave the graph anyway.
+        let waiting_on_remote = self.members.iter().any(|m| !m.dead && !m.local && quiet_since(m) > QUIET_NS);
+        let gone = match &self.gone {
+            Some(path) if waiting_on_remote => read_gone(path),
+            _ => Vec::new(),
+        };
         let dead: Vec<usize> = (0..self.members.len())
             .filter(|&i| {
                 let m = &self.members[i];
                 let quiet = quiet_since(m);
+                // The bridge's word also covers a robot never heard (its host went at the start).
                 !m.dead
-                    && m.pid != 0
-                    && ((quiet > QUIET_NS && !procfs::alive(m.pid))
-                        || (lockstep && !m.local && quiet > REMOTE_LOST_NS))
+                    && quiet > QUIET_NS
+                    && ((m.pid != 0 && !procfs::alive(m.pid))
+                        || (!m.local && !m.finished() && gone.contains(&(i as u32))))
             })
             .collect();
         if dead.is_empty() {

@@ -85,6 +85,10 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         recorder_waits: true,
         first_heard_ns: None,
         heard: (0, 0),
+        gone: spec
+            .host
+            .filter(|_| spec.mode == Mode::Lockstep)
+            .map(|h| spec.dir.join(format!("bridge-{h}.gone"))),
     };
     spec.handshake("discovery").map_err(DiscoveryError::Handshake)?;
     d.started_ns = monotonic_ns();

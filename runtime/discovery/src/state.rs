@@ -86,6 +86,9 @@ pub(crate) struct Discovery {
     /// many robots had been heard, and since when.
     pub first_heard_ns: Option<u64>,
     pub heard: (usize, u64),
+    /// Lockstep across hosts: where this host's bridge lists the remote robots it knows gone
+    /// (`bridge-<h>.gone`; see `membership`).
+    pub gone: Option<std::path::PathBuf>,
 }
 
 impl Discovery {
