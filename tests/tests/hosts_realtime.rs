@@ -4,43 +4,19 @@
 //! counts, consistent with what its sender sent and with the configured faults, and the age of
 //! remote neighbour data against local. A shorter run and looser bounds than the figures in
 //! docs/HOSTS.md; once in network namespaces (root), once on loopback ports.
+//!
+//! nextest's `heavy` test group (.config/nextest.toml) runs it one test at a time with the other
+//! runs across hosts (two at once on two cores starve each other).
 
 use covey_tests::{
     assert_refused, covey, processes_matching, read_json, shm_files_with_prefix, stderr, stdout, Scratch,
 };
 use serde_json::Value;
 use std::path::Path;
-use std::time::Duration;
 
 const NETNS_DIR: &str = "/var/run/netns";
 const HOSTS: usize = 3;
 const LOSS: f64 = 0.01;
-
-/// One run across hosts at a time, with tests/tests/hosts.rs's (the same turn folder): two
-/// swarms and their bridges at once on two cores starve each other. The folder is made
-/// atomically and holds its owner's pid (a dead owner's is taken over).
-struct Turn(std::path::PathBuf);
-
-fn one_at_a_time() -> Turn {
-    let dir = std::env::temp_dir().join("covey-tests-hosts.turn");
-    loop {
-        if std::fs::create_dir(&dir).is_ok() {
-            std::fs::write(dir.join("pid"), std::process::id().to_string()).expect("turn pid");
-            return Turn(dir);
-        }
-        let owner = std::fs::read_to_string(dir.join("pid")).ok().and_then(|p| p.trim().parse::<u32>().ok());
-        if owner.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
-            let _ = std::fs::remove_dir_all(&dir);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-impl Drop for Turn {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn namespaces_available() -> bool {
     let root = std::fs::read_to_string("/proc/self/status")
@@ -73,7 +49,6 @@ fn u(v: &Value, key: &str) -> u64 {
 
 /// Runs the faulty realtime swarm on three hosts and checks what the issue asks of it.
 fn faulty_realtime_run(sub: &str, extra: &[&str]) {
-    let _turn = one_at_a_time();
     let dir = Scratch::new(sub);
     let out = dir.join("run");
     let mut line: Vec<String> = [

@@ -3,40 +3,14 @@
 //! off for 5 s and healed, its bridge is killed and restarted, and its discovery is killed and
 //! restarted. Every invariant must hold, the faults must show in the report, and nothing of the
 //! run may be left: no namespace, no shared memory, no child.
+//!
+//! nextest's `heavy` test group (.config/nextest.toml) runs it one test at a time with the other
+//! runs across hosts (two at once on two cores starve each other).
 
 use covey_tests::{covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch};
 use serde_json::Value;
-use std::time::Duration;
-
-/// One run across hosts at a time (nextest runs each test in its own process): two soaks of
-/// three hosts at once on two cores starve each other (robots miss deadlines, the watchdog
-/// takes a robot stalled for 5 s as hung). The same turn as tests/tests/hosts.rs's: a folder
-/// made atomically, holding its owner's pid (a dead owner's is taken over).
-struct Turn(std::path::PathBuf);
-
-fn one_at_a_time() -> Turn {
-    let dir = std::env::temp_dir().join("covey-tests-hosts.turn");
-    loop {
-        if std::fs::create_dir(&dir).is_ok() {
-            std::fs::write(dir.join("pid"), std::process::id().to_string()).expect("turn pid");
-            return Turn(dir);
-        }
-        let owner = std::fs::read_to_string(dir.join("pid")).ok().and_then(|p| p.trim().parse::<u32>().ok());
-        if owner.is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists()) {
-            let _ = std::fs::remove_dir_all(&dir);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-impl Drop for Turn {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn soak_across_hosts(label: &str, extra: &[&str]) -> (Value, std::process::Output) {
-    let _turn = one_at_a_time();
     let dir = Scratch::new(label);
     let out = dir.join("out");
     let mut args = vec![
