@@ -10,6 +10,8 @@
 //! - raw Zenoh: `covey bridge-probe zenoh-pub` in host 0's namespace to `zenoh-sub` in host 1's,
 //!   the same bytes (a batch of R states) and the bridge's QoS;
 //! - UDP: the same bytes as one datagram each.
+//! - fan-out: one state published in host 0 reaching 6 subscribers in host 1, for each of the
+//!   three (see [`crate::hosts_fanout`]).
 //!
 //! The bridges' counters give their own time apart from the wake-ups (a state in hand to the
 //! put returned, an arrival to the last state published), and the veth's byte counters give
@@ -52,6 +54,8 @@ pub struct HostsReport {
     /// Bytes host 0's veth sent per robot per tick (Zenoh, TCP and IP headers included).
     pub wire_bytes_per_robot_step: f64,
     pub covey_over_zenoh_p50: f64,
+    /// One state to 6 subscribers of host 1: covey, raw Zenoh, UDP.
+    pub fanout: crate::hosts_fanout::FanoutReport,
 }
 
 fn ip(args: &[&str]) -> Result<(), BenchError> {
@@ -70,8 +74,8 @@ fn ip(args: &[&str]) -> Result<(), BenchError> {
 }
 
 /// Two namespaces joined by one veth pair, removed on drop.
-struct Pair {
-    ns: [String; 2],
+pub(crate) struct Pair {
+    pub(crate) ns: [String; 2],
 }
 
 impl Pair {
@@ -93,7 +97,7 @@ impl Pair {
         Ok(pair)
     }
 
-    fn tx_bytes(&self, h: usize) -> u64 {
+    pub(crate) fn tx_bytes(&self, h: usize) -> u64 {
         let iface = covey_node::hosts::links(2)[0].interfaces();
         let i = if h == 0 { iface.0 } else { iface.1 };
         let o = Command::new("ip").args(["netns", "exec", &self.ns[h], "cat", "/proc/net/dev"]).output();
@@ -113,18 +117,18 @@ impl Drop for Pair {
     }
 }
 
-fn in_ns(exe: &Path, ns: &str, args: &[String]) -> Command {
+pub(crate) fn in_ns(exe: &Path, ns: &str, args: &[String]) -> Command {
     let mut c = Command::new("ip");
     c.args(["netns", "exec", ns]).arg(exe).args(args);
     c
 }
 
-fn spawn(mut c: Command, what: &str) -> Result<Child, BenchError> {
+pub(crate) fn spawn(mut c: Command, what: &str) -> Result<Child, BenchError> {
     c.stdin(Stdio::piped()).stdout(Stdio::null()).stderr(Stdio::piped());
     c.spawn().map_err(|source| BenchError::Spawn { what: what.into(), source })
 }
 
-fn finish(child: Child, what: &str) -> Result<(), BenchError> {
+pub(crate) fn finish(child: Child, what: &str) -> Result<(), BenchError> {
     let out = child.wait_with_output().map_err(|source| BenchError::Spawn { what: what.into(), source })?;
     if out.status.success() {
         Ok(())
@@ -136,7 +140,7 @@ fn finish(child: Child, what: &str) -> Result<(), BenchError> {
     }
 }
 
-fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BenchError> {
+pub(crate) fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BenchError> {
     let text = std::fs::read_to_string(path).map_err(BenchError::output(path))?;
     serde_json::from_str(&text)
         .map_err(|e| BenchError::Peer { what: path.display().to_string(), detail: e.to_string() })
@@ -239,7 +243,7 @@ fn baseline(
     read(&file)
 }
 
-fn write_spec(
+pub(crate) fn write_spec(
     dir: &Path,
     file: &scenario::ScenarioFile,
     plan: &HostPlan,
@@ -272,7 +276,7 @@ fn write_spec(
     Ok(path)
 }
 
-fn state(id: u32, tick: u64) -> RobotStateSample {
+pub(crate) fn state(id: u32, tick: u64) -> RobotStateSample {
     let mut s = RobotStateSample::new(id, 9);
     s.position = [0.5, 0.5];
     s.estimate[..9].fill(0.1);
@@ -315,33 +319,7 @@ pub fn measure(
     let publishers = (0..robots).map(|r| here.state_publisher(r)).collect::<Result<Vec<_>, _>>()?;
     let last = robots - 1;
     let sub = there.state_subscriber(last)?;
-    let mut bridges = Vec::new();
-    for h in 0..2u32 {
-        let args = vec![
-            "bridge".into(),
-            "--spec".into(),
-            specs[h as usize].display().to_string(),
-            "--host".into(),
-            h.to_string(),
-            "--poll-us".into(),
-            "50".into(),
-        ];
-        let mut child = spawn(in_ns(exe, &pair.ns[h as usize], &args), "a bridge")?;
-        let ready = specs[h as usize].with_file_name(format!("bridge-{h}.ready"));
-        let until = covey_node::clock::monotonic_ns() + 30_000_000_000;
-        while !ready.exists() {
-            if covey_node::clock::monotonic_ns() > until || child.try_wait().ok().flatten().is_some() {
-                return Err(BenchError::Peer {
-                    what: format!("bridge {h}"),
-                    detail: "not ready in 30 s".into(),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let now = covey_node::clock::monotonic_ns();
-        let _ = writeln!(child.stdin.as_mut().expect("piped"), "go {now}");
-        bridges.push(child);
-    }
+    let bridges = Bridges::start(exe, &pair, &specs)?;
     std::thread::sleep(Duration::from_secs(1));
     let tx_before = pair.tx_bytes(0);
     let mut one_way = NanosHistogram::default();
@@ -366,12 +344,7 @@ pub fn measure(
         std::thread::sleep(Duration::from_micros(interval_us));
     }
     let tx_bytes = pair.tx_bytes(0).saturating_sub(tx_before);
-    for b in &bridges {
-        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(b.id() as i32), nix::sys::signal::SIGTERM);
-    }
-    for b in bridges {
-        finish(b, "a bridge")?;
-    }
+    bridges.stop()?;
     drop((publishers, sub));
     drop((here, there));
     for p in &prefixes {
@@ -379,6 +352,8 @@ pub fn measure(
     }
     let b0: BridgeOut = read(&specs[0].with_file_name("bridge-0.json"))?;
     let b1: BridgeOut = read(&specs[1].with_file_name("bridge-1.json"))?;
+    let setup = crate::hosts_fanout::Setup { exe, pair: &pair, file: &file, plan: &plan, out };
+    let fanout = crate::hosts_fanout::measure(&setup, n, interval_us, crate::hosts_fanout::SUBSCRIBERS)?;
     let covey = one_way.summary();
     let ratio = covey.p50_ns as f64 / zenoh.one_way.p50_ns.max(1) as f64;
     Ok(HostsReport {
@@ -399,7 +374,67 @@ pub fn measure(
         payload_bytes: zenoh.payload_bytes,
         wire_bytes_per_robot_step: tx_bytes as f64 / (f64::from(n) * f64::from(robots)),
         covey_over_zenoh_p50: ratio,
+        fanout,
     })
+}
+
+/// Both hosts' bridges, each in its namespace (realtime, looking every 50 us); ended and reaped
+/// on drop if [`Bridges::stop`] was not reached.
+pub(crate) struct Bridges(Vec<Child>);
+
+impl Bridges {
+    /// Starts host 0's and host 1's bridges of `specs`, each ready and told to go.
+    pub(crate) fn start(exe: &Path, pair: &Pair, specs: &[PathBuf; 2]) -> Result<Bridges, BenchError> {
+        let mut bridges = Bridges(Vec::new());
+        for h in 0..2u32 {
+            let args = vec![
+                "bridge".into(),
+                "--spec".into(),
+                specs[h as usize].display().to_string(),
+                "--host".into(),
+                h.to_string(),
+                "--poll-us".into(),
+                "50".into(),
+            ];
+            bridges.0.push(spawn(in_ns(exe, &pair.ns[h as usize], &args), "a bridge")?);
+            let child = bridges.0.last_mut().expect("just pushed");
+            let ready = specs[h as usize].with_file_name(format!("bridge-{h}.ready"));
+            let until = covey_node::clock::monotonic_ns() + 30_000_000_000;
+            while !ready.exists() {
+                if covey_node::clock::monotonic_ns() > until || child.try_wait().ok().flatten().is_some() {
+                    return Err(BenchError::Peer {
+                        what: format!("bridge {h}"),
+                        detail: "not ready in 30 s".into(),
+                    });
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let now = covey_node::clock::monotonic_ns();
+            let _ = writeln!(child.stdin.as_mut().expect("piped"), "go {now}");
+        }
+        Ok(bridges)
+    }
+
+    /// SIGTERM (each writes its counters), then reaped; a bridge that failed is an error.
+    pub(crate) fn stop(mut self) -> Result<(), BenchError> {
+        let bridges = std::mem::take(&mut self.0);
+        for b in &bridges {
+            let _ =
+                nix::sys::signal::kill(nix::unistd::Pid::from_raw(b.id() as i32), nix::sys::signal::SIGTERM);
+        }
+        for b in bridges {
+            finish(b, "a bridge")?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Bridges {
+    fn drop(&mut self) {
+        for b in &mut self.0 {
+            crate::children::end_child(b, Duration::from_secs(2));
+        }
+    }
 }
 
 /// The report as a markdown table.
@@ -427,5 +462,5 @@ pub fn markdown(r: &HostsReport) -> String {
         "\ncovey / raw Zenoh p50: {:.2}; payload {} bytes for {} states; {:.0} bytes on the wire per robot per step; load {}\n",
         r.covey_over_zenoh_p50, r.payload_bytes, r.robots_per_host, r.wire_bytes_per_robot_step, r.load_average
     );
-    s
+    s + &crate::hosts_fanout::markdown(&r.fanout)
 }

@@ -19,6 +19,7 @@ pub mod children;
 pub mod env;
 pub mod error;
 pub mod hosts;
+pub mod hosts_fanout;
 pub mod jitter;
 pub mod latency;
 pub mod load;

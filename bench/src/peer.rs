@@ -34,6 +34,9 @@ pub enum Role {
     RobotLoop(LoopSpec),
     /// Idle machine: publishes robots `ids` at `rate_hz` (phase spread), for a robot loop to drain.
     Neighbours { ids: Vec<u32>, robots: usize, rate_hz: f64 },
+    /// A subscriber of robot `robot`'s mirrored state behind a bridge (`covey bench --hosts`'s
+    /// fan-out), looking every `poll_us`.
+    MirrorRx { robot: u32, robots: usize, count: u64, poll_us: u64 },
 }
 
 /// A covey robot loop: on absolute deadlines at `rate_hz`, drain the neighbours' subscriptions
@@ -139,6 +142,9 @@ fn serve(spec: &PeerSpec, stop: &AtomicBool) -> Result<PeerReport, BenchError> {
         }
         Role::RobotLoop(l) => robot_loop(&place, l, stop),
         Role::Neighbours { ids, robots, rate_hz } => neighbours(&place, ids, *robots, *rate_hz, stop),
+        Role::MirrorRx { robot, robots, count, poll_us } => {
+            crate::hosts_fanout::mirror_rx(&place, *robot, *robots, *count, *poll_us, stop)
+        }
     }
 }
 

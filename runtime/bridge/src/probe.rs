@@ -5,7 +5,9 @@
 //! - `zenoh-pub` / `zenoh-sub`, `udp-pub` / `udp-sub`: the baselines of the cross-host latency,
 //!   one way, with the bytes of a one-state batch and the bridge's QoS. Every message carries
 //!   its send time (CLOCK_MONOTONIC, which network namespaces share), so the receiver measures
-//!   one way without a round trip.
+//!   one way without a round trip. A publisher given several receivers (repeated `--connect`
+//!   or `--to`) sends each message to every one (the fan-out); each receiver lists its arrivals
+//!   by tick, so the bench finds the latency to the last.
 
 use crate::inbound::state_key;
 use crate::session::{self, SessionPlan};
@@ -38,7 +40,8 @@ pub enum Probe {
         count: u32,
     },
     ZenohPub {
-        connect: String,
+        /// Every receiver's endpoint (the publisher waits for all of them).
+        connect: Vec<String>,
         count: u32,
         interval_us: u64,
         basis_len: usize,
@@ -51,7 +54,8 @@ pub enum Probe {
         out: PathBuf,
     },
     UdpPub {
-        to: String,
+        /// Every receiver's address (each message goes to each, in order).
+        to: Vec<String>,
         count: u32,
         interval_us: u64,
         basis_len: usize,
@@ -73,6 +77,8 @@ pub struct ProbeReport {
     pub received: u64,
     pub one_way: Percentiles,
     pub payload_bytes: usize,
+    /// (tick, one way in ns) of every message received, in arrival order.
+    pub arrivals: Vec<[u64; 2]>,
 }
 
 /// The steps a rogue's forged states carry (far ahead of any run, so a test can tell them).
@@ -96,12 +102,13 @@ fn payload(w: &mut BatchWriter, host: u32, robot: u32, basis_len: usize, tick: u
     w.finish(host, tick, us32(now)).to_vec()
 }
 
-/// The publish time of a batch's first state (offset of `publish_time_ns` in a state: 40).
-fn sent_at(msg: &[u8]) -> Option<u64> {
+/// A batch's tick and the publish time of its first state (offset of `publish_time_ns` in a
+/// state: 40).
+fn sent_at(msg: &[u8]) -> Option<(u64, u64)> {
     let h = wire::read_header(msg).ok()?;
     let at = HEADER_BYTES + 40;
     (h.count >= 1 && msg.len() >= at + 8)
-        .then(|| u64::from_le_bytes(msg[at..at + 8].try_into().expect("8 bytes")))
+        .then(|| (h.tick, u64::from_le_bytes(msg[at..at + 8].try_into().expect("8 bytes"))))
 }
 
 fn plan(listen: Vec<String>, connect: Vec<String>, me: u32, tls: Option<HostFiles>) -> SessionPlan {
@@ -112,10 +119,11 @@ fn peers(s: &zenoh::Session) -> usize {
     s.info().peers_zid().wait().count()
 }
 
-fn wait_for_peer(s: &zenoh::Session, limit: Duration) -> bool {
+/// Waits until `n` peers are connected.
+fn wait_for_peers(s: &zenoh::Session, n: usize, limit: Duration) -> bool {
     let until = now_ns() + limit.as_nanos() as u64;
     while now_ns() < until {
-        if peers(s) > 0 {
+        if peers(s) >= n.max(1) {
             return true;
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -132,7 +140,7 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
         Probe::Rogue { connect, tls, as_host, key_host, header_host, robot, basis_len, count } => {
             let files = tls.as_ref().map(|d| HostFiles::in_dir(d, *as_host));
             let s = session::open(&plan(Vec::new(), vec![connect.clone()], *as_host, files))?;
-            let connected = wait_for_peer(&s, Duration::from_secs(3));
+            let connected = wait_for_peers(&s, 1, Duration::from_secs(3));
             // Give the peer's subscriber declaration time to arrive.
             std::thread::sleep(Duration::from_millis(300));
             let publisher = s
@@ -152,8 +160,8 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
             Ok(())
         }
         Probe::ZenohPub { connect, count, interval_us, basis_len, states } => {
-            let s = session::open(&plan(Vec::new(), vec![connect.clone()], 0, None))?;
-            wait_for_peer(&s, Duration::from_secs(10));
+            let s = session::open(&plan(Vec::new(), connect.clone(), 0, None))?;
+            wait_for_peers(&s, connect.len(), Duration::from_secs(10));
             std::thread::sleep(Duration::from_millis(300));
             let publisher = session::state_publisher(&s, 0, false)?;
             let mut w = BatchWriter::default();
@@ -168,17 +176,18 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
         }
         Probe::ZenohSub { listen, count, out } => {
             let s = session::open(&plan(vec![listen.clone()], Vec::new(), 1, None))?;
-            let seen = Arc::new(Mutex::new((NanosHistogram::default(), 0usize)));
+            let seen = Arc::new(Mutex::new((NanosHistogram::default(), 0usize, Vec::new())));
             let inside = Arc::clone(&seen);
             let _sub = s
                 .declare_subscriber(state_key(0))
                 .callback(move |sample| {
                     let now = now_ns();
                     let bytes = sample.payload().to_bytes();
-                    if let Some(t) = sent_at(&bytes) {
+                    if let Some((tick, t)) = sent_at(&bytes) {
                         let mut g = inside.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
                         g.0.record(now.saturating_sub(t));
                         g.1 = bytes.len();
+                        g.2.push([tick, now.saturating_sub(t)]);
                     }
                 })
                 .wait()
@@ -192,7 +201,9 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
             let mut w = BatchWriter::default();
             for k in 0..*count {
                 let msg = payload(&mut w, 0, 0, *basis_len, u64::from(k), *states);
-                sock.send_to(&msg, to)?;
+                for t in to {
+                    sock.send_to(&msg, t)?;
+                }
                 std::thread::sleep(Duration::from_micros(*interval_us));
             }
             Ok(())
@@ -202,13 +213,14 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
             sock.set_read_timeout(Some(Duration::from_secs(20)))?;
             let mut h = NanosHistogram::default();
             let mut buf = [0u8; 2048];
-            let mut size = 0;
+            let (mut size, mut arrivals) = (0, Vec::new());
             while h.len() < u64::from(*count) {
                 let Ok(n) = sock.recv(&mut buf) else { break };
                 let now = now_ns();
-                if let Some(t) = sent_at(&buf[..n]) {
+                if let Some((tick, t)) = sent_at(&buf[..n]) {
                     h.record(now.saturating_sub(t));
                     size = n;
+                    arrivals.push([tick, now.saturating_sub(t)]);
                 }
             }
             let r = ProbeReport {
@@ -216,6 +228,7 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
                 received: h.len(),
                 one_way: h.summary(),
                 payload_bytes: size,
+                arrivals,
                 ..Default::default()
             };
             save(out, &r)
@@ -223,11 +236,10 @@ pub fn run(p: &Probe) -> Result<(), BridgeError> {
     }
 }
 
-fn wait_and_report(
-    seen: &Mutex<(NanosHistogram, usize)>,
-    count: u32,
-    connected: bool,
-) -> Result<ProbeReport, BridgeError> {
+/// What a Zenoh receiver has seen: the one-way histogram, the message size, the arrivals.
+type Seen = (NanosHistogram, usize, Vec<[u64; 2]>);
+
+fn wait_and_report(seen: &Mutex<Seen>, count: u32, connected: bool) -> Result<ProbeReport, BridgeError> {
     let until = now_ns() + 30_000_000_000;
     loop {
         let g = seen.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -237,6 +249,7 @@ fn wait_and_report(
                 received: g.0.len(),
                 one_way: g.0.summary(),
                 payload_bytes: g.1,
+                arrivals: g.2.clone(),
                 ..Default::default()
             });
         }

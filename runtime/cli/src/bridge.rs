@@ -119,8 +119,9 @@ pub enum ProbeArgs {
     },
     /// Raw Zenoh publisher of one-state batches with the bridge's QoS.
     ZenohPub {
-        #[arg(long)]
-        connect: String,
+        /// A receiver's endpoint; repeatable (each message goes to every receiver).
+        #[arg(long, required = true)]
+        connect: Vec<String>,
         #[arg(long)]
         count: u32,
         #[arg(long)]
@@ -142,8 +143,9 @@ pub enum ProbeArgs {
     },
     /// UDP sender of the same bytes.
     UdpPub {
-        #[arg(long)]
-        to: String,
+        /// A receiver's address; repeatable (each datagram goes to every receiver, in order).
+        #[arg(long, required = true)]
+        to: Vec<String>,
         #[arg(long)]
         count: u32,
         #[arg(long)]
