@@ -221,6 +221,7 @@ fn hosts_options(args: &SoakArgs, duration_s: f64) -> Result<Option<soak::HostsO
         service_host: host,
         kill_bridges,
         partitions,
+        launch: Vec::new(),
     }))
 }
 

@@ -1,8 +1,10 @@
 //! The deployment manifest (TOML): the robots, each process's CPU affinity, priority and memory
 //! locking, the loop rate, the start-up order and timeouts, the restart policy, an optional fault
 //! schedule, and the budgets the rehearsal is judged by; and, in `[mcu]`, the robot's step on a
-//! microcontroller (run in QEMU) with its own budgets. See `manifests/` for examples.
+//! microcontroller (run in QEMU) with its own budgets; in `[[host]]` the hosts of a deployment
+//! across hosts (`manifest_hosts`). See `manifests/` for examples.
 
+use super::manifest_hosts::{AssignRule, HostEntry, HostsDeployment, LinkBudget};
 use crate::swarm::faults::{FaultPlan, Restart, ScheduledFault};
 use crate::swarm::launcher::{LaunchSettings, StartStep};
 use crate::swarm::processes::ProcessGroup;
@@ -39,6 +41,12 @@ pub struct Manifest {
     /// The robot's step on a microcontroller, with its budgets.
     #[serde(default)]
     pub mcu: Option<McuEntry>,
+    /// `[[host]]`: two or more hosts, emulated on this machine (`manifest_hosts`).
+    #[serde(default)]
+    pub host: Vec<HostEntry>,
+    /// The budget of every link between hosts unless its host says otherwise.
+    #[serde(default)]
+    pub link_budget: Option<LinkBudget>,
 }
 
 /// `[swarm]`: the scenario and the robots.
@@ -60,6 +68,9 @@ pub struct SwarmEntry {
     /// ... or the initial positions, one per robot.
     #[serde(default)]
     pub positions: Option<Vec<[f64; 2]>>,
+    /// How robots are dealt to `[[host]]`s that do not list them.
+    #[serde(default)]
+    pub assign: Option<AssignRule>,
 }
 
 /// `[startup]`.
@@ -232,7 +243,7 @@ pub enum ManifestError {
     Field { field: String, message: String },
 }
 
-fn field(name: impl Into<String>, message: impl Into<String>) -> ManifestError {
+pub(super) fn field(name: impl Into<String>, message: impl Into<String>) -> ManifestError {
     ManifestError::Field { field: name.into(), message: message.into() }
 }
 
@@ -245,6 +256,8 @@ pub struct Deployment {
     pub launch: LaunchSettings,
     pub restart: Restart,
     pub faults: Vec<ScheduledFault>,
+    /// Across hosts (`[[host]]`): each host's robots, settings and link budget.
+    pub hosts: Option<HostsDeployment>,
 }
 
 impl Manifest {
@@ -394,7 +407,8 @@ impl Manifest {
             startup: m.startup.order.iter().map(|&part| StartStep { part, timeout: timeout(part) }).collect(),
             recording: None,
         };
-        Ok(Deployment { manifest: self, path: path.to_path_buf(), scenario, launch, restart, faults })
+        let hosts = super::manifest_hosts::check(m, &scenario, &launch)?;
+        Ok(Deployment { manifest: self, path: path.to_path_buf(), scenario, launch, restart, faults, hosts })
     }
 
     fn scenario(&self, path: &Path) -> Result<Scenario, ManifestError> {

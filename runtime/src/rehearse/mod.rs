@@ -3,9 +3,15 @@
 //! real-time settings and fault schedule, measures every budget, tears everything down and gives
 //! a verdict: go or no-go, in `rehearsal.json` and `rehearsal.md` (beside the soak's accounts).
 //! Every budget, like every soak invariant, is a [`Check`]. A manifest's `[mcu]` adds the
-//! robot's step on a microcontroller, run in QEMU ([`mcu`]).
+//! robot's step on a microcontroller, run in QEMU ([`mcu`]). With `[[host]]` the swarm runs
+//! across hosts emulated on this machine and every link between them is judged against its
+//! link budget ([`hosts`]).
 
+mod hosts;
 mod manifest;
+mod manifest_hosts;
+#[cfg(test)]
+mod manifest_hosts_tests;
 #[cfg(test)]
 mod manifest_tests;
 pub mod mcu;
@@ -15,7 +21,9 @@ pub mod mcu_target;
 mod probe;
 mod report;
 
+pub use hosts::{HostJson, HostsJson};
 pub use manifest::{Budgets, Deployment, Manifest, ManifestError, McuBudgets, McuEntry, ProcessEntry};
+pub use manifest_hosts::{AssignRule, HostEntry, HostRobots, HostsDeployment, LinkBudget, PlannedHost};
 pub use mcu_report::{McuHeap, McuReport, McuStack, McuStep};
 pub use probe::{MachineProbe, MachineReport, ProbeThread};
 pub use report::RehearsalJson;
@@ -78,6 +86,13 @@ pub enum RehearseError {
 /// The output cannot be written, or the swarm failed for a reason that is not a budget.
 pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, RehearseError> {
     let m = &d.manifest;
+    if d.hosts.is_some() && d.launch.recording.is_some() {
+        // One recorder hears one host's domain; a recording of every host is not made yet.
+        return Err(RehearseError::Soak(SoakError::Hosts(
+            "--record and --foxglove record one machine's swarm, not a rehearsal across hosts ([[host]])"
+                .into(),
+        )));
+    }
     std::fs::create_dir_all(&opts.out)
         .map_err(|source| RehearseError::Create { path: opts.out.clone(), source })?;
     let mcu = match &m.mcu {
@@ -122,13 +137,19 @@ fn rehearse_swarm(d: &Deployment, b: &Budgets, opts: &RehearseOptions) -> Result
         sample_every: Duration::from_secs(1),
         launch: d.launch.clone(),
         figures: true,
-        hosts: None,
+        hosts: d.hosts.as_ref().map(hosts::soak_options),
     };
-    let probe = MachineProbe::start(&d.launch.settings.robot, m.rate_hz);
+    let probe = MachineProbe::start(&hosts::probe_settings(d), m.rate_hz);
     let soaked = soak::soak(&d.scenario, &soak_opts);
     let machine = probe.stop();
     match soaked {
-        Ok(o) => Ok((measure(b, &o, &machine), o.invariants.clone(), Some(machine), Some(o))),
+        Ok(o) => {
+            let mut budgets = measure(b, &o, &machine);
+            if let Some(h) = &d.hosts {
+                budgets.extend(hosts::link_checks(h, &o.run.report.out));
+            }
+            Ok((budgets, o.invariants.clone(), Some(machine), Some(o)))
+        }
         Err(SoakError::Launch(LaunchError::Startup(why))) => {
             let failed =
                 Check::new("startup", why.clone(), "every part ready within its timeout", false, why);
@@ -151,7 +172,12 @@ fn counter_values(o: &SoakOutcome, field: &str) -> Vec<serde_json::Value> {
 
 fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Check> {
     let robots: Vec<_> = o.run.counters.iter().filter(|c| c.role == "robot").collect();
-    let services: Vec<_> = o.run.counters.iter().filter(|c| c.role != "robot").collect();
+    // Across hosts every host's oracle and discovery (in the hosts' folders; not the bridges).
+    let across = hosts::service_counters(o);
+    let services: Vec<_> = match &o.hosts {
+        Some(_) => across.iter().collect(),
+        None => o.run.counters.iter().filter(|c| c.role != "robot").collect(),
+    };
     let mut out = Vec::new();
     let max = |v: &mut dyn Iterator<Item = u64>| v.max().unwrap_or(0);
     let reported = format!("{} of {} robots reported their counters", robots.len(), o.robots);
@@ -178,7 +204,11 @@ fn measure(b: &Budgets, o: &SoakOutcome, machine: &MachineReport) -> Vec<Check> 
             v,
             limit,
             v <= limit && !services.is_empty(),
-            "peak of the oracle and discovery",
+            if o.hosts.is_some() {
+                "peak of every host's oracle and discovery (the bridges apart)"
+            } else {
+                "peak of the oracle and discovery"
+            },
         ));
     }
     if let Some(limit) = b.jitter_p99_us {

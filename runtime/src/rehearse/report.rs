@@ -1,8 +1,10 @@
 //! The rehearsal's files: rehearsal.json (typed: [`RehearsalJson`] is its schema) and
 //! rehearsal.md, whose budgets and checks are covey-node's one table of checks.
 
+use super::hosts::HostsJson;
 use super::mcu_report::{self, McuReport};
 use super::{machine_line, Deployment, MachineReport, Rehearsal, RehearseError};
+use crate::hosts::host_dir;
 use crate::soak::SoakOutcome;
 use covey_node::check::{self, Check, TableStyle};
 use covey_node::rt::RtApplied;
@@ -21,6 +23,9 @@ pub struct RehearsalJson<'a> {
     /// The budgets and then the checks that failed, by name.
     pub failing: Vec<&'a str>,
     pub go: bool,
+    /// Across hosts (`[[host]]`): the network and each host's robots, CPUs, link budget and
+    /// what took effect.
+    pub hosts: Option<HostsJson>,
     pub machine: Option<&'a MachineReport>,
     /// The manifest's path.
     pub manifest: String,
@@ -61,7 +66,7 @@ const BUDGETS_TABLE: TableStyle<'static> = TableStyle {
 };
 
 /// What took effect in `role`, from the counters it wrote into `out`/processes.
-fn applied(out: &Path, role: &str) -> Option<RtApplied> {
+pub(super) fn applied(out: &Path, role: &str) -> Option<RtApplied> {
     #[derive(Deserialize)]
     struct Counters {
         rt: Option<RtApplied>,
@@ -78,12 +83,16 @@ pub fn document<'a>(
     out: &Path,
 ) -> RehearsalJson<'a> {
     let m = &d.manifest;
+    // Across hosts the services are each host's; host 0's stand for them (each host's are in
+    // `hosts`), and robot 0's counters are merged into `out`.
+    let services = if d.hosts.is_some() { host_dir(out, 0) } else { out.to_path_buf() };
     RehearsalJson {
         budgets: &r.budgets,
         checks: &r.checks,
         duration_s: m.duration_s,
         failing: r.failing(),
         go: r.go,
+        hosts: super::hosts::document(d, o, out),
         machine: r.machine.as_ref(),
         manifest: d.path.display().to_string(),
         manifest_text: std::fs::read_to_string(&d.path).unwrap_or_default(),
@@ -92,8 +101,8 @@ pub fn document<'a>(
         rate_hz: m.rate_hz,
         robots: d.scenario.robots(),
         settings_applied: Applied {
-            discovery: applied(out, "discovery"),
-            oracle: applied(out, "oracle"),
+            discovery: applied(&services, "discovery"),
+            oracle: applied(&services, "oracle"),
             robot_0: applied(out, "robot-0"),
         },
         settings_requested: &d.launch.settings,
@@ -141,6 +150,9 @@ fn markdown(d: &Deployment, doc: &RehearsalJson, swarm_ran: bool) -> String {
     }
     let _ = writeln!(md, "From `{}`.\n\n## Budgets\n", d.path.display());
     md.push_str(&check::table(doc.budgets, &BUDGETS_TABLE));
+    if let Some(hosts) = &doc.hosts {
+        super::hosts::markdown(&mut md, hosts);
+    }
     if let Some(report) = doc.mcu {
         md.push_str(&mcu_report::markdown(report));
     }
@@ -190,6 +202,7 @@ mod tests {
             duration_s: Some(14.0),
             failing: Vec::new(),
             go: true,
+            hosts: None,
             machine: None,
             manifest: "m.toml".into(),
             manifest_text: "name = \"m\"".into(),
@@ -204,7 +217,7 @@ mod tests {
         let top = fields_in_order(&doc);
         let mut sorted = top.clone();
         sorted.sort();
-        assert_eq!((top.len(), &top), (15, &sorted));
+        assert_eq!((top.len(), &top), (16, &sorted));
         let docs = include_str!("../../../docs/REHEARSAL.md");
         assert!(documented(docs, &top), "docs/REHEARSAL.md does not list rehearsal.json's fields as {top:?}");
         let budget = fields_in_order(&budgets[0]);

@@ -17,7 +17,7 @@ use crate::hosts::merge::merge;
 use crate::hosts::netns::{self, Namespaces};
 use crate::hosts::{host_dir, HostFacts};
 use crate::swarm::faults::{FaultAction, ScheduledFault};
-use crate::swarm::launcher::{launch_part, HostPart, RunOptions};
+use crate::swarm::launcher::{launch_part, HostPart, LaunchSettings, RunOptions};
 use crate::swarm::supervisor::{Supervisor, SupervisorEvent, SupervisorOptions};
 use covey_node::clock::monotonic_ns;
 use covey_node::hosts::{Assignment, HostPlan, Network};
@@ -51,6 +51,9 @@ pub struct HostsOptions {
     /// Bridges to SIGKILL: (host, seconds after its start).
     pub kill_bridges: Vec<(u32, f64)>,
     pub partitions: Vec<PartitionPlan>,
+    /// Per host (by id), what its processes run with in place of [`SoakOptions::launch`]
+    /// (`covey rehearse`'s `[[host]]` CPUs); empty: the soak's for every host.
+    pub launch: Vec<LaunchSettings>,
 }
 
 /// What one host's thread brings back.
@@ -303,7 +306,10 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
     let mut threads = Vec::new();
     for (host, faults) in plan.hosts.iter().zip(per_host_faults) {
         let part = HostPart { plan: plan.clone(), host: host.id, bridge_args: bridge_args.clone() };
-        let (scenario, opts, tx) = (scenario.clone(), opts.clone(), tx.clone());
+        let (scenario, mut opts, tx) = (scenario.clone(), opts.clone(), tx.clone());
+        if let Some(launch) = h.launch.get(host.id as usize) {
+            opts.launch = launch.clone();
+        }
         threads.push(std::thread::spawn(move || run_host(&scenario, &opts, part, faults, tx)));
     }
     drop(tx);
