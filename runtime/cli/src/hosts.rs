@@ -80,6 +80,8 @@ pub(crate) struct HostArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    #[command(flatten)]
+    link_faults: LinkFaultArgs,
     /// One more argument of the bridge (`--bridge-arg=--tls --bridge-arg=DIR`); repeatable.
     #[arg(long, allow_hyphen_values = true)]
     bridge_arg: Vec<String>,
@@ -98,34 +100,49 @@ pub(crate) struct MergeArgs {
     no_figures: bool,
 }
 
-/// `covey run --hosts N`'s link faults, handed to every host's bridge (docs/HOSTS.md).
+/// The link faults of `covey run --hosts N` (handed to every host's bridge) and of `covey host`
+/// (to its own bridge: what it receives); docs/HOSTS.md.
 #[derive(Args, Debug, Default)]
 pub(crate) struct LinkFaultArgs {
     /// With --hosts: a fault plan TOML whose `[[link]]` and `[[partition]]` tables apply to
     /// what each bridge receives (`seed` too); the flags below come on top for every link.
-    #[arg(long, requires = "hosts")]
+    #[arg(long)]
     link_faults: Option<PathBuf>,
     /// With --hosts: delay every state between hosts by this many milliseconds (fixed part).
-    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    #[arg(long, allow_negative_numbers = true)]
     delay_ms: Option<f64>,
     /// With --hosts: plus a uniform draw in [-jitter, +jitter] milliseconds.
-    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    #[arg(long, allow_negative_numbers = true)]
     jitter_ms: Option<f64>,
     /// With --hosts: drop a state between hosts with this probability.
-    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    #[arg(long, allow_negative_numbers = true)]
     loss: Option<f64>,
     /// With --hosts: deliver a state between hosts twice with this probability.
-    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    #[arg(long, allow_negative_numbers = true)]
     duplicate: Option<f64>,
     /// With --hosts: hold a state back behind its link's next one with this probability.
-    #[arg(long, allow_negative_numbers = true, requires = "hosts")]
+    #[arg(long, allow_negative_numbers = true)]
     reorder: Option<f64>,
     /// With --hosts: seed of the link-fault draws [default: the plan's seed, else 1].
-    #[arg(long, requires = "hosts")]
+    #[arg(long)]
     link_seed: Option<u64>,
 }
 
 impl LinkFaultArgs {
+    /// The first of these flags given, if any (`covey run` takes them only with --hosts).
+    pub(crate) fn first_given(&self) -> Option<&'static str> {
+        let given = [
+            ("--link-faults", self.link_faults.is_some()),
+            ("--delay-ms", self.delay_ms.is_some()),
+            ("--jitter-ms", self.jitter_ms.is_some()),
+            ("--loss", self.loss.is_some()),
+            ("--duplicate", self.duplicate.is_some()),
+            ("--reorder", self.reorder.is_some()),
+            ("--link-seed", self.link_seed.is_some()),
+        ];
+        given.into_iter().find_map(|(flag, on)| on.then_some(flag))
+    }
+
     /// The bridges' arguments for these faults, checked against a run of `hosts` hosts.
     fn bridge_args(&self, hosts: usize) -> Result<Vec<String>, Failure> {
         use covey_bridge::faults::{FaultError, LinkFault, LinkFaults};
@@ -231,13 +248,10 @@ pub(crate) fn host(args: HostArgs) -> Result<(), Failure> {
         Some(path) => HostRun::load(path).map_err(Failure::BadInput)?,
         None => machine_run(&args)?,
     };
-    let opts = PartOptions {
-        host: args.host,
-        dir: args.out.clone(),
-        exe: exe()?,
-        quiet: args.quiet,
-        bridge_args: args.bridge_arg.clone(),
-    };
+    let mut bridge_args = args.link_faults.bridge_args(run.plan.hosts.len())?;
+    bridge_args.extend(args.bridge_arg.iter().cloned());
+    let opts =
+        PartOptions { host: args.host, dir: args.out.clone(), exe: exe()?, quiet: args.quiet, bridge_args };
     let facts = run_part(&run, &opts).map_err(|e| match e {
         covey_runtime::hosts::part::PartError::Invalid(m) => Failure::BadInput(m),
         e => Failure::Run(e.to_string()),
@@ -292,6 +306,8 @@ pub(crate) struct EmulatedRun<'a> {
     pub assign: AssignArg,
     pub loopback: bool,
     pub faults: &'a LinkFaultArgs,
+    /// Zenoh between the hosts over TLS with the run's own certificates.
+    pub tls: bool,
 }
 
 /// `covey run --hosts N`: the emulated hosts, merged.
@@ -304,6 +320,15 @@ pub(crate) fn run_hosts(
     figures: bool,
     quiet: bool,
 ) -> Result<(), Failure> {
+    let mut bridge_args = e.faults.bridge_args(e.hosts.max(1))?;
+    // Made before the hosts start, removed when this ends (drop), however the run ends.
+    let certs = if e.tls {
+        let c = crate::run_certs::RunCerts::make(sc, e.hosts, &e.assign.rule())?;
+        bridge_args.extend(["--tls".to_string(), c.dir().display().to_string()]);
+        Some(c)
+    } else {
+        None
+    };
     let opts = EmulateOptions {
         hosts: e.hosts,
         assignment: e.assign.rule(),
@@ -314,9 +339,11 @@ pub(crate) fn run_hosts(
         quiet,
         exe: exe()?,
         loopback: e.loopback,
-        bridge_args: e.faults.bridge_args(e.hosts.max(1))?,
+        bridge_args,
     };
-    let done = run_emulated(sc, &opts).map_err(|err| match err {
+    let result = run_emulated(sc, &opts);
+    let certs_left = certs.map(crate::run_certs::RunCerts::remove).transpose()?;
+    let done = result.map_err(|err| match err {
         covey_runtime::hosts::emulate::EmulateError::Plan(m) => Failure::BadInput(m),
         err => Failure::Run(err.to_string()),
     })?;
@@ -326,6 +353,12 @@ pub(crate) fn run_hosts(
         Some(why) => format!("loopback ports (no network namespaces: {why})"),
     };
     println!("  {} hosts on {net}", done.plan.hosts.len());
+    if let Some(dir) = certs_left {
+        println!(
+            "  Zenoh between hosts over TLS with mutual authentication and access control; the run's certificates ({}) removed",
+            dir.display()
+        );
+    }
     for h in &done.plan.hosts {
         println!("  host {}: robots {:?}, listens on {}", h.id, h.robots, h.listen.join(" "));
     }

@@ -13,6 +13,7 @@ mod record;
 mod rehearse;
 mod replay;
 mod run;
+mod run_certs;
 mod soak;
 mod top;
 

@@ -56,6 +56,11 @@ pub struct RunArgs {
     loopback: bool,
     #[command(flatten)]
     link_faults: hosts::LinkFaultArgs,
+    /// With --hosts: Zenoh between the hosts over TLS with mutual authentication and access
+    /// control (each host publishes only its own states), with certificates made for the run
+    /// and removed when it ends.
+    #[arg(long, requires = "hosts")]
+    tls: bool,
     #[command(flatten)]
     record: record::RecordArgs,
 }
@@ -73,8 +78,12 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             assign: args.assign,
             loopback: args.loopback,
             faults: &args.link_faults,
+            tls: args.tls,
         };
         return hosts::run_hosts(&sc, &e, mode, rate, out, !args.no_figures, args.quiet);
+    }
+    if let Some(flag) = args.link_faults.first_given() {
+        return Err(Failure::BadInput(format!("{flag} needs --hosts (link faults are between hosts)")));
     }
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
