@@ -9,6 +9,8 @@
 //! so its children start there; each host has its own supervisor (its share of the fault plan)
 //! and sampler, and the threads' records are merged as `covey merge` merges them. The
 //! invariants are the one-host soak's, per host and combined, and those of [`super::cross`].
+//! The partitions are cut and healed by `partition`; the teardown and its count of what was
+//! left are `teardown`'s.
 
 use super::cross::{self, HostEvidence, PartitionDone};
 use super::sampler::{Sampler, SamplerThread};
@@ -19,7 +21,6 @@ use crate::hosts::{host_dir, HostFacts};
 use crate::swarm::faults::{FaultAction, ScheduledFault};
 use crate::swarm::launcher::{launch_part, HostPart, LaunchSettings, RunOptions};
 use crate::swarm::supervisor::{Supervisor, SupervisorEvent, SupervisorOptions};
-use covey_node::clock::monotonic_ns;
 use covey_node::hosts::{Assignment, HostPlan, Network};
 use covey_node::membership::{read_events, MembershipEvent};
 use covey_node::scenario::Scenario;
@@ -30,14 +31,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-/// A host cut off from the others for a while.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct PartitionPlan {
-    pub host: u32,
-    /// Seconds after the host's start.
-    pub at_s: f64,
-    pub for_s: f64,
-}
+mod partition;
+mod teardown;
+
+pub use partition::PartitionPlan;
 
 /// How to soak across hosts.
 #[derive(Clone, Debug)]
@@ -199,39 +196,6 @@ fn run_host(
     })
 }
 
-/// Sets every link of `host` down or up (both ends).
-fn set_host_links(ns: &Namespaces, hosts: usize, host: u32, up: bool) -> Result<(), String> {
-    for other in (0..hosts as u32).filter(|&o| o != host) {
-        ns.set_link(host, other, up).map_err(|e| e.to_string())?;
-        ns.set_link(other, host, up).map_err(|e| e.to_string())?;
-    }
-    Ok(())
-}
-
-/// Sleeps until `at_ns` or a stop.
-fn sleep_until(at_ns: u64, stop: &AtomicBool) -> bool {
-    while monotonic_ns() < at_ns {
-        if stop.load(Ordering::Relaxed) {
-            return false;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    true
-}
-
-/// The children of this process still there (their parent pid is ours).
-fn children_left() -> usize {
-    let me = std::process::id().to_string();
-    let Ok(dir) = std::fs::read_dir("/proc") else { return 0 };
-    dir.filter_map(Result::ok)
-        .filter_map(|e| std::fs::read_to_string(e.path().join("stat")).ok())
-        .filter(|stat| {
-            // pid (comm) state ppid ...: the comm may hold spaces, so read after the last ')'.
-            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(1)) == Some(me.as_str())
-        })
-        .count()
-}
-
 /// The run's outputs and each host's accounts after a soak across hosts.
 pub(super) struct HostsRun {
     pub run: crate::swarm::gather::RunOutcome,
@@ -284,19 +248,7 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
     std::fs::create_dir_all(&hosts_dir)
         .map_err(|source| SoakError::Write { path: hosts_dir.clone(), source })?;
     // Without namespaces the bridges cut the partition themselves, timed from their host's start.
-    let mut bridge_args = Vec::new();
-    if network == Network::Loopback && !h.partitions.is_empty() {
-        let mut toml = String::new();
-        for p in &h.partitions {
-            toml.push_str(&format!(
-                "[[partition]]\nhost = {}\nfrom_s = {}\nfor_s = {}\n",
-                p.host, p.at_s, p.for_s
-            ));
-        }
-        let path = hosts_dir.join("link-faults.toml");
-        std::fs::write(&path, toml).map_err(|source| SoakError::Write { path: path.clone(), source })?;
-        bridge_args = vec!["--link-faults".to_string(), path.display().to_string()];
-    }
+    let bridge_args = partition::bridge_args(network, &h.partitions, &hosts_dir)?;
     let mut namespaces = match network {
         Network::Namespaces => Namespaces::create(&plan).map_err(|e| hosts_error(e.to_string()))?,
         _ => Namespaces::default(),
@@ -336,65 +288,26 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
             f.store(true, Ordering::Relaxed);
         }
     }
-    let mut partitions = Vec::new();
-    if all_up {
-        for p in &h.partitions {
-            let base = starts[p.host as usize].unwrap_or(0);
-            let (down_ns, up_ns) = (base + (p.at_s * 1e9) as u64, base + ((p.at_s + p.for_s) * 1e9) as u64);
-            let mut done = PartitionDone { host: p.host, down_ns, up_ns, held_until_ns: up_ns, failed: None };
-            if network == Network::Namespaces {
-                if !sleep_until(down_ns, &stop) {
-                    break;
-                }
-                done.down_ns = monotonic_ns();
-                let cut = set_host_links(&namespaces, h.hosts, p.host, false);
-                if !opts.quiet {
-                    eprintln!("soak: host {} partitioned (its veths down) for {} s", p.host, p.for_s);
-                }
-                let healed = sleep_until(up_ns, &stop);
-                done.up_ns = monotonic_ns();
-                done.held_until_ns = done.up_ns;
-                let heal = set_host_links(&namespaces, h.hosts, p.host, true);
-                done.failed = cut.err().or(heal.err());
-                if !opts.quiet {
-                    eprintln!("soak: host {} healed (its veths up)", p.host);
-                }
-                partitions.push(done);
-                if !healed {
-                    break;
-                }
-            } else {
-                // Each bridge cuts and heals on its own host's clock.
-                let s: Vec<u64> = starts.iter().flatten().copied().collect();
-                let at = |base: u64, secs: f64| base + (secs * 1e9) as u64;
-                let (first, last) =
-                    (s.iter().min().copied().unwrap_or(0), s.iter().max().copied().unwrap_or(0));
-                done.down_ns = at(first, p.at_s);
-                done.held_until_ns = at(first, p.at_s + p.for_s);
-                done.up_ns = at(last, p.at_s + p.for_s);
-                partitions.push(done);
-            }
-        }
-    }
+    let partitions = if all_up {
+        let starts: Vec<u64> = starts.iter().flatten().copied().collect();
+        partition::carry_out(&h.partitions, &starts, network, &namespaces, &stop, opts.quiet)
+    } else {
+        Vec::new()
+    };
     let results: Vec<Result<HostDone, SoakError>> = threads
         .into_iter()
         .map(|t| t.join().unwrap_or_else(|_| Err(hosts_error("a host's thread panicked"))))
         .collect();
     // Teardown whatever happened: every host's shared memory, then the namespaces (and veths).
-    let prefixes = plan.prefixes().unwrap_or_default();
-    for p in &prefixes {
-        p.remove_resources();
-    }
-    let namespaces_left = namespaces.remove();
-    let shm_left: usize = prefixes.iter().map(|p| p.resources().len()).sum();
+    let left = teardown::teardown(&plan, &mut namespaces);
     let mut done = Vec::new();
     for r in results {
         done.push(r?);
     }
     let dirs: Vec<PathBuf> = plan.hosts.iter().map(|x| host_dir(&opts.out, x.id)).collect();
     let run = merge(&dirs, &opts.out, opts.figures).map_err(|e| hosts_error(e.to_string()))?;
-    let children = children_left();
-    finish(opts, plan, network, why_loopback, done, run, partitions, namespaces_left, shm_left, children)
+    let children = teardown::children_left();
+    finish(opts, plan, network, why_loopback, done, run, partitions, left.namespaces, left.shm, children)
 }
 
 /// The invariants and the merged accounts of the hosts.
