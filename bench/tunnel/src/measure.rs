@@ -443,7 +443,8 @@ pub fn main(argv: &[String]) -> Result<(), Error> {
     }
     let wakes = match a.text("wake").unwrap_or("all") {
         "all" => Wake::ALL.to_vec(),
-        w => vec![Wake::parse(w)?],
+        w => vec![Wake::parse(w)
+            .map_err(|_| Error::Usage(format!("--wake `{w}` is none of reactive, woken, poll, all")))?],
     };
     std::fs::create_dir_all(&out)
         .map_err(|source| Error::Output { path: out.display().to_string(), source })?;
