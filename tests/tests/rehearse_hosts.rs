@@ -193,4 +193,21 @@ fn bad_host_tables_are_refused_with_one_line_naming_the_key() {
         &one,
         &[("one host", ("robots = 9\ncpus", "robots = 9\ncpus"), "`host` names one host")],
     );
+    // One recorder hears one host: a recording across hosts is refused before anything starts.
+    let path = dir.join("hosts.toml");
+    std::fs::write(&path, EXAMPLE).unwrap();
+    let (out, mcap) = (dir.join("recorded"), dir.join("run.mcap"));
+    let args = [
+        "rehearse",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--record",
+        mcap.to_str().unwrap(),
+    ];
+    let o = covey(&args, dir.path());
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("not a rehearsal across hosts ([[host]])") && !out.exists(), "{err}");
 }

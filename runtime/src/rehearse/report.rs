@@ -230,6 +230,37 @@ mod tests {
     }
 
     #[test]
+    fn the_hosts_part_has_its_fields_in_the_documented_order() {
+        use super::super::hosts::HostJson;
+        use super::super::LinkBudget;
+        let host = HostJson {
+            cpus: Some(vec![0]),
+            host: 0,
+            link_budget: LinkBudget { latency_p99_ms: Some(40.0), loss_pct: None },
+            robots: vec![0, 1],
+            settings_applied: [("discovery".to_string(), None), ("robot-0".into(), None)].into(),
+        };
+        let hosts = HostsJson {
+            hosts: vec![host],
+            network: Some(covey_node::hosts::Network::Loopback),
+            why_loopback: Some("not root".into()),
+        };
+        let docs = include_str!("../../../docs/REHEARSAL.md");
+        for fields in [fields_in_order(&hosts), fields_in_order(&hosts.hosts[0])] {
+            let mut sorted = fields.clone();
+            sorted.sort();
+            assert_eq!(fields, sorted);
+            assert!(documented(docs, &fields), "docs/REHEARSAL.md does not list {fields:?}");
+        }
+        let v = serde_json::to_value(&hosts).unwrap();
+        assert_eq!(v["network"], "loopback");
+        assert_eq!(
+            v["hosts"][0]["link_budget"],
+            serde_json::json!({"latency_p99_ms": 40.0, "loss_pct": null})
+        );
+    }
+
+    #[test]
     fn budgets_and_checks_are_the_one_table_with_the_measured_value_before_the_limit() {
         let budgets = [
             Check::new(
