@@ -48,8 +48,11 @@ fn keys_under(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// A folder's mode and its files' names and modes.
+type Modes = (u32, Vec<(String, u32)>);
+
 /// The folder's mode and its files' names and modes.
-fn modes(dir: &Path) -> (u32, Vec<(String, u32)>) {
+fn modes(dir: &Path) -> Modes {
     let mode = |p: &Path| std::fs::metadata(p).map_or(0, |m| m.permissions().mode() & 0o777);
     let mut files: Vec<(String, u32)> = std::fs::read_dir(dir)
         .into_iter()
@@ -89,7 +92,7 @@ fn lockstep_on_two_hosts_over_tls_gives_the_simulators_bytes_and_leaves_no_key()
     let run = guard.0.as_mut().expect("just started");
     let pid = run.id();
     // While it runs: the run's folder (0700, its files 0600) and both bridges given it.
-    let mut folder: Option<(PathBuf, (u32, Vec<(String, u32)>))> = None;
+    let mut folder: Option<(PathBuf, Modes)> = None;
     let mut bridges_over_tls = Vec::new();
     wait_for("both bridges of the run over TLS", Duration::from_secs(180), || {
         if folder.is_none() {
