@@ -8,11 +8,14 @@
 //!   0's iceoryx2 domain and reads them in host 1's as a neighbour does; writes
 //!   `DIR/tunnel.json` and `DIR/tunnel.md` and prints the table.
 //! - `tunnel --prefix P ...`: one host's tunnel (started by `run` inside a namespace).
+//! - `wake-race [--rounds N] [--burst B]`: counts lost wake-ups of a process-local event
+//!   notified from another thread, as the Zenoh carrier wakes the tunnel (see `race`).
 
 mod args;
 mod error;
 mod measure;
 mod pair;
+mod race;
 mod tunnel;
 
 use error::Error;
@@ -26,6 +29,7 @@ fn main() -> ExitCode {
     let result = match argv.first().map(String::as_str) {
         Some("run") => measure::main(&argv[1..]),
         Some("tunnel") => tunnel::main(&argv[1..]),
+        Some("wake-race") => race::main(&argv[1..]),
         Some(other) => Err(Error::Usage(format!("unknown command `{other}`; {USAGE}"))),
         None => Err(Error::Usage(USAGE.into())),
     };
