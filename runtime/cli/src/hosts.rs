@@ -379,5 +379,8 @@ pub(crate) fn run_hosts(
     if done.outcome.facts.interrupted {
         return Err(Failure::Run("the run was interrupted; the outputs hold what was recorded".into()));
     }
+    if let Some(why) = done.outcome.errored_sentence() {
+        return Err(Failure::Run(why));
+    }
     Ok(())
 }

@@ -138,5 +138,8 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             eprintln!("  {f}");
         }
     }
+    if let Some(why) = outcome.errored_sentence() {
+        return Err(Failure::Run(why));
+    }
     Ok(())
 }

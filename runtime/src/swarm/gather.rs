@@ -46,6 +46,42 @@ pub struct RunOutcome {
     pub failed: Vec<String>,
 }
 
+impl RunOutcome {
+    /// Processes whose last incarnation ended with a non-zero status of its own (an error, not a
+    /// signal: a fault plan's kill or the supervisor's give-up is a signal and is listed in
+    /// `failed` only). A run with one did not do what it was asked.
+    pub fn errored(&self) -> Vec<&ExitRecord> {
+        errored(&self.facts.exits)
+    }
+
+    /// [`Self::errored`] as one sentence, if any.
+    pub fn errored_sentence(&self) -> Option<String> {
+        let errored = self.errored();
+        (!errored.is_empty()).then(|| {
+            let names: Vec<String> = errored
+                .iter()
+                .map(|e| format!("{} (status {})", e.name, e.code.unwrap_or_default()))
+                .collect();
+            format!(
+                "{} process(es) ended with an error: {}; their logs are in processes/, the outputs hold what was recorded",
+                names.len(),
+                names.join(", ")
+            )
+        })
+    }
+}
+
+/// The last incarnation of each process in `exits`, where it ended with a non-zero status.
+fn errored(exits: &[ExitRecord]) -> Vec<&ExitRecord> {
+    let mut last: std::collections::BTreeMap<&str, &ExitRecord> = std::collections::BTreeMap::new();
+    for e in exits {
+        if last.get(e.name.as_str()).is_none_or(|l| e.incarnation >= l.incarnation) {
+            last.insert(&e.name, e);
+        }
+    }
+    last.into_values().filter(|e| e.signal.is_none() && e.code.is_some_and(|c| c != 0)).collect()
+}
+
 /// Why the results could not be gathered.
 #[derive(Debug, thiserror::Error)]
 pub enum GatherError {
@@ -304,6 +340,34 @@ fn summary_json<'a>(scenario: &'a Scenario, o: &'a RunOutcome) -> RunSummary<'a>
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_run_errs_when_a_process_s_last_incarnation_ended_with_an_error() {
+        let exit = |name: &str, incarnation, code, signal| ExitRecord {
+            name: name.into(),
+            pid: 1,
+            incarnation,
+            code,
+            signal,
+        };
+        // Killed (by a plan) and restarted fine, or killed for good: not an error of its own.
+        let fine = [
+            exit("robot-0", 0, None, Some(9)),
+            exit("robot-0", 1, Some(0), None),
+            exit("robot-1", 0, None, Some(9)),
+            exit("oracle", 0, Some(0), None),
+        ];
+        assert!(errored(&fine).is_empty());
+        // An error before a good restart is history; a last incarnation's error is the run's.
+        let bad = [
+            exit("robot-0", 0, Some(1), None),
+            exit("robot-0", 1, Some(0), None),
+            exit("robot-2", 0, Some(0), None),
+            exit("robot-2", 1, Some(3), None),
+        ];
+        let names: Vec<_> = errored(&bad).iter().map(|e| (e.name.as_str(), e.code)).collect();
+        assert_eq!(names, vec![("robot-2", Some(3))]);
+    }
+
     use super::*;
 
     fn record(name: &str, text: &str) -> PathBuf {
