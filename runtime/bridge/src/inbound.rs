@@ -172,6 +172,12 @@ pub struct Inbound<S: Sink> {
     pub links: Vec<LinkCounters>,
     /// (step, sequence) of the newest state mirrored per robot.
     newest: Vec<Option<(u64, u64)>>,
+    /// Lockstep (`backfill`): the step mirrored per robot before its newest.
+    before: Vec<Option<u64>>,
+    /// Lockstep: a state one step older than the robot's newest mirrored one, and not mirrored
+    /// itself, is still published (a peer one step ahead resends it: see
+    /// `outbound::Outbound`'s `before`); this host's robots and discovery wait for it.
+    pub backfill: bool,
     sequences: Vec<SequenceTracker>,
     queue: BinaryHeap<Pending>,
     order: u64,
@@ -206,6 +212,8 @@ impl<S: Sink> Inbound<S> {
             faults,
             links,
             newest: vec![None; robots],
+            before: vec![None; robots],
+            backfill: false,
             sequences: vec![SequenceTracker::default(); robots],
             queue: BinaryHeap::with_capacity(4 * robots),
             order: 0,
@@ -334,13 +342,21 @@ impl<S: Sink> Inbound<S> {
             let p = self.queue.pop().expect("peeked");
             let id = p.sample.robot_id as usize;
             let key = (p.sample.step, p.sample.sequence);
-            if self.newest[id].is_some_and(|n| key <= n) {
+            let backfill = self.backfill
+                && self.newest[id].is_some_and(|n| p.sample.step + 1 == n.0)
+                && self.before[id] != Some(p.sample.step);
+            if !backfill && self.newest[id].is_some_and(|n| key <= n) {
                 self.links[p.link].superseded += 1;
                 continue;
             }
             match self.sink.publish(&p.sample) {
                 Ok(()) => {
-                    self.newest[id] = Some(key);
+                    if backfill {
+                        self.before[id] = Some(p.sample.step);
+                    } else {
+                        self.before[id] = self.newest[id].map(|n| n.0);
+                        self.newest[id] = Some(key);
+                    }
                     let l = &mut self.links[p.link];
                     l.delivered += 1;
                     let age = crate::now_ns().saturating_sub(p.sample.publish_time_ns);

@@ -11,7 +11,7 @@
 //!   (the kernel closes its connections at once) or Zenoh's lease (10 s without a word from
 //!   the peer, keep-alives included) ran out;
 //! - each bridge follows the other hosts' tokens and writes the robots whose token went away
-//!   into [`gone_path`] (`processes/bridge-<h>.gone`, a line of robot ids, replaced whole),
+//!   and stayed away for [`REOPEN_NS`] (a link reopened at once loses no host) into [`gone_path`] (`processes/bridge-<h>.gone`, a line of robot ids, replaced whole),
 //!   which this host's discovery reads when a mirrored robot is quiet. A token that comes back
 //!   (the session is open again) takes its robot off the list.
 //!
@@ -28,6 +28,10 @@ use zenoh::Wait;
 /// The key expression every bridge follows.
 pub const ALIVE_ALL: &str = "covey/alive/**";
 
+/// A withdrawn token counts only once it has stayed away this long: a link that drops and is
+/// reopened at once (Zenoh retries within 0.1 to 1 s and then declares the tokens again) loses
+/// no host; a host whose session stays closed, or a robot whose bridge withdrew its token, does.
+pub const REOPEN_NS: u64 = 3_000_000_000;
 /// How long a local robot must be quiet before its process is looked up.
 const QUIET_NS: u64 = 60_000_000;
 /// How often quiet local robots are looked up.
@@ -57,6 +61,8 @@ pub struct RemoteTokens {
     /// The owning host of each robot (index: robot id).
     owners: Vec<u32>,
     heard: Vec<bool>,
+    /// Since when each heard robot's token has been away (CLOCK_MONOTONIC ns).
+    away: Vec<Option<u64>>,
     gone: BTreeSet<u32>,
     path: PathBuf,
 }
@@ -67,33 +73,46 @@ impl RemoteTokens {
     /// # Errors
     /// The list cannot be written.
     pub fn new(me: u32, owners: Vec<u32>, path: PathBuf) -> std::io::Result<RemoteTokens> {
-        let heard = vec![false; owners.len()];
-        let t = RemoteTokens { me, owners, heard, gone: BTreeSet::new(), path };
+        let (heard, away) = (vec![false; owners.len()], vec![None; owners.len()]);
+        let t = RemoteTokens { me, owners, heard, away, gone: BTreeSet::new(), path };
         t.write()?;
         Ok(t)
     }
 
-    /// A token appeared (`alive`) or went away on `key`: whether the list changed. This host's
-    /// own tokens (the subscriber sees them too) change nothing.
+    /// A token appeared (`alive`) or went away on `key` at `now_ns`. This host's own tokens
+    /// (the subscriber sees them too) change nothing.
     ///
     /// # Errors
     /// The key is not a robot's, or names a robot the plan does not give the host it names
     /// (the ownership rule of the states, for tokens): the reason.
-    pub fn saw(&mut self, key: &str, alive: bool) -> Result<bool, &'static str> {
+    pub fn saw(&mut self, key: &str, alive: bool, now_ns: u64) -> Result<(), &'static str> {
         let (host, robot) = parse_alive_key(key).ok_or("a liveliness token on a key of no robot")?;
         if host == self.me {
-            return Ok(false);
+            return Ok(());
         }
         if self.owners.get(robot as usize) != Some(&host) {
             return Err("a liveliness token of a robot its host does not own");
         }
-        Ok(if alive {
-            self.heard[robot as usize] = true;
-            self.gone.remove(&robot)
-        } else {
+        let r = robot as usize;
+        if alive {
+            self.heard[r] = true;
+            self.away[r] = None;
+        } else if self.heard[r] && self.away[r].is_none() {
             // A token never heard cannot go away (Zenoh tells a put first).
-            self.heard[robot as usize] && self.gone.insert(robot)
-        })
+            self.away[r] = Some(now_ns);
+        }
+        Ok(())
+    }
+
+    /// Takes as gone each robot whose token has been away for [`REOPEN_NS`] at `now_ns`, and
+    /// as back each whose token came back. Whether the list changed.
+    pub fn settle(&mut self, now_ns: u64) -> bool {
+        let mut changed = false;
+        for (r, away) in self.away.iter().enumerate() {
+            let gone = away.is_some_and(|t| now_ns.saturating_sub(t) >= REOPEN_NS);
+            changed |= if gone { self.gone.insert(r as u32) } else { self.gone.remove(&(r as u32)) };
+        }
+        changed
     }
 
     /// The robots taken as gone, ascending.
@@ -179,27 +198,38 @@ mod tests {
     }
 
     #[test]
-    fn a_remote_robot_is_gone_only_after_its_token_was_heard_and_went_away() {
+    fn a_remote_robot_is_gone_only_after_its_token_was_heard_and_stayed_away() {
         let dir = std::env::temp_dir().join(format!("covey-liveness-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let mut t = tokens(&dir);
         assert_eq!(read_gone(&gone_path(&dir, 0)), Vec::<u32>::new(), "the list starts empty");
-        assert_eq!(t.saw(&alive_key(1, 1), false), Ok(false), "a token never heard does not go away");
-        assert_eq!(t.saw(&alive_key(1, 1), true), Ok(false));
-        assert_eq!(t.saw(&alive_key(2, 3), true), Ok(false));
-        assert_eq!(t.saw(&alive_key(2, 3), false), Ok(true), "host 2's session closed");
-        assert_eq!(t.saw(&alive_key(1, 1), false), Ok(true));
+        let s = REOPEN_NS;
+        assert_eq!(t.saw(&alive_key(1, 1), false, 0), Ok(()));
+        assert!(!t.settle(2 * s), "a token never heard does not go away");
+        t.saw(&alive_key(1, 1), true, 0).unwrap();
+        t.saw(&alive_key(2, 3), true, 0).unwrap();
+        t.saw(&alive_key(2, 3), false, s).unwrap();
+        t.saw(&alive_key(2, 3), true, s + s / 2).unwrap();
+        assert!(!t.settle(3 * s), "host 2's link reopened at once: nothing gone");
+        t.saw(&alive_key(2, 3), false, 3 * s).unwrap();
+        t.saw(&alive_key(1, 1), false, 3 * s).unwrap();
+        t.saw(&alive_key(1, 1), false, 4 * s).unwrap();
+        assert!(!t.settle(4 * s - 1), "not away long enough");
+        assert!(t.settle(4 * s), "both stayed away");
+        assert!(!t.settle(5 * s));
         t.write().unwrap();
         assert_eq!(read_gone(&gone_path(&dir, 0)), vec![1, 3]);
-        assert_eq!(t.saw(&alive_key(2, 3), true), Ok(true), "host 2 is back");
+        t.saw(&alive_key(2, 3), true, 5 * s).unwrap();
+        assert!(t.settle(5 * s), "host 2 is back");
         t.write().unwrap();
         assert_eq!(read_gone(&gone_path(&dir, 0)), vec![1]);
         // This host's own tokens change nothing; refused: a robot host 1 does not own, keys of
         // no robot.
-        assert_eq!(t.saw(&alive_key(0, 0), true), Ok(false));
-        assert_eq!(t.saw(&alive_key(0, 0), false), Ok(false));
+        t.saw(&alive_key(0, 0), true, 0).unwrap();
+        t.saw(&alive_key(0, 0), false, 0).unwrap();
+        assert!(!t.settle(9 * s));
         for key in [alive_key(1, 3), alive_key(1, 9), "covey/alive/x/1".into()] {
-            assert!(t.saw(&key, false).is_err(), "{key}");
+            assert!(t.saw(&key, false, 0).is_err(), "{key}");
         }
         assert_eq!(t.gone().collect::<Vec<_>>(), vec![1]);
         let _ = std::fs::remove_dir_all(&dir);

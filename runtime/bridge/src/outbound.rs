@@ -96,6 +96,10 @@ pub struct Outbound {
     /// Lockstep: each local robot's newest state, and when a batch last went (see
     /// [`RESEND_NS`]).
     newest: Vec<Option<RobotStateSample>>,
+    /// Lockstep: each local robot's state before its newest, resent with it. A host can be one
+    /// step ahead of a peer that missed its batch of that step (a first put made before Zenoh
+    /// here knew the peer's subscriber reaches nobody), and the peer waits for exactly it.
+    before: Vec<Option<RobotStateSample>>,
     last_sent_ns: u64,
     /// Lockstep: how long after the last put the next copy goes (see [`RESEND_MAX_NS`]).
     resend_after_ns: u64,
@@ -126,6 +130,7 @@ impl Outbound {
             wake,
             pending_since: None,
             newest: vec![None; local.len()],
+            before: vec![None; local.len()],
             last_sent_ns: 0,
             resend_after_ns: RESEND_NS,
             batches: 0,
@@ -162,17 +167,17 @@ impl Outbound {
                 let s = sample.payload();
                 self.pickup.record(now.saturating_sub(s.publish_time_ns));
                 self.writer.push(s);
-                self.newest[i] = Some(*s);
+                self.before[i] = self.newest[i].replace(*s);
                 self.fresh[i] = true;
                 self.pending_since.get_or_insert(now);
             }
         }
         let Some(since) = self.pending_since else {
             if self.lockstep && self.last_sent_ns > 0 && now > self.last_sent_ns + self.resend_after_ns {
-                // Every local robot's newest state, so a lost partial batch is covered too.
+                // Every local robot's newest two states, so a lost partial batch is covered too.
                 self.last_sent_ns = now;
                 self.resend_after_ns = (2 * self.resend_after_ns).min(RESEND_MAX_NS);
-                for st in self.newest.iter().flatten() {
+                for st in self.before.iter().chain(&self.newest).flatten() {
                     self.writer.push(st);
                     self.resent += 1;
                 }

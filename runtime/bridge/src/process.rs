@@ -135,7 +135,7 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         .wait()
         .map_err(|e| session::SessionError::Declare { what: "subscriber", detail: e.to_string() })?;
     let _alive = match &remote_tokens {
-        Some(tokens) => Some(follow_tokens(&zsession, Arc::clone(tokens), Arc::clone(&inbound), o.host)?),
+        Some(tokens) => Some(follow_tokens(&zsession, Arc::clone(tokens), Arc::clone(&inbound))?),
         None => None,
     };
     let mut local_tokens =
@@ -148,6 +148,7 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         i.start_ns = start_ns;
         // Late means older than a period only where there is one (realtime).
         i.period_ns = if lockstep { 0 } else { spec.rate.ns() };
+        i.backfill = lockstep;
         if !lockstep {
             let owners = i.admission.owners.clone();
             i.freshness = Some(Freshness::new(owners, plan.hosts.len(), o.host, scenario.steps));
@@ -170,6 +171,16 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         }
         if let Some(t) = &mut local_tokens {
             t.look(out.newest(), now);
+        }
+        if let Some(tokens) = &remote_tokens {
+            // Discovery logs a robot that leaves for it (finished robots' tokens go too at the
+            // end, and change nothing there).
+            let mut t = lock(tokens);
+            if t.settle(now) {
+                if let Err(e) = t.write() {
+                    eprintln!("bridge-{}: cannot write the list of gone robots: {e}", o.host);
+                }
+            }
         }
         if !lockstep {
             let mut i = lock(&inbound);
@@ -204,13 +215,12 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
     failure.map_or(Ok(()), Err)
 }
 
-/// Follows the other hosts' robots' liveliness tokens into `tokens` and its list file;
-/// refusals are counted with the states' (`counts`).
+/// Follows the other hosts' robots' liveliness tokens into `tokens` (the loop settles the list
+/// file); refusals are counted with the states' (`counts`).
 fn follow_tokens<S: crate::inbound::Sink + Send + 'static>(
     zsession: &zenoh::Session,
     tokens: Arc<Mutex<RemoteTokens>>,
     counts: Arc<Mutex<Inbound<S>>>,
-    me: u32,
 ) -> Result<zenoh::pubsub::Subscriber<()>, session::SessionError> {
     zsession
         .liveliness()
@@ -218,17 +228,8 @@ fn follow_tokens<S: crate::inbound::Sink + Send + 'static>(
         .history(true)
         .callback(move |sample| {
             let alive = sample.kind() == zenoh::sample::SampleKind::Put;
-            let mut t = lock(&tokens);
-            match t.saw(sample.key_expr().as_str(), alive) {
-                Ok(false) => {}
-                // Discovery logs a robot that leaves for it (finished robots' tokens go too at
-                // the end, and change nothing there).
-                Ok(true) => {
-                    if let Err(e) = t.write() {
-                        eprintln!("bridge-{me}: cannot write the list of gone robots: {e}");
-                    }
-                }
-                Err(why) => lock(&counts).counters.reject(why),
+            if let Err(why) = lock(&tokens).saw(sample.key_expr().as_str(), alive, now_ns()) {
+                lock(&counts).counters.reject(why);
             }
         })
         .wait()
