@@ -90,7 +90,6 @@ fn two_and_three_hosts_in_namespaces_give_the_simulators_bytes() {
 }
 
 #[test]
-#[ignore = "doubtful: passes alone, but diverged in 2 of 4 runs of this file (cause not found); run with --run-ignored all"]
 fn without_namespaces_loopback_ports_give_the_same_bytes() {
     let dir = Scratch::new("hosts-loopback");
     let want = simulated(&dir, 2.0);

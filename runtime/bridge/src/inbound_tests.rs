@@ -176,3 +176,22 @@ fn a_state_older_than_a_period_is_late_and_what_still_waits_is_pending() {
     assert_eq!(i.links[0].pending, 0);
     assert!(i.links[0].age.max_ns >= 50_000_000, "{:?}", i.links[0].age);
 }
+
+#[test]
+fn in_lockstep_a_missed_state_one_step_older_is_still_mirrored_once() {
+    // Host 0's batch of step 4 was missed; its step 5 came, then a resend of steps 4 and 5.
+    let resend = batch(0, &[state(0, 4), state(0, 5)]);
+    let mut lockstep = inbound(LinkFaults::default());
+    lockstep.backfill = true;
+    lockstep.receive("covey/state/0", &batch(0, &[state(0, 5)]), 10);
+    lockstep.receive("covey/state/0", &resend, 20);
+    lockstep.receive("covey/state/0", &resend, 30);
+    lockstep.receive("covey/state/0", &batch(0, &[state(0, 3)]), 40);
+    assert_eq!(lockstep.sink.0, vec![(0, 5), (0, 4)], "step 4 once; step 3 is two steps old");
+    assert_eq!((lockstep.links[0].delivered, lockstep.links[0].superseded), (2, 4));
+    // Without backfill (realtime) an older state is superseded, as before.
+    let mut realtime = inbound(LinkFaults::default());
+    realtime.receive("covey/state/0", &batch(0, &[state(0, 5)]), 10);
+    realtime.receive("covey/state/0", &resend, 20);
+    assert_eq!(realtime.sink.0, vec![(0, 5)]);
+}
