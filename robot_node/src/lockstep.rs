@@ -11,11 +11,13 @@
 //! Nothing in it allocates per step: every phase is charged to the allocation meter, so that a
 //! step that does allocate says where.
 
+use crate::accounts::TickPhase;
 use crate::error::RobotError;
 use crate::robot::Robot;
 use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::monotonic_ns;
+use covey_node::links::lockstep::batch_scheduling;
 use std::time::Duration;
 
 /// How long a lockstep robot waits for its graph and subscriptions before giving up.
@@ -25,11 +27,27 @@ const LOCKSTEP_POLL: Duration = Duration::from_millis(5);
 /// How long to wait for one missing neighbour sample before stepping without it (it died), and
 /// for a measurement discovery's graph did not wait for (the oracle is down: discovery waited).
 const NEIGHBOUR_WAIT: Duration = Duration::from_secs(2);
+/// The sleep between looks while a step waits for what nobody signals: a subscription the
+/// opener thread is opening (a few hundred microseconds), a late subscription's history. The
+/// whole swarm waits for this robot meanwhile, so a [`LOCKSTEP_POLL`] here cost it milliseconds
+/// for each new neighbour.
+const SHORT_POLL: Duration = Duration::from_micros(100);
+/// How long a missing neighbour state is looked for every [`SHORT_POLL`], the neighbour nudged
+/// every [`NUDGE_EVERY`] looks, before the looks slow to [`LOCKSTEP_POLL`] (it died, most likely).
+const SHORT_WAIT: Duration = Duration::from_millis(10);
+const NUDGE_EVERY: u32 = 10;
 
 impl Robot {
     /// Runs every step of the scenario from `state` (step 0).
     pub(crate) fn lockstep(&mut self, mut state: RobotState) -> Result<(), RobotError> {
         let steps = self.scenario.steps;
+        // Robots woken together by a graph run their steps to their sleeps (see
+        // `batch_scheduling`); COVEY_LOCKSTEP_BATCH=0 keeps SCHED_OTHER (for measuring).
+        if std::env::var_os("COVEY_LOCKSTEP_BATCH").is_none_or(|v| v != "0") && batch_scheduling() {
+            if let Some(rt) = self.acc.counters.rt.as_mut() {
+                rt.scheduler = covey_node::rt::current_scheduler();
+            }
+        }
         // The request first: discovery and the oracle take a counted state as proof that its
         // request is sent.
         self.ports.request(0, state.position, &mut self.acc)?;
@@ -38,24 +56,33 @@ impl Robot {
         self.beat(0, true);
         self.connect_all();
         self.acc.meter.start();
+        // Each phase is timed as in realtime (`tick_phases`); "wake-up" is the wait for graph k:
+        // asleep until the swarm's last state and discovery's graph, then taking it.
+        self.acc.phases.start(monotonic_ns());
         for k in 0..steps {
             // 1. The graph of epoch k (built from everyone's positions of step k).
             charged!(self.acc.meter, Phase::Graph, self.await_graph(k))?;
+            self.acc.lap(TickPhase::WakeUp);
             // 2. A subscription to each neighbour it names (new ones from the opener thread).
             charged!(self.acc.meter, Phase::Subscriptions, self.await_subscriptions(k))?;
+            self.acc.lap(TickPhase::Subscriptions);
             // 3. Their states of step k; one that died after the graph was built is left out.
             if !charged!(self.acc.meter, Phase::Neighbours, self.await_neighbours(k))? {
                 self.acc.counters.samples_missed += 1;
             }
+            self.acc.lap(TickPhase::Receive);
             // 4. phi(p(k)) from the oracle.
             let measurement = charged!(self.acc.meter, Phase::Oracle, self.await_measurement(k))?;
+            self.acc.lap(TickPhase::Oracle);
             // 5. The step.
             let out = charged!(self.acc.meter, Phase::Controller, {
                 let t = self.scenario.time_of(k);
                 let neighbours = self.hood.take_states(Some(k));
                 self.law.step(self.id, t, &state, neighbours, measurement)
             })?;
+            self.acc.lap(TickPhase::Controller);
             charged!(self.acc.meter, Phase::Record, self.record.write(k, &state))?;
+            self.acc.lap(TickPhase::Record);
             self.acc.counters.steps += 1;
             state = out.next;
             // 6. Step k+1 out: the next question to the oracle, the state, its announcement.
@@ -65,20 +92,24 @@ impl Robot {
                     self.ports.request(next, state.position, &mut self.acc)?;
                 }
             });
+            self.acc.lap(TickPhase::Oracle);
             charged!(
                 self.acc.meter,
                 Phase::Publish,
                 self.publish(next, &state, out.control, measurement.is_some())
             )?;
             charged!(self.acc.meter, Phase::Notify, self.ports.announce(next));
+            self.acc.lap(TickPhase::Publish);
             charged!(self.acc.meter, Phase::Watch, self.beat(next, false));
+            self.acc.lap(TickPhase::Heartbeats);
+            self.acc.phases.end_tick();
         }
         self.end(steps, &state)
     }
 
     /// Waits for the graph of epoch `k`; lockstep needs this robot's list whole.
     fn await_graph(&mut self, k: u64) -> Result<(), RobotError> {
-        let got = self.wait_until(LOCKSTEP_WAIT, |r| {
+        let got = self.wait_until(LOCKSTEP_WAIT, LOCKSTEP_POLL, |r| {
             r.ports.receive_graphs(&mut r.graph, &mut r.acc);
             r.graph.epoch().is_some_and(|e| e >= k)
         })?;
@@ -98,7 +129,7 @@ impl Robot {
     fn await_subscriptions(&mut self, k: u64) -> Result<(), RobotError> {
         self.hood.ask_for_missing(&mut self.acc.counters);
         self.hood.drop_unused(k, usize::MAX, &mut self.acc.meter);
-        let subscribed = self.wait_until(LOCKSTEP_WAIT, |r| {
+        let subscribed = self.wait_until(LOCKSTEP_WAIT, SHORT_POLL, |r| {
             r.hood.collect(&mut r.acc.counters);
             r.hood.all_subscribed()
         })?;
@@ -109,34 +140,51 @@ impl Robot {
     }
 
     /// Waits until every neighbour's state of step `k` is in; false if one did not come in time.
+    /// They are all in at the first look, but for a neighbour subscribed to in this step: its
+    /// publisher hands over the history when it looks again, so a sleeping one is nudged.
     fn await_neighbours(&mut self, k: u64) -> Result<bool, RobotError> {
-        self.wait_until(NEIGHBOUR_WAIT, |r| {
+        let mut looks = 0u32;
+        let mut look = |r: &mut Self| {
             charged!(r.acc.meter, Phase::Iceoryx2Connections, r.hood.update_connections());
             r.hood.drain(&mut r.acc.counters);
-            r.hood.all_at(k)
-        })
+            if r.hood.all_at(k) {
+                return true;
+            }
+            if looks % NUDGE_EVERY == 0 {
+                for j in r.hood.missing_at(k) {
+                    r.ports.nudge(j);
+                }
+            }
+            looks += 1;
+            false
+        };
+        if self.wait_until(SHORT_WAIT, SHORT_POLL, &mut look)? {
+            return Ok(true);
+        }
+        self.wait_until(NEIGHBOUR_WAIT, LOCKSTEP_POLL, look)
     }
 
     /// Waits for the oracle's answer for step `k` and gives the measurement to use (none after
     /// the wait, or for an error status: counted).
     fn await_measurement(&mut self, k: u64) -> Result<Option<f64>, RobotError> {
         let mut answer = None;
-        self.wait_until(NEIGHBOUR_WAIT, |r| {
+        self.wait_until(NEIGHBOUR_WAIT, LOCKSTEP_POLL, |r| {
             answer = r.ports.poll_measurement(k, &mut r.acc);
             answer.is_some()
         })?;
         Ok(self.acc.measurement(answer))
     }
 
-    /// Sleeps on discovery's graph signal until `ready` holds (false after `limit`), keeping the
-    /// publisher's connections fresh (so late subscribers get its history) and watching for a
-    /// stop request.
+    /// Sleeps on discovery's graph signal (or a nudge) until `ready` holds (false after
+    /// `limit`), at most `poll` at a time, keeping the publisher's connections fresh (so late
+    /// subscribers get its history) and watching for a stop request.
     ///
     /// # Errors
     /// A stop was requested.
     fn wait_until(
         &mut self,
         limit: Duration,
+        poll: Duration,
         mut ready: impl FnMut(&mut Self) -> bool,
     ) -> Result<bool, RobotError> {
         let deadline = monotonic_ns() + limit.as_nanos() as u64;
@@ -154,9 +202,10 @@ impl Robot {
             }
             // Discovery's graph wakes the robot; the timeout is for the paths where something
             // failed (a robot that stepped a graph it needs is not woken again).
-            self.ports.sleep(seen, LOCKSTEP_POLL);
-            // Lets a neighbour that subscribed late receive this robot's history.
-            self.ports.refresh_publisher();
+            self.ports.sleep(seen, poll);
+            // Lets a neighbour that subscribed late receive this robot's history (setting up its
+            // connection allocates inside iceoryx2).
+            charged!(self.acc.meter, Phase::Iceoryx2Connections, self.ports.refresh_publisher());
         }
     }
 }

@@ -353,6 +353,11 @@ impl Neighbourhood {
         self.ids.iter().all(|&j| self.table.at_step(j, step).is_some())
     }
 
+    /// The named neighbours whose state of `step` is not in.
+    pub fn missing_at(&self, step: u64) -> impl Iterator<Item = u32> + '_ {
+        self.ids.iter().copied().filter(move |&j| self.table.at_step(j, step).is_none())
+    }
+
     /// The age at `now_ns` of each named neighbour's newest state, by neighbour.
     pub fn ages(&self, now_ns: u64) -> impl Iterator<Item = u64> + '_ {
         self.ids

@@ -13,6 +13,7 @@ use crate::watch::{charged, Phase};
 use covey_core::Point;
 use covey_node::clock::monotonic_ns;
 use covey_node::links::lockstep::Announcer;
+use covey_node::links::publish_wake::PublishWake;
 use covey_node::links::{GraphSubscriber, Links, Local, OracleClient, StatePublisher};
 use covey_wire::{MeasurementRequest, MeasurementResponse, MeasurementStatus, RobotStateSample};
 use iceoryx2::pending_response::PendingResponse;
@@ -35,6 +36,8 @@ pub struct Ports {
     /// signals a graph (realtime processes poll at their own rate instead of paying system
     /// calls per message).
     announcer: Option<Announcer>,
+    /// Realtime across hosts: the page this host's bridge sleeps on; each publish wakes it.
+    bridge: Option<PublishWake>,
 }
 
 impl Ports {
@@ -58,6 +61,8 @@ impl Ports {
             oracle: links.oracle_client(id)?,
             pending: None,
             announcer: if lockstep { Some(Announcer::open(shared)?) } else { None },
+            // The bridge makes the page before the robots start; a run without one has none.
+            bridge: if lockstep { None } else { links.existing_publish_wake()? },
         })
     }
 
@@ -86,6 +91,9 @@ impl Ports {
         // `send` connects, inside iceoryx2, a subscriber that appeared since the call above.
         let sent = charged!(acc.meter, Phase::Iceoryx2Connections, sample.send());
         sent.map_err(|e| link_err("a state sample", e))?;
+        if let Some(b) = &self.bridge {
+            b.published();
+        }
         acc.counters.samples_sent += 1;
         Ok(())
     }
@@ -148,7 +156,7 @@ impl Ports {
             let _ = self.graph.update_connections();
         });
         while let Ok(Some(sample)) = self.graph.receive() {
-            match view.offer(sample.payload(), monotonic_ns()) {
+            match view.offer(sample.payload(), self.id, monotonic_ns()) {
                 Offer::Taken if view.overflowed(self.id) => acc.counters.graph_overflows += 1,
                 Offer::Taken | Offer::Older => {}
                 Offer::BadHeader => acc.counters.reject("bad graph header"),
@@ -162,10 +170,18 @@ impl Ports {
     }
 
     /// Lockstep: sleeps until discovery signals a graph after `seen` (as
-    /// [`Ports::graph_signal`] gave it), for at most `limit`.
+    /// [`Ports::graph_signal`] gave it) or a robot nudges this one, for at most `limit`.
     pub fn sleep(&self, seen: u32, limit: Duration) {
         if let Some(a) = &self.announcer {
-            a.barrier().sleep_unless_signalled(seen, limit);
+            a.barrier().sleep_unless_signalled_as(self.id, seen, limit);
+        }
+    }
+
+    /// Lockstep: wakes robot `id` for it to look again (a publisher hands a late subscriber its
+    /// history only then).
+    pub fn nudge(&self, id: u32) {
+        if let Some(a) = &self.announcer {
+            a.barrier().nudge(id);
         }
     }
 

@@ -17,7 +17,7 @@
 use covey_node::clock::monotonic_ns;
 use covey_node::counters::ProcessCounters;
 use covey_node::heartbeat::{beat_path, Heartbeat, HeartbeatWriter};
-use covey_node::links::{LinkError, Links};
+use covey_node::links::{oracle_shards, LinkError, Links, Local, ORACLE_REQUESTS_REALTIME};
 use covey_node::measure::SensorModel;
 use covey_node::{rt, RunSpec};
 use std::path::Path;
@@ -56,9 +56,6 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     }
     let scenario = spec.scenario().map_err(|e| OracleError::Spec(e.to_string()))?;
     let robots = scenario.robots();
-    let links = Links::open(&spec.prefix(), robots, "oracle")?;
-    let servers = serve::open_servers(&links, robots)?;
-    let wake = links.oracle_wake()?;
     let answerer = serve::Answerer {
         sensor: SensorModel {
             basis: &scenario.basis,
@@ -69,7 +66,7 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         region: &scenario.region,
         robots,
     };
-    let workers = serve::threads(servers.len()).map_err(OracleError::Spec)?;
+    let workers = serve::threads(oracle_shards(robots)).map_err(OracleError::Spec)?;
     let mut counters = ProcessCounters::new("oracle", None);
     counters.rt = Some(applied);
     let mut beats = HeartbeatWriter::create(&beat_path(&spec.dir, "oracle"))
@@ -77,27 +74,30 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         .ok();
     let mut last_beat = 0u64;
 
-    spec.handshake("oracle").map_err(OracleError::Handshake)?;
-
     if spec.mode == covey_node::Mode::Realtime {
+        // The worker threads share the servers: the thread-safe variant.
+        let links = Links::open(&spec.prefix(), robots, "oracle")?;
+        let servers = serve::open_servers(&links, robots, ORACLE_REQUESTS_REALTIME)?;
+        spec.handshake("oracle").map_err(OracleError::Handshake)?;
         serve::realtime(&servers, &answerer, workers, &stop, &mut counters, beats.as_mut());
         counters.sample_resources();
         counters.save(&spec.counters_path("oracle"))?;
         return Ok(());
     }
+    // Lockstep: one thread owns every port, so the single-threaded variant (no mutex per call);
+    // a robot has one request in flight, and every response walks each client's channels, about
+    // two per request it may have in flight (measured: a third of the oracle's time went there).
+    let links = Links::<Local>::open_as(&spec.prefix(), robots, "oracle")?;
+    let servers = serve::open_servers(&links, robots, 1)?;
+    let barrier = links.lockstep_barrier()?;
+    spec.handshake("oracle").map_err(OracleError::Handshake)?;
     let tally = serve::Tally::default();
 
     // Lockstep: the last robot of a step (or discovery) wakes the oracle once for the whole step
-    // at the barrier (covey_node::links::lockstep); the oracle answers every request and marks
-    // the step answered, which discovery waits for before its graph wakes the robots. Realtime
-    // robots poll, so the oracle polls too (every millisecond) rather than pay two system calls
-    // per measurement.
-    let lockstep = if spec.mode == covey_node::Mode::Lockstep {
-        Some((links.lockstep_barrier()?, links.discovery_waker()?))
-    } else {
-        None
-    };
-    let poll = if lockstep.is_some() { Duration::from_millis(50) } else { Duration::from_millis(1) };
+    // at the barrier (covey_node::links::lockstep: a futex on its page); the oracle answers every
+    // request and marks the step answered, which discovery waits for before its graph wakes the
+    // robots. Realtime robots poll, so the oracle polls too (every millisecond, above) rather than
+    // pay two system calls per measurement.
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
         if now >= last_beat + BEAT_NS {
@@ -106,17 +106,19 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
                 let _ = w.write(&beat(&counters, now));
             }
         }
-        let _ = wake.timed_wait(|_| {}, poll);
+        // Read before the look, so that a step asked after it ends the sleep at once.
+        let seen = barrier.ask_signal();
+        let asked = barrier.asked();
+        if asked == 0 || barrier.answered(asked - 1) {
+            barrier.sleep_unless_asked(seen, LOCKSTEP_POLL);
+        }
         // Read before taking the requests: every request of the steps asked is queued by now.
-        let asked = lockstep.as_ref().map(|(barrier, _)| barrier.asked());
+        let asked = barrier.asked();
         for server in &servers {
             answerer.drain(server, &mut counters, &tally, |_| {});
         }
-        if let (Some((barrier, discovery)), Some(asked)) = (&lockstep, asked) {
-            if asked > 0 && !barrier.answered(asked - 1) {
-                barrier.mark_answered(asked);
-                let _ = discovery.notify();
-            }
+        if asked > 0 && !barrier.answered(asked - 1) {
+            barrier.mark_answered(asked);
         }
     }
     if let Some(w) = &mut beats {
@@ -128,6 +130,10 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
 }
 
 use serve::BEAT_NS;
+
+/// Lockstep: the longest sleep between looks (requests of a robot whose step nobody asked, a
+/// stop request).
+const LOCKSTEP_POLL: Duration = Duration::from_millis(50);
 
 fn beat(c: &ProcessCounters, now: u64) -> Heartbeat {
     Heartbeat {

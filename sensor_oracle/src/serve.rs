@@ -17,6 +17,7 @@ use covey_node::heartbeat::{Heartbeat, HeartbeatWriter};
 use covey_node::links::{LinkError, Links, OracleServer};
 use covey_node::measure::SensorModel;
 use covey_wire::{MeasurementResponse, MeasurementStatus};
+use iceoryx2::service::Service;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// Opens the server of every shard of a run of `robots`, the last one last (robots take its
@@ -24,8 +25,12 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 ///
 /// # Errors
 /// A shard's server cannot be opened.
-pub fn open_servers(links: &Links, robots: usize) -> Result<Vec<OracleServer>, LinkError> {
-    (0..covey_node::links::oracle_shards(robots)).map(|s| links.oracle_server(s)).collect()
+pub fn open_servers<S: Service>(
+    links: &Links<S>,
+    robots: usize,
+    requests: usize,
+) -> Result<Vec<OracleServer<S>>, LinkError> {
+    (0..covey_node::links::oracle_shards(robots)).map(|s| links.oracle_server_for(s, requests)).collect()
 }
 
 /// Checks and answers requests: the truth, the region and the run's size.
@@ -38,9 +43,9 @@ pub struct Answerer<'a> {
 impl Answerer<'_> {
     /// Answers every request queued on `server`, counting into `counters` and `tally`; calls
     /// `answered` with each answered request's robot id. Returns how many were answered.
-    pub fn drain(
+    pub fn drain<S: Service>(
         &self,
-        server: &OracleServer,
+        server: &OracleServer<S>,
         counters: &mut ProcessCounters,
         tally: &Tally,
         mut answered: impl FnMut(u32),

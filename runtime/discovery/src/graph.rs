@@ -6,7 +6,7 @@ use crate::state::Discovery;
 use covey_core::{NeighbourGraph, Point};
 use covey_node::clock::monotonic_ns;
 use covey_node::heartbeat::Heartbeat;
-use covey_node::links::{GraphPublisher, LinkError, Links};
+use covey_node::links::{GraphPublisher, LinkError, Links, Local};
 use covey_node::transport::remove_dead_nodes;
 use covey_node::RunSpec;
 use std::time::Duration;
@@ -23,15 +23,22 @@ impl Discovery {
     pub(crate) fn build(&mut self, epoch: u64, positions: &[(usize, Point)]) -> Result<(), DiscoveryError> {
         let points: Vec<Point> = positions.iter().map(|(_, p)| *p).collect();
         let graph = NeighbourGraph::delaunay(&points).map_err(|e| DiscoveryError::Spec(e.to_string()))?;
-        let mut lists: Vec<Option<Vec<u32>>> = vec![None; self.members.len()];
+        // Every list in one buffer kept between epochs (not a vector per robot per step).
+        let (targets, spans) = (&mut self.lists.0, &mut self.lists.1);
+        targets.clear();
+        spans.clear();
+        spans.resize(self.members.len(), None);
         for (a, &(id, _)) in positions.iter().enumerate() {
             // Graph indices ascend with id, so the lists stay ascending.
-            lists[id] = Some(graph.neighbours(a).iter().map(|&b| positions[b as usize].0 as u32).collect());
+            let from = targets.len();
+            targets.extend(graph.neighbours(a).iter().map(|&b| positions[b as usize].0 as u32));
+            spans[id] = Some((from, targets.len()));
         }
         let g = &mut self.graph;
         g.epoch = epoch;
         g.sequence = self.epoch_sequence;
-        self.counters.graph_overflows += g.set_lists(lists.iter().map(|l| l.as_deref())) as u64;
+        let lists = spans.iter().map(|s| s.map(|(a, b)| &targets[a..b]));
+        self.counters.graph_overflows += g.set_lists(lists) as u64;
         Ok(())
     }
 
@@ -41,16 +48,17 @@ impl Discovery {
         g.publish_time_ns = monotonic_ns();
         let sample = self.publisher.loan_uninit().map_err(|e| link("a graph sample", e))?;
         sample.write_payload(**g).send().map_err(|e| link("a graph sample", e))?;
-        // The recorder's copy, once the robots have theirs.
-        let tap = self.tap.loan_uninit().map_err(|e| link("the recorder's graph sample", e))?;
-        tap.write_payload(**g).send().map_err(|e| link("the recorder's graph sample", e))?;
         self.epoch_sequence += 1;
         self.counters.samples_sent += 1;
         self.counters.steps += 1;
-        if let Some((barrier, _)) = &self.lockstep {
+        if let Some(barrier) = &self.lockstep {
             // One system call wakes every robot (they sleep on the barrier's futex).
             barrier.signal_graph();
         }
+        // The recorder's copy, once the robots have theirs and are stepping (off the step's
+        // serial part: the recorder's mark for it is waited for before the next graph).
+        let tap = self.tap.loan_uninit().map_err(|e| link("the recorder's graph sample", e))?;
+        tap.write_payload(**g).send().map_err(|e| link("the recorder's graph sample", e))?;
         Ok(())
     }
 
@@ -81,10 +89,10 @@ impl Discovery {
 /// hold the service's single publisher slot until its resources are cleaned up: then dead nodes
 /// are removed and it is tried again, until the spec's connect timeout.
 pub(crate) fn graph_publisher(
-    links: &Links,
+    links: &Links<Local>,
     spec: &RunSpec,
-    open: impl Fn(&Links) -> Result<GraphPublisher, LinkError>,
-) -> Result<GraphPublisher, DiscoveryError> {
+    open: impl Fn(&Links<Local>) -> Result<GraphPublisher<Local>, LinkError>,
+) -> Result<GraphPublisher<Local>, DiscoveryError> {
     let until = monotonic_ns() + (spec.connect_timeout_s * 1e9) as u64;
     loop {
         match open(links) {

@@ -6,6 +6,7 @@ use crate::error::DiscoveryError;
 use crate::state::Discovery;
 use covey_core::Point;
 use covey_node::clock::{monotonic_ns, Periodic};
+use covey_node::links::lockstep::Barrier;
 use covey_node::spec::Period;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
@@ -59,15 +60,14 @@ impl Discovery {
             for &(id, _) in &positions {
                 self.join(id);
             }
-            if let Some((barrier, oracle)) = &self.lockstep {
-                if barrier.ask(k) {
-                    let _ = oracle.notify();
-                }
+            if let Some(barrier) = &self.lockstep {
+                // A no-op if the last robot's announcement asked already; else it wakes the oracle.
+                barrier.ask(k);
             }
             self.build(k, &positions)?;
             self.await_oracle(k);
             self.await_recorder(k);
-            if let Some((barrier, _)) = &self.lockstep {
+            if let Some(barrier) = &self.lockstep {
                 barrier.expect(k + 1, positions.len());
             }
             self.send()?;
@@ -82,6 +82,8 @@ impl Discovery {
     fn await_states(&mut self, k: u64) -> Result<bool, DiscoveryError> {
         let started = monotonic_ns();
         loop {
+            // Read before the look, so that an announcement after it ends the sleep at once.
+            let seen = self.lockstep.as_ref().map(Barrier::ask_signal);
             self.drain();
             self.check_liveness();
             let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
@@ -95,21 +97,34 @@ impl Discovery {
             if self.stopped() {
                 return Ok(false);
             }
-            // The last robot's announcement wakes discovery; the timeout is for a robot that
-            // died before announcing (found by the liveness check).
-            let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+            // The last robot's announcement wakes discovery (on one host, the barrier's asks;
+            // across hosts, its event, which mirrored states notify too); the timeout is for a
+            // robot that died before announcing (found by the liveness check).
+            match (&self.lockstep, seen) {
+                (Some(barrier), Some(seen)) if !barrier.discovery_on_event() => {
+                    barrier.sleep_unless_asked(seen, LOCKSTEP_POLL);
+                }
+                _ => {
+                    let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+                }
+            }
             let _ = self.publisher.update_connections();
         }
     }
 
     /// Waits until the oracle marked step `k` answered: a bounded spin first (the robots are all
-    /// asleep, the oracle answers on the other core), then sleeps until the oracle's
-    /// notification. Gives up after [`ORACLE_WAIT_NS`] (the oracle is down; the robots then wait
+    /// asleep, the oracle answers on the other core), then sleeps on the barrier until the
+    /// oracle's mark. Gives up after [`ORACLE_WAIT_NS`] (the oracle is down; the robots then wait
     /// for their answers on their own and step without them).
     fn await_oracle(&mut self, k: u64) {
-        let Some((barrier, _)) = &self.lockstep else { return };
+        let Some(barrier) = &self.lockstep else { return };
         let started = monotonic_ns();
-        while !barrier.answered(k) {
+        loop {
+            // Read before the look, so that a mark after it ends the sleep at once.
+            let seen = barrier.answer_signal();
+            if barrier.answered(k) {
+                return;
+            }
             let now = monotonic_ns();
             if self.stopped() || now > started + ORACLE_WAIT_NS {
                 return;
@@ -118,7 +133,7 @@ impl Discovery {
                 std::hint::spin_loop();
                 continue;
             }
-            let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+            barrier.sleep_unless_answered(seen, LOCKSTEP_POLL);
         }
     }
 
@@ -126,7 +141,7 @@ impl Discovery {
     /// swarm runs as fast as its slowest process, and the recorder's graph buffer holds two.
     /// A recorder behind by [`RECORDER_WAIT_NS`] is let go: graphs stop waiting for it.
     fn await_recorder(&mut self, k: u64) {
-        let Some((barrier, _)) = &self.lockstep else { return };
+        let Some(barrier) = &self.lockstep else { return };
         if !self.recorder_waits || barrier.recorder_ready_for(k) {
             return;
         }

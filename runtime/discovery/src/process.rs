@@ -7,7 +7,7 @@ use crate::graph::graph_publisher;
 use crate::state::{Discovery, Member};
 use covey_node::counters::{ProcessCounters, SequenceTracker};
 use covey_node::heartbeat::{beat_path, HeartbeatWriter};
-use covey_node::links::Links;
+use covey_node::links::{Links, Local};
 use covey_node::membership::events_path;
 use covey_node::{clock::monotonic_ns, rt, Mode, RunSpec};
 use covey_wire::{GraphSample, MAX_ROBOTS};
@@ -36,12 +36,14 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
     if !applied.complete() {
         eprintln!("discovery: real-time settings: {}", applied.describe());
     }
-    let links = Links::open(&spec.prefix(), n, "discovery")?;
+    let links = Links::<Local>::open_as(&spec.prefix(), n, "discovery")?;
     // Before the graph publisher: robots wait for it, and then count on step 0's expectation.
     let lockstep = if spec.mode == Mode::Lockstep {
         let barrier = links.lockstep_barrier()?;
         barrier.expect(0, n);
-        Some((barrier, links.oracle_waker()?))
+        // Across hosts the bridge's mirrored states wake discovery on its event.
+        barrier.set_discovery_on_event(spec.host.is_some());
+        Some(barrier)
     } else {
         None
     };
@@ -79,6 +81,7 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         stop,
         notify_robots: spec.mode == Mode::Lockstep,
         graph: Box::new(GraphSample::empty(n as u32)),
+        lists: (Vec::with_capacity(8 * n), Vec::with_capacity(n)),
         started_ns: 0,
         lockstep,
         oracle_spin_ns: oracle_spin_ns(),

@@ -5,7 +5,7 @@ use covey_core::Point;
 use covey_node::counters::{ProcessCounters, SequenceTracker};
 use covey_node::heartbeat::HeartbeatWriter;
 use covey_node::links::lockstep::Barrier;
-use covey_node::links::{GraphPublisher, Links, StateSubscriber, Wake, WakeNotifier};
+use covey_node::links::{GraphPublisher, Links, Local, StateSubscriber, Wake};
 use covey_node::scenario::Scenario;
 use covey_wire::{GraphSample, STATE_FINISHED};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,7 +22,7 @@ pub(crate) struct Seen {
 
 /// One robot as discovery knows it.
 pub(crate) struct Member {
-    pub sub: StateSubscriber,
+    pub sub: StateSubscriber<Local>,
     pub sequence: SequenceTracker,
     pub recent: [Option<Seen>; 3],
     /// In the graph.
@@ -54,11 +54,12 @@ impl Member {
 /// The discovery process.
 pub(crate) struct Discovery {
     pub scenario: Scenario,
-    pub links: Links,
-    pub publisher: GraphPublisher,
+    /// Discovery's one thread owns every port: the single-threaded variant (no mutex per call).
+    pub links: Links<Local>,
+    pub publisher: GraphPublisher<Local>,
     /// The same graphs for the recorder (a deep buffer; see covey_wire's `graph_tap`).
-    pub tap: GraphPublisher,
-    pub wake: Wake,
+    pub tap: GraphPublisher<Local>,
+    pub wake: Wake<Local>,
     pub members: Vec<Member>,
     pub counters: ProcessCounters,
     /// The membership log, appended to as events happen (so a crash loses none).
@@ -72,11 +73,14 @@ pub(crate) struct Discovery {
     pub notify_robots: bool,
     /// The graph being published (kept, not rebuilt, between epochs).
     pub graph: Box<GraphSample>,
+    /// The lists of the graph being built: every robot's neighbours, and by robot id where its
+    /// list is in them (none: not a member).
+    pub lists: (Vec<u32>, Vec<Option<(usize, usize)>>),
     /// When the run started (robots that never spoke count as quiet from here).
     pub started_ns: u64,
-    /// Lockstep: the barrier the robots announce their states at, and the oracle's notifier
-    /// (discovery asks the oracle itself when a death left a step's count short).
-    pub lockstep: Option<(Barrier, WakeNotifier)>,
+    /// Lockstep: the barrier the robots announce their states at (discovery asks the oracle
+    /// there itself when a death left a step's count short).
+    pub lockstep: Option<Barrier>,
     /// Lockstep: how long to spin for the oracle's mark before sleeping (0 on one core).
     pub oracle_spin_ns: u64,
     /// Lockstep with a recorder: graphs still wait for it (false once it fell behind by

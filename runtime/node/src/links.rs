@@ -56,6 +56,11 @@ pub const STATE_SPARE_SLOTS: usize = 3;
 /// shards of at most this many robots cut that to a few microseconds.
 pub const ORACLE_SHARD_ROBOTS: usize = 32;
 
+/// Requests a client may have in flight on a realtime oracle's service: a realtime robot drops
+/// an unanswered request for the next, and the oracle may still hold the old ones. A lockstep
+/// oracle allows one (see [`Links::oracle_server_for`]).
+pub const ORACLE_REQUESTS_REALTIME: usize = 4;
+
 /// The shards of the oracle's service in a run of `robots` (at least one).
 pub fn oracle_shards(robots: usize) -> usize {
     robots.div_ceil(ORACLE_SHARD_ROBOTS).max(1)
@@ -348,10 +353,16 @@ impl<S: Service> Links<S> {
             .map_err(|e| fail(what)(&e))
     }
 
+    /// The oracle's service of `shard`. `requests` is the requests a client may have in flight,
+    /// which the oracle (the service's creator: it starts before the robots) sets and clients
+    /// leave unset (then any is accepted): every response the server sends walks each client's
+    /// connection's channels, about two per request a client may have in flight, so a lockstep
+    /// oracle, whose clients each keep one request in flight, asks for one.
     fn oracle_service(
         &self,
         shard: usize,
         how: Opening,
+        requests: Option<usize>,
     ) -> Result<
         iceoryx2::service::port_factory::request_response::PortFactory<
             S,
@@ -372,8 +383,11 @@ impl<S: Service> Links<S> {
             .request_response::<MeasurementRequest, MeasurementResponse>()
             .max_servers(1)
             .max_clients(clients)
-            .max_nodes(self.ports() + 4)
-            .max_active_requests_per_client(4);
+            .max_nodes(self.ports() + 4);
+        let builder = match requests {
+            Some(n) => builder.max_active_requests_per_client(n).max_loaned_requests(n.min(2)),
+            None => builder,
+        };
         match how {
             Opening::OrCreate => builder.open_or_create().map_err(|e| fail(what)(&e)),
             Opening::Existing => builder.open().map_err(|e| fail(what)(&e)),
@@ -385,15 +399,25 @@ impl<S: Service> Links<S> {
     /// start-up, not for a loop.
     pub fn oracle_server_present(&self) -> bool {
         let last = oracle_shards(self.robots) - 1;
-        self.oracle_service(last, Opening::Existing).is_ok_and(|f| f.dynamic_config().number_of_servers() > 0)
+        self.oracle_service(last, Opening::Existing, None)
+            .is_ok_and(|f| f.dynamic_config().number_of_servers() > 0)
     }
 
-    /// The oracle's server of `shard` (one per shard and run).
+    /// The oracle's server of `shard` (one per shard and run), its clients allowed
+    /// [`ORACLE_REQUESTS_REALTIME`] requests in flight.
     ///
     /// # Errors
     /// The service cannot be opened or already has its server.
     pub fn oracle_server(&self, shard: usize) -> Result<OracleServer<S>, LinkError> {
-        self.oracle_service(shard, Opening::OrCreate)?
+        self.oracle_server_for(shard, ORACLE_REQUESTS_REALTIME)
+    }
+
+    /// The oracle's server of `shard`, its clients allowed `requests` in flight (lockstep: 1).
+    ///
+    /// # Errors
+    /// The service cannot be opened or already has its server.
+    pub fn oracle_server_for(&self, shard: usize, requests: usize) -> Result<OracleServer<S>, LinkError> {
+        self.oracle_service(shard, Opening::OrCreate, Some(requests))?
             .server_builder()
             .create()
             .map_err(|e| fail("the oracle server")(&e))
@@ -404,7 +428,7 @@ impl<S: Service> Links<S> {
     /// # Errors
     /// The service cannot be opened.
     pub fn oracle_client(&self, id: u32) -> Result<OracleClient<S>, LinkError> {
-        self.oracle_service(oracle_shard_of(id, self.robots), Opening::OrCreate)?
+        self.oracle_service(oracle_shard_of(id, self.robots), Opening::OrCreate, None)?
             .client_builder()
             .create()
             .map_err(|e| fail("an oracle client")(&e))

@@ -4,13 +4,20 @@
 //! A lockstep step k runs: every robot sends its measurement request for step k, publishes its
 //! state of step k and then [announces](Announcer::announce_published_state) it. The announcement
 //! counts the robot in the step's slot of a shared page; the one that completes the count (the
-//! last live robot) asks the oracle to answer step k and wakes discovery and the oracle, each once.
-//! The oracle answers every request it holds and marks step k answered, then wakes discovery;
-//! discovery, which has every state of step k by then, builds the graph while the oracle answers,
-//! waits for that mark and publishes graph k, which wakes each robot once: its neighbours' states
-//! and its measurement are already there when it wakes. The robots sleep on a futex in the page
-//! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so one system call of
-//! discovery ([`Barrier::signal_graph`]) wakes them all, not one notification per robot.
+//! last live robot) asks the oracle to answer step k, which wakes discovery and the oracle, each
+//! once. The oracle answers every request it holds and marks step k answered; discovery, which
+//! has every state of step k by then, builds the graph while the oracle answers, waits for that
+//! mark (spinning first: it sleeps, and the mark wakes it, only if the oracle is slow) and
+//! publishes graph k, which wakes each robot once: its neighbours' states and its measurement are
+//! already there when it wakes.
+//!
+//! Every wake-up is a futex in the page, one system call each: the robots sleep on the graphs
+//! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so discovery's
+//! [`Barrier::signal_graph`] wakes them all; the oracle and discovery sleep on the asks
+//! ([`Barrier::ask_signal`], [`Barrier::sleep_unless_asked`]), so the last announcement wakes
+//! both; discovery sleeps on the oracle's marks while it waits for one
+//! ([`Barrier::sleep_unless_answered`]). Across hosts discovery sleeps on its iceoryx2 event
+//! instead, which the bridge notifies for each mirrored state and listens to as well.
 //!
 //! Discovery sets each step's expected count before the graph that lets robots reach it goes out
 //! (a local robot reaches step k+1 only after graph k). Each slot's count carries the step it
@@ -52,9 +59,33 @@ struct Page {
     recorder: AtomicU32,
     /// The newest graph epoch (plus one; 0: none) the recorder took.
     recorded: AtomicU64,
+    /// Counts the steps newly asked; the oracle sleeps on it (a futex), and so does discovery
+    /// on one host (the ask is the last robot's announcement).
+    asks: AtomicU32,
+    /// Counts the oracle's marks; discovery sleeps on it while it waits for one.
+    answers: AtomicU32,
+    /// 1 while discovery may sleep on `answers`: only then does a mark cost the oracle a
+    /// system call (discovery mostly catches it spinning).
+    answer_waiter: AtomicU32,
+    /// 1 if discovery sleeps on its iceoryx2 event rather than on `asks` (across hosts, where
+    /// the bridge's mirrored states wake it there): the last announcement then notifies it.
+    discovery_on_event: AtomicU32,
 }
 
 const SLOTS: usize = 4;
+
+/// Where an announcement leaves its step's count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arrival {
+    /// It completes the count discovery expects.
+    Last,
+    /// It is the count's half (of a step of [`HALF_MIN`] robots or more).
+    Half,
+    Other,
+}
+
+/// Steps of fewer robots have no [`Arrival::Half`].
+const HALF_MIN: u64 = 8;
 
 /// A step's tag in its slot: the step plus one, in 32 bits (0 is a slot never set).
 fn tag(step: u64) -> u64 {
@@ -119,6 +150,11 @@ impl Barrier {
     /// Counts one announcement of `step`; true for the one that completes the count discovery
     /// expects (none before it set one: it looks at the states itself then).
     pub fn arrive(&self, step: u64) -> bool {
+        self.count(step) == Arrival::Last
+    }
+
+    /// Counts one announcement of `step` and says where the count stands ([`Arrival`]).
+    pub fn count(&self, step: u64) -> Arrival {
         let slot = (step % SLOTS as u64) as usize;
         let p = self.page();
         let mut seen = p.arrived[slot].load(Ordering::SeqCst);
@@ -130,12 +166,49 @@ impl Barrier {
                 Err(current) => seen = current,
             }
         };
-        now == p.expected[slot].load(Ordering::SeqCst)
+        let expected = p.expected[slot].load(Ordering::SeqCst);
+        if now == expected {
+            return Arrival::Last;
+        }
+        let of = expected & u64::from(u32::MAX);
+        if expected >> 32 == tag(step) && of >= HALF_MIN && now & u64::from(u32::MAX) == of / 2 {
+            return Arrival::Half;
+        }
+        Arrival::Other
     }
 
-    /// Asks the oracle to answer `step` (every request of it is sent); true if it was not asked yet.
+    /// Wakes whoever sleeps on the asks without asking anything: the oracle answers the
+    /// requests queued so far and discovery takes the states in so far, while the rest of the
+    /// step's robots still run (off the step's serial part, which starts at the last one).
+    pub fn prompt(&self) {
+        let p = self.page();
+        p.asks.fetch_add(1, Ordering::SeqCst);
+        futex(&p.asks, libc::FUTEX_WAKE, i32::MAX as u32, None);
+    }
+
+    /// Asks the oracle to answer `step` (every request of it is sent) and wakes whoever sleeps
+    /// on the asks (the oracle; discovery on one host), in one system call; true if it was not
+    /// asked yet (then only is anyone woken).
     pub fn ask(&self, step: u64) -> bool {
-        self.page().asked.fetch_max(step + 1, Ordering::SeqCst) < step + 1
+        let p = self.page();
+        let new = p.asked.fetch_max(step + 1, Ordering::SeqCst) < step + 1;
+        if new {
+            p.asks.fetch_add(1, Ordering::SeqCst);
+            futex(&p.asks, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        }
+        new
+    }
+
+    /// The oracle, or discovery on one host, before it looks at what is asked or in: the
+    /// signal to sleep on if nothing is.
+    pub fn ask_signal(&self) -> u32 {
+        self.page().asks.load(Ordering::SeqCst)
+    }
+
+    /// Sleeps until a step is asked after `seen` (as [`Barrier::ask_signal`] gave it before the
+    /// look), or `limit` passes (then false).
+    pub fn sleep_unless_asked(&self, seen: u32, limit: Duration) -> bool {
+        futex(&self.page().asks, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT)
     }
 
     /// The oracle: the newest step asked (plus one; 0: none), read before taking the requests.
@@ -143,14 +216,49 @@ impl Barrier {
         self.page().asked.load(Ordering::SeqCst)
     }
 
-    /// The oracle: every request up to the step `asked` (as [`Barrier::asked`] gave it) is answered.
+    /// The oracle: every request up to the step `asked` (as [`Barrier::asked`] gave it) is
+    /// answered. Wakes discovery if it sleeps in [`Barrier::sleep_unless_answered`].
     pub fn mark_answered(&self, asked: u64) {
-        self.page().answered.fetch_max(asked, Ordering::SeqCst);
+        let p = self.page();
+        p.answered.fetch_max(asked, Ordering::SeqCst);
+        p.answers.fetch_add(1, Ordering::SeqCst);
+        if p.answer_waiter.load(Ordering::SeqCst) != 0 {
+            futex(&p.answers, libc::FUTEX_WAKE, 1, None);
+        }
+    }
+
+    /// Discovery, before it looks for the oracle's mark: the signal to sleep on if it is not there.
+    pub fn answer_signal(&self) -> u32 {
+        self.page().answers.load(Ordering::SeqCst)
+    }
+
+    /// Discovery, with the mark it waits for not there: sleeps until the oracle marks after
+    /// `seen` (as [`Barrier::answer_signal`] gave it before the look), or `limit` passes (then
+    /// false).
+    pub fn sleep_unless_answered(&self, seen: u32, limit: Duration) -> bool {
+        let p = self.page();
+        // Set before the futex compares the word: a mark that saw it unset came before the
+        // compare, which then returns at once.
+        p.answer_waiter.store(1, Ordering::SeqCst);
+        let woken = futex(&p.answers, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT);
+        p.answer_waiter.store(0, Ordering::SeqCst);
+        woken
     }
 
     /// Whether the oracle answered every request of `step`.
     pub fn answered(&self, step: u64) -> bool {
         self.page().answered.load(Ordering::SeqCst) > step
+    }
+
+    /// Discovery, at start-up: whether it sleeps on its iceoryx2 event (across hosts) rather
+    /// than on the asks.
+    pub fn set_discovery_on_event(&self, on_event: bool) {
+        self.page().discovery_on_event.store(u32::from(on_event), Ordering::SeqCst);
+    }
+
+    /// Whether the last announcement of a step must notify discovery's event.
+    pub fn discovery_on_event(&self) -> bool {
+        self.page().discovery_on_event.load(Ordering::SeqCst) != 0
     }
 
     /// The recorder, once subscribed and before the first robot publishes: graphs wait for it.
@@ -190,6 +298,29 @@ impl Barrier {
     pub fn sleep_unless_signalled(&self, seen: u32, limit: Duration) -> bool {
         futex(&self.page().graphs, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT)
     }
+
+    /// As [`Barrier::sleep_unless_signalled`], for robot `id`: a [nudge](Barrier::nudge) of `id`
+    /// ends the sleep too (without a new graph).
+    pub fn sleep_unless_signalled_as(&self, id: u32, seen: u32, limit: Duration) -> bool {
+        let word = &self.page().graphs;
+        // FUTEX_WAIT_BITSET's limit is a point on CLOCK_MONOTONIC; a graph's FUTEX_WAKE matches
+        // every bit.
+        let until = Duration::from_nanos(crate::clock::monotonic_ns()) + limit;
+        futex_bitset(word, libc::FUTEX_WAIT_BITSET, seen, Some(until), robot_bit(id)) != Some(libc::ETIMEDOUT)
+    }
+
+    /// Wakes robot `id` (and the few others that share its bit, ids equal modulo 32) from
+    /// [`Barrier::sleep_unless_signalled_as`], for it to look again without a new graph: a
+    /// robot that subscribed to `id` late asks it so to hand over its history (a sleeping
+    /// publisher sets up a new subscriber's connection only when it looks again).
+    pub fn nudge(&self, id: u32) {
+        futex_bitset(&self.page().graphs, libc::FUTEX_WAKE_BITSET, i32::MAX as u32, None, robot_bit(id));
+    }
+}
+
+/// Robot `id`'s bit of a futex bitset.
+fn robot_bit(id: u32) -> u32 {
+    1 << (id % 32)
 }
 
 /// One futex call on `word` (shared between processes: the page is a shared mapping, so not the
@@ -205,6 +336,41 @@ fn futex(word: &AtomicU32, op: i32, val: u32, limit: Option<Duration>) -> Option
     // SAFETY: `word` lives in a mapping valid for the call; the timeout (if any) outlives it.
     let rc = unsafe {
         libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), 0u32)
+    };
+    (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
+}
+
+/// A lockstep robot's loop: puts the calling thread under SCHED_BATCH if it runs under
+/// SCHED_OTHER (its nice value stays). Discovery's graph makes every robot runnable at once; a
+/// batch thread does not preempt the running one when it wakes, so each robot runs its step to
+/// its sleep instead of being cut off by the next woken robot (its caches lost, a context switch
+/// more), while discovery and the oracle, not batch, still preempt robots when the last
+/// announcement wakes them. Any other policy (SCHED_FIFO asked for) is left alone. True if it
+/// switched.
+#[allow(unsafe_code)]
+pub fn batch_scheduling() -> bool {
+    // SAFETY: two system calls on the calling thread with a valid parameter.
+    unsafe {
+        if libc::sched_getscheduler(0) != libc::SCHED_OTHER {
+            return false;
+        }
+        let param = libc::sched_param { sched_priority: 0 };
+        libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) == 0
+    }
+}
+
+/// A futex call with a bitset (`FUTEX_WAIT_BITSET` with its limit a point on CLOCK_MONOTONIC,
+/// or `FUTEX_WAKE_BITSET`); the error number if it failed, as [`futex`].
+#[allow(unsafe_code)]
+fn futex_bitset(word: &AtomicU32, op: i32, val: u32, until: Option<Duration>, bits: u32) -> Option<i32> {
+    let ts = until.map(|d| libc::timespec {
+        tv_sec: d.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
+    });
+    let ts_ptr = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
+    // SAFETY: `word` lives in a mapping valid for the call; the limit (if any) outlives it.
+    let rc = unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), bits)
     };
     (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
 }
@@ -245,20 +411,19 @@ fn map(file: &std::fs::File) -> std::io::Result<NonNull<Page>> {
 pub struct Announcer {
     barrier: Barrier,
     discovery: WakeNotifier,
-    oracle: WakeNotifier,
+    /// The half-way announcement [prompts](Barrier::prompt) the oracle and discovery
+    /// (`COVEY_LOCKSTEP_HALF`: 1 on, 0 off).
+    half: bool,
 }
 
 impl Announcer {
-    /// Opens the run's barrier and the notifiers of discovery and the oracle.
+    /// Opens the run's barrier and the notifier of discovery (the oracle sleeps on the barrier).
     ///
     /// # Errors
-    /// The barrier or an event service cannot be opened.
+    /// The barrier or the event service cannot be opened.
     pub fn open(links: &Links) -> Result<Announcer, LinkError> {
-        Ok(Announcer {
-            barrier: links.lockstep_barrier()?,
-            discovery: links.discovery_waker()?,
-            oracle: links.oracle_waker()?,
-        })
+        let half = std::env::var("COVEY_LOCKSTEP_HALF").is_ok_and(|v| v == "1");
+        Ok(Announcer { barrier: links.lockstep_barrier()?, discovery: links.discovery_waker()?, half })
     }
 
     /// The run's barrier (a robot sleeps on its graph signal).
@@ -268,110 +433,26 @@ impl Announcer {
 
     /// Announces in lockstep a state of `step` just published (and, before it, the publisher's
     /// measurement request of `step`, if it makes one): counts it at the barrier and, if it is
-    /// the last live robot's, asks the oracle to answer the step and wakes the oracle and
-    /// discovery. Every other announcement costs one atomic compare-and-swap and no system call.
+    /// the last live robot's, asks the oracle to answer the step, which wakes the oracle and
+    /// discovery in one system call (across hosts discovery sleeps on its iceoryx2 event, which
+    /// is notified then). Every other announcement costs one atomic compare-and-swap and no
+    /// system call.
     ///
     /// Call it after the state's `send` returned, never before: discovery takes the count as
     /// proof that every state of the step is in, and the oracle that every request is.
     pub fn announce_published_state(&self, step: u64) {
-        if self.barrier.arrive(step) {
-            self.barrier.ask(step);
-            let _ = self.oracle.notify();
-            let _ = self.discovery.notify();
+        match self.barrier.count(step) {
+            Arrival::Last => {
+                self.barrier.ask(step);
+                if self.barrier.discovery_on_event() {
+                    let _ = self.discovery.notify();
+                }
+            }
+            Arrival::Half if self.half => self.barrier.prompt(),
+            Arrival::Half | Arrival::Other => {}
         }
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn scratch(name: &str) -> PathBuf {
-        let p = Barrier::path(&format!("cvytest{}x{name}_", std::process::id()));
-        let _ = std::fs::remove_file(&p);
-        p
-    }
-
-    #[test]
-    fn only_the_announcement_that_completes_a_step_is_the_last_and_steps_do_not_mix() {
-        let path = scratch("count");
-        let discovery = Barrier::open(&path).unwrap();
-        let robot = Barrier::open(&path).unwrap();
-        // A zeroed page expects nobody: no announcement is the last until discovery says how
-        // many, and one that came before counts once it does.
-        assert!(!robot.arrive(0));
-        discovery.expect(0, 3);
-        assert_eq!([robot.arrive(0), robot.arrive(0)], [false, true]);
-        // One robot died: step 1 expects two. A late announcement of step 0 counts in step 0's slot.
-        discovery.expect(1, 2);
-        assert!(!robot.arrive(1));
-        assert!(!robot.arrive(0), "a fourth announcement of step 0 is not the last of anything");
-        assert!(robot.arrive(1));
-        // Slots repeat every four steps, each reset by discovery.
-        discovery.expect(4, 1);
-        assert!(robot.arrive(4));
-        drop((discovery, robot));
-        std::fs::remove_file(&path).unwrap();
-    }
-
-    #[test]
-    fn the_oracle_marks_what_it_was_asked_and_discovery_sees_it() {
-        let path = scratch("oracle");
-        let b = Barrier::open(&path).unwrap();
-        assert_eq!(b.asked(), 0);
-        assert!(!b.answered(0));
-        assert!(b.ask(0));
-        assert!(!b.ask(0), "asked twice (the last robot, then discovery after a death)");
-        let asked = b.asked();
-        assert!(b.ask(1));
-        b.mark_answered(asked);
-        assert!(b.answered(0) && !b.answered(1), "step 1 was asked after the oracle took the requests");
-        b.mark_answered(b.asked());
-        assert!(b.answered(1));
-        drop(b);
-        std::fs::remove_file(&path).unwrap();
-    }
-
-    #[test]
-    fn graphs_wait_for_an_attached_recorder_only() {
-        let path = scratch("recorder");
-        let b = Barrier::open(&path).unwrap();
-        assert!(b.recorder_ready_for(5), "no recorder: nothing waits");
-        b.attach_recorder();
-        assert!(b.recorder_ready_for(0), "the first graph has nothing before it");
-        assert!(!b.recorder_ready_for(1));
-        b.recorded(0);
-        assert!(b.recorder_ready_for(1) && !b.recorder_ready_for(2));
-        b.recorded(3);
-        b.recorded(1);
-        assert!(b.recorder_ready_for(4), "a late report does not move the mark back");
-        drop(b);
-        std::fs::remove_file(&path).unwrap();
-    }
-
-    #[test]
-    fn a_signalled_graph_wakes_a_sleeper_and_one_signalled_before_the_sleep_is_not_missed() {
-        let path = scratch("futex");
-        let discovery = Barrier::open(&path).unwrap();
-        let robot = Barrier::open(&path).unwrap();
-        // Signalled between the look and the sleep: the sleep returns at once.
-        let seen = robot.graph_signal();
-        discovery.signal_graph();
-        assert!(
-            robot.sleep_unless_signalled(seen, Duration::from_secs(30)),
-            "the sleep missed a signal before it"
-        );
-        // Nothing signalled: the sleep lasts its limit.
-        assert!(!robot.sleep_unless_signalled(robot.graph_signal(), Duration::from_millis(1)));
-        // A sleeper is woken by the signal, not by its limit.
-        let seen = robot.graph_signal();
-        std::thread::scope(|s| {
-            let sleeper = s.spawn(|| robot.sleep_unless_signalled(seen, Duration::from_secs(30)));
-            std::thread::sleep(Duration::from_millis(20));
-            discovery.signal_graph();
-            assert!(sleeper.join().unwrap(), "the sleeper was not woken by the signal");
-        });
-        drop((discovery, robot));
-        std::fs::remove_file(&path).unwrap();
-    }
-}
+mod tests;

@@ -1,0 +1,174 @@
+//! The barrier page's counts, marks and futexes, between handles of one page (as processes
+//! hold them) and threads.
+
+use super::*;
+
+fn scratch(name: &str) -> PathBuf {
+    let p = Barrier::path(&format!("cvytest{}x{name}_", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+#[test]
+fn only_the_announcement_that_completes_a_step_is_the_last_and_steps_do_not_mix() {
+    let path = scratch("count");
+    let discovery = Barrier::open(&path).unwrap();
+    let robot = Barrier::open(&path).unwrap();
+    // A zeroed page expects nobody: no announcement is the last until discovery says how
+    // many, and one that came before counts once it does.
+    assert!(!robot.arrive(0));
+    discovery.expect(0, 3);
+    assert_eq!([robot.arrive(0), robot.arrive(0)], [false, true]);
+    // One robot died: step 1 expects two. A late announcement of step 0 counts in step 0's slot.
+    discovery.expect(1, 2);
+    assert!(!robot.arrive(1));
+    assert!(!robot.arrive(0), "a fourth announcement of step 0 is not the last of anything");
+    assert!(robot.arrive(1));
+    // Slots repeat every four steps, each reset by discovery.
+    discovery.expect(4, 1);
+    assert!(robot.arrive(4));
+    drop((discovery, robot));
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn the_half_way_announcement_of_a_large_step_is_told_apart() {
+    let path = scratch("half");
+    let b = Barrier::open(&path).unwrap();
+    b.expect(0, 8);
+    let counts: Vec<Arrival> = (0..8).map(|_| b.count(0)).collect();
+    let mut want = vec![Arrival::Other; 8];
+    want[3] = Arrival::Half;
+    want[7] = Arrival::Last;
+    assert_eq!(counts, want);
+    // A small step has no half; nor has a count discovery has not set yet.
+    b.expect(1, 4);
+    assert!((0..3).all(|_| b.count(1) == Arrival::Other));
+    assert_eq!(b.count(1), Arrival::Last);
+    assert!((0..8).all(|_| b.count(2) == Arrival::Other));
+    drop(b);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn the_oracle_marks_what_it_was_asked_and_discovery_sees_it() {
+    let path = scratch("oracle");
+    let b = Barrier::open(&path).unwrap();
+    assert_eq!(b.asked(), 0);
+    assert!(!b.answered(0));
+    assert!(b.ask(0));
+    assert!(!b.ask(0), "asked twice (the last robot, then discovery after a death)");
+    let asked = b.asked();
+    assert!(b.ask(1));
+    b.mark_answered(asked);
+    assert!(b.answered(0) && !b.answered(1), "step 1 was asked after the oracle took the requests");
+    b.mark_answered(b.asked());
+    assert!(b.answered(1));
+    drop(b);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn an_ask_wakes_the_sleeping_oracle_and_a_mark_wakes_discovery_waiting_for_it() {
+    let path = scratch("asks");
+    let (robot, oracle, discovery) =
+        (Barrier::open(&path).unwrap(), Barrier::open(&path).unwrap(), Barrier::open(&path).unwrap());
+    // Asked between the look and the sleep: neither sleep waits its limit.
+    let (asks, answers) = (oracle.ask_signal(), discovery.answer_signal());
+    assert!(robot.ask(0));
+    oracle.mark_answered(oracle.asked());
+    assert!(oracle.sleep_unless_asked(asks, Duration::from_secs(30)), "the oracle missed an ask");
+    assert!(discovery.sleep_unless_answered(answers, Duration::from_secs(30)), "discovery missed a mark");
+    // Nothing asked or marked since: the sleeps last their limits.
+    assert!(!oracle.sleep_unless_asked(oracle.ask_signal(), Duration::from_millis(1)));
+    assert!(!discovery.sleep_unless_answered(discovery.answer_signal(), Duration::from_millis(1)));
+    // Sleepers are woken by the ask and the mark, not by their limits.
+    let (asks, answers) = (oracle.ask_signal(), discovery.answer_signal());
+    std::thread::scope(|s| {
+        let o = s.spawn(|| {
+            let woken = oracle.sleep_unless_asked(asks, Duration::from_secs(30));
+            let asked = oracle.asked();
+            oracle.mark_answered(asked);
+            (woken, asked)
+        });
+        let d = s.spawn(|| discovery.sleep_unless_answered(answers, Duration::from_secs(30)));
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(!robot.ask(0), "step 0 was asked already: no wake-up");
+        assert!(robot.ask(1));
+        assert_eq!(o.join().unwrap(), (true, 2), "the ask woke the oracle, which took step 1");
+        assert!(d.join().unwrap(), "the mark woke discovery");
+        assert!(discovery.answered(1));
+    });
+    drop((robot, oracle, discovery));
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn a_nudge_wakes_the_robot_nudged_and_not_the_others() {
+    let path = scratch("nudge");
+    let (a, b) = (Barrier::open(&path).unwrap(), Barrier::open(&path).unwrap());
+    // Nothing signalled: the sleep lasts its limit.
+    assert!(!a.sleep_unless_signalled_as(3, a.graph_signal(), Duration::from_millis(1)));
+    let seen = a.graph_signal();
+    std::thread::scope(|s| {
+        let three = s.spawn(|| a.sleep_unless_signalled_as(3, seen, Duration::from_secs(30)));
+        let four = s.spawn(|| a.sleep_unless_signalled_as(4, seen, Duration::from_millis(300)));
+        // A nudge before the sleep is lost (it changes no word): nudge until it is taken.
+        while !three.is_finished() {
+            b.nudge(3);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(three.join().unwrap(), "robot 3 was not woken by its nudge");
+        assert!(!four.join().unwrap(), "robot 4 was woken by robot 3's nudge");
+        // A graph wakes every robot, whatever its bit.
+        let graph = s.spawn(|| a.sleep_unless_signalled_as(4, seen, Duration::from_secs(30)));
+        std::thread::sleep(Duration::from_millis(20));
+        b.signal_graph();
+        assert!(graph.join().unwrap(), "a graph did not wake robot 4");
+    });
+    drop((a, b));
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn graphs_wait_for_an_attached_recorder_only() {
+    let path = scratch("recorder");
+    let b = Barrier::open(&path).unwrap();
+    assert!(b.recorder_ready_for(5), "no recorder: nothing waits");
+    b.attach_recorder();
+    assert!(b.recorder_ready_for(0), "the first graph has nothing before it");
+    assert!(!b.recorder_ready_for(1));
+    b.recorded(0);
+    assert!(b.recorder_ready_for(1) && !b.recorder_ready_for(2));
+    b.recorded(3);
+    b.recorded(1);
+    assert!(b.recorder_ready_for(4), "a late report does not move the mark back");
+    drop(b);
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn a_signalled_graph_wakes_a_sleeper_and_one_signalled_before_the_sleep_is_not_missed() {
+    let path = scratch("futex");
+    let discovery = Barrier::open(&path).unwrap();
+    let robot = Barrier::open(&path).unwrap();
+    // Signalled between the look and the sleep: the sleep returns at once.
+    let seen = robot.graph_signal();
+    discovery.signal_graph();
+    assert!(
+        robot.sleep_unless_signalled(seen, Duration::from_secs(30)),
+        "the sleep missed a signal before it"
+    );
+    // Nothing signalled: the sleep lasts its limit.
+    assert!(!robot.sleep_unless_signalled(robot.graph_signal(), Duration::from_millis(1)));
+    // A sleeper is woken by the signal, not by its limit.
+    let seen = robot.graph_signal();
+    std::thread::scope(|s| {
+        let sleeper = s.spawn(|| robot.sleep_unless_signalled(seen, Duration::from_secs(30)));
+        std::thread::sleep(Duration::from_millis(20));
+        discovery.signal_graph();
+        assert!(sleeper.join().unwrap(), "the sleeper was not woken by the signal");
+    });
+    drop((discovery, robot));
+    std::fs::remove_file(&path).unwrap();
+}
