@@ -109,7 +109,7 @@ pub fn join_run(args: &RobotArgs<'_>) -> Result<(), RobotError> {
         (Record::append(&record_path, m)?, last)
     };
     if spec.mode == Mode::Lockstep {
-        record.batch_writes(LOCKSTEP_RECORD_PERIOD);
+        record.batch_writes(record::Batch::spread(LOCKSTEP_RECORD_PERIOD, id, n));
     }
     let mut counters = ProcessCounters::new("robot", Some(id));
     counters.rt = Some(applied);

@@ -9,14 +9,18 @@
 use crate::accounts::TickPhase;
 use crate::decide::{catch_up, hold_or_step, joining_tick, stale_after_ns, Decision, View};
 use crate::error::RobotError;
+use crate::record::Batch;
 use crate::robot::Robot;
 use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::{monotonic_ns, Periodic};
 
-/// How long the record's writer sleeps between batches (heartbeats ride with the lines, so a
-/// beat is at most this late; the supervisor calls a beat stale after 5 s).
-const RECORD_BATCH: std::time::Duration = std::time::Duration::from_millis(250);
+/// How long the record's writer sleeps between batches. Heartbeats ride with the lines, so a
+/// beat (formed once a second) reaches its file at most this late: at most 2 s old, against the
+/// 3 s after which `covey top` calls a beat stale and the supervisor's 5 s. Each wake-up of a
+/// writer cost about 50 us of CPU on this machine (200 robots x 20 Hz, /proc): at 4 a second
+/// that was 10 us per tick.
+const RECORD_BATCH: std::time::Duration = std::time::Duration::from_secs(1);
 
 impl Robot {
     /// Runs the scenario's ticks from `state`, tick 0 due at `start_ns` plus this robot's phase,
@@ -33,10 +37,11 @@ impl Robot {
         let robots = self.scenario.robots() as u64;
         let phase = period_ns * u64::from(self.id) / robots.max(1);
         let clock = Periodic { start_ns: start_ns + phase, period_ns };
-        // The record's writer wakes on its own every quarter second and takes what queued: a
-        // writer woken per line cost every tick two futex calls and four sched_yields (strace)
-        // and was a third of a robot's CPU at 100 robots x 50 Hz.
-        self.record.batch_writes(RECORD_BATCH);
+        // The record's writer wakes on its own once a second and takes what queued: a writer
+        // woken per line cost every tick two futex calls and four sched_yields (strace) and was
+        // a third of a robot's CPU at 100 robots x 50 Hz. Its instants are spread by id like
+        // the ticks, so that the swarm's writers do not wake together.
+        self.record.batch_writes(Batch::spread(RECORD_BATCH, self.id, self.scenario.robots()));
         self.ports.request(0, state.position, &mut self.acc)?;
         self.beat(0, true);
         self.connect_all();

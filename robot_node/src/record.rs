@@ -10,6 +10,7 @@
 //! every 30 s (the dirty-page expiry).
 
 use covey_core::{ParamVector, Point, RobotState, MAX_BASIS};
+use covey_node::clock::monotonic_ns;
 use covey_node::csv_text::{header_with_estimate, Num, Nums, RecordLine, RecordRow, RECORD_COLUMNS};
 use covey_node::heartbeat::{Heartbeat, HeartbeatWriter};
 use crossbeam_channel::{bounded, Receiver, Sender};
@@ -37,10 +38,35 @@ pub enum Spooled {
     BeatFile(HeartbeatWriter),
     /// Flush everything written so far and acknowledge.
     Flush(Sender<std::io::Result<()>>),
-    /// From now on, after taking what is queued, sleep this long before looking again: a loop
-    /// that writes a line per step faster than this then wakes the writer once a period, not
-    /// once a line (lockstep; a realtime loop keeps the wake-up per line, at its own rate).
-    Batch(std::time::Duration),
+    /// From now on, after taking what is queued, sleep until the next instant of this
+    /// schedule before looking again: the writer wakes once a period, not once a line.
+    Batch(Batch),
+}
+
+/// When a batching writer wakes: at `phase_ns + k * period_ns` on CLOCK_MONOTONIC. Absolute and
+/// phase-spread by robot, as the ticks are: a relative sleep after each batch left the writers
+/// of a swarm, all told to batch at the run's start, waking within a few milliseconds of one
+/// another every period, and 500 of them then held both cores for milliseconds ahead of the
+/// ticks due.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Batch {
+    pub period_ns: u64,
+    pub phase_ns: u64,
+}
+
+impl Batch {
+    /// Robot `id` of `robots`: one wake-up every `period`, the robots' phases spread evenly over it.
+    pub fn spread(period: std::time::Duration, id: u32, robots: usize) -> Self {
+        let period_ns = (period.as_nanos() as u64).max(1);
+        Batch { period_ns, phase_ns: period_ns * u64::from(id) / (robots.max(1) as u64) }
+    }
+
+    /// The first instant of the schedule after `now_ns`.
+    pub fn next_after(&self, now_ns: u64) -> u64 {
+        let (p, off) = (self.period_ns.max(1), self.phase_ns % self.period_ns.max(1));
+        let k = if now_ns < off { 0 } else { (now_ns - off) / p + 1 };
+        k * p + off
+    }
 }
 
 /// A sender into the writer thread (the heartbeats hold one).
@@ -71,10 +97,10 @@ impl Record {
         Ok(Record { tx, worker: Some(worker) })
     }
 
-    /// Lets the writer take lines in batches, waking at most once per `period`
-    /// ([`Spooled::Batch`]); flushes wait up to `period` longer.
-    pub fn batch_writes(&self, period: std::time::Duration) {
-        let _ = self.tx.send(Spooled::Batch(period));
+    /// Lets the writer take lines in batches, waking on `batch`'s schedule ([`Spooled::Batch`]);
+    /// a flush wakes it at once.
+    pub fn batch_writes(&self, batch: Batch) {
+        let _ = self.tx.send(Spooled::Batch(batch));
     }
 
     /// A sender for heartbeats, written by the same thread into `beats`.
@@ -124,6 +150,10 @@ impl Record {
     pub fn flush(&mut self) -> std::io::Result<()> {
         let (ack, done) = bounded(1);
         self.tx.send(Spooled::Flush(ack)).map_err(|_| std::io::Error::other("the record writer stopped"))?;
+        // A batching writer sleeps parked until its next instant: this ends the sleep.
+        if let Some(w) = &self.worker {
+            w.thread().unpark();
+        }
         done.recv().unwrap_or_else(|_| Err(std::io::Error::other("the record writer stopped")))
     }
 }
@@ -146,7 +176,7 @@ fn writer(file: File) -> csv::Writer<File> {
 fn write_loop(mut out: csv::Writer<File>, rx: Receiver<Spooled>) {
     let mut beats: Option<HeartbeatWriter> = None;
     let mut failed: Option<std::io::Error> = None;
-    let mut batch: Option<std::time::Duration> = None;
+    let mut batch: Option<Batch> = None;
     while let Ok(first) = rx.recv() {
         for msg in std::iter::once(first).chain(rx.try_iter()) {
             let result = take(msg, &mut out, &mut beats, &mut failed, &mut batch);
@@ -154,8 +184,11 @@ fn write_loop(mut out: csv::Writer<File>, rx: Receiver<Spooled>) {
                 failed.get_or_insert(e);
             }
         }
-        if let Some(period) = batch {
-            std::thread::sleep(period);
+        if let Some(b) = batch {
+            // Parked rather than asleep, so that a flush (`Record::flush` unparks this thread)
+            // is not kept waiting; an early wake-up only takes the queue sooner.
+            let until = b.next_after(monotonic_ns());
+            std::thread::park_timeout(std::time::Duration::from_nanos(until.saturating_sub(monotonic_ns())));
         }
     }
     let _ = out.flush();
@@ -167,7 +200,7 @@ fn take(
     out: &mut csv::Writer<File>,
     beats: &mut Option<HeartbeatWriter>,
     failed: &mut Option<std::io::Error>,
-    batch: &mut Option<std::time::Duration>,
+    batch: &mut Option<Batch>,
 ) -> std::io::Result<()> {
     match msg {
         Spooled::Line { step, x, y, len, a } => {
@@ -182,8 +215,8 @@ fn take(
             *beats = Some(w);
             Ok(())
         }
-        Spooled::Batch(period) => {
-            *batch = Some(period);
+        Spooled::Batch(b) => {
+            *batch = Some(b);
             Ok(())
         }
         Spooled::Flush(ack) => {
@@ -276,6 +309,37 @@ mod tests {
             "one header, whole lines only"
         );
         assert_eq!(last_state(&path, 2).map(|(k, _)| k), Some(40));
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn batches_wake_on_a_schedule_spread_by_robot() {
+        let period = std::time::Duration::from_millis(250);
+        let b = Batch::spread(period, 3, 10);
+        assert_eq!(b, Batch { period_ns: 250_000_000, phase_ns: 75_000_000 });
+        assert_eq!(b.next_after(0), 75_000_000);
+        assert_eq!(b.next_after(75_000_000), 325_000_000, "strictly after now");
+        assert_eq!(b.next_after(1_000_000_123), 1_075_000_000);
+        // Ten robots' next instants, spread evenly over the period.
+        let phases: Vec<u64> =
+            (0..10).map(|i| Batch::spread(period, i, 10).next_after(4_999_999_999)).collect();
+        assert!(phases.windows(2).all(|w| w[1] == w[0] + 25_000_000), "{phases:?}");
+        assert_eq!(Batch::spread(period, 0, 0).phase_ns, 0, "no robots: no phase");
+    }
+
+    #[test]
+    fn a_flush_wakes_a_batching_writer() {
+        // Batches an hour apart: the flush must not wait for the next one.
+        let path = scratch("batched");
+        let mut r = Record::create(&path, 1).unwrap();
+        r.batch_writes(Batch::spread(std::time::Duration::from_secs(3600), 0, 1));
+        for k in 0..3 {
+            r.write(k, &RobotState { position: Point::new(0.5, 0.5), estimate: ParamVector::filled(1, 0.1) })
+                .unwrap();
+            r.flush().unwrap();
+            let text = std::fs::read_to_string(&path).unwrap();
+            assert_eq!(text.lines().count() as u64, k + 2, "header and {} lines: {text}", k + 1);
+        }
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 

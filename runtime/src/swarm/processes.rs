@@ -79,6 +79,16 @@ impl Proc {
         self.status.is_some()
     }
 
+    /// Whether it has exited: asks the kernel (reaping it if so) only when `look`, else answers
+    /// what the last look found (see [`Processes::any_exited`]).
+    pub fn poll_if(&mut self, look: bool) -> bool {
+        if look {
+            self.poll()
+        } else {
+            self.status.is_some()
+        }
+    }
+
     /// `robot-3` -> `Some(3)`.
     pub fn robot_id(&self) -> Option<u32> {
         self.name.strip_prefix("robot-").and_then(|i| i.parse().ok())
@@ -142,6 +152,16 @@ pub struct Processes {
 }
 
 impl Processes {
+    /// Whether some child of this process has exited and is not reaped yet: one
+    /// `waitid(P_ALL, WEXITED | WNOHANG | WNOWAIT)`, which reaps nothing, in place of a `waitpid`
+    /// per child (the supervisor looks every 5 ms: at 500 robots, twice over, that was 200,000
+    /// system calls a second). An error (no child left) answers yes, so each child is asked.
+    pub fn any_exited() -> bool {
+        use nix::sys::wait::{waitid, Id, WaitPidFlag, WaitStatus};
+        let flags = WaitPidFlag::WEXITED | WaitPidFlag::WNOHANG | WaitPidFlag::WNOWAIT;
+        !matches!(waitid(Id::All, flags), Ok(WaitStatus::StillAlive))
+    }
+
     fn start(spec: &RunSpec, exe: &Path, name: &str, args: &[String]) -> Result<Child, SpawnError> {
         let log = std::fs::OpenOptions::new()
             .create(true)

@@ -147,7 +147,10 @@ impl Supervisor {
         let observe_ns = self.opts.observe_every.as_nanos() as u64;
         loop {
             let now = monotonic_ns();
-            self.reap(swarm, now, end_ns);
+            // Whether any child exited since the last look (one system call); only then is
+            // each child asked.
+            let look = super::processes::Processes::any_exited();
+            self.reap(swarm, now, end_ns, look);
             if !swarm.stopped() {
                 self.restart_due(swarm, now);
                 self.inject_due(swarm, now);
@@ -203,7 +206,7 @@ impl Supervisor {
                 .procs
                 .all
                 .iter_mut()
-                .filter_map(|p| p.robot_id().is_some().then(|| !p.poll()))
+                .filter_map(|p| p.robot_id().is_some().then(|| !p.poll_if(look)))
                 .filter(|&running| running)
                 .count();
             let robot_pending = self.pending.iter().any(|r| swarm.procs.all[r.index].robot_id().is_some());
@@ -218,10 +221,12 @@ impl Supervisor {
 
     /// Handles processes that exited since the last look: logs them, removes what a killed
     /// one left in iceoryx2, and schedules a restart if the policy wants one.
-    fn reap(&mut self, swarm: &mut Swarm, now: u64, end_ns: u64) {
+    /// Each child is asked only when `look` (some child exited); one reaped elsewhere (a signal
+    /// sent polls first) is handled either way.
+    fn reap(&mut self, swarm: &mut Swarm, now: u64, end_ns: u64, look: bool) {
         for i in 0..swarm.procs.all.len() {
             let p = &mut swarm.procs.all[i];
-            if !p.poll() || self.handled[i] == Some(p.incarnation) {
+            if !p.poll_if(look) || self.handled[i] == Some(p.incarnation) {
                 continue;
             }
             self.handled[i] = Some(p.incarnation);
