@@ -17,7 +17,6 @@ use crate::robot::Robot;
 use crate::watch::{charged, Phase};
 use covey_core::{Point, RobotState};
 use covey_node::clock::monotonic_ns;
-use covey_node::links::lockstep::batch_scheduling;
 use std::time::Duration;
 
 /// How long a lockstep robot waits for its graph and subscriptions before giving up.
@@ -41,13 +40,6 @@ impl Robot {
     /// Runs every step of the scenario from `state` (step 0).
     pub(crate) fn lockstep(&mut self, mut state: RobotState) -> Result<(), RobotError> {
         let steps = self.scenario.steps;
-        // Robots woken together by a graph run their steps to their sleeps (see
-        // `batch_scheduling`); COVEY_LOCKSTEP_BATCH=0 keeps SCHED_OTHER (for measuring).
-        if std::env::var_os("COVEY_LOCKSTEP_BATCH").is_none_or(|v| v != "0") && batch_scheduling() {
-            if let Some(rt) = self.acc.counters.rt.as_mut() {
-                rt.scheduler = covey_node::rt::current_scheduler();
-            }
-        }
         // The request first: discovery and the oracle take a counted state as proof that its
         // request is sent.
         self.ports.request(0, state.position, &mut self.acc)?;

@@ -74,19 +74,6 @@ struct Page {
 
 const SLOTS: usize = 4;
 
-/// Where an announcement leaves its step's count.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Arrival {
-    /// It completes the count discovery expects.
-    Last,
-    /// It is the count's half (of a step of [`HALF_MIN`] robots or more).
-    Half,
-    Other,
-}
-
-/// Steps of fewer robots have no [`Arrival::Half`].
-const HALF_MIN: u64 = 8;
-
 /// A step's tag in its slot: the step plus one, in 32 bits (0 is a slot never set).
 fn tag(step: u64) -> u64 {
     u64::from((step as u32).wrapping_add(1))
@@ -150,11 +137,6 @@ impl Barrier {
     /// Counts one announcement of `step`; true for the one that completes the count discovery
     /// expects (none before it set one: it looks at the states itself then).
     pub fn arrive(&self, step: u64) -> bool {
-        self.count(step) == Arrival::Last
-    }
-
-    /// Counts one announcement of `step` and says where the count stands ([`Arrival`]).
-    pub fn count(&self, step: u64) -> Arrival {
         let slot = (step % SLOTS as u64) as usize;
         let p = self.page();
         let mut seen = p.arrived[slot].load(Ordering::SeqCst);
@@ -166,24 +148,7 @@ impl Barrier {
                 Err(current) => seen = current,
             }
         };
-        let expected = p.expected[slot].load(Ordering::SeqCst);
-        if now == expected {
-            return Arrival::Last;
-        }
-        let of = expected & u64::from(u32::MAX);
-        if expected >> 32 == tag(step) && of >= HALF_MIN && now & u64::from(u32::MAX) == of / 2 {
-            return Arrival::Half;
-        }
-        Arrival::Other
-    }
-
-    /// Wakes whoever sleeps on the asks without asking anything: the oracle answers the
-    /// requests queued so far and discovery takes the states in so far, while the rest of the
-    /// step's robots still run (off the step's serial part, which starts at the last one).
-    pub fn prompt(&self) {
-        let p = self.page();
-        p.asks.fetch_add(1, Ordering::SeqCst);
-        futex(&p.asks, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        now == p.expected[slot].load(Ordering::SeqCst)
     }
 
     /// Asks the oracle to answer `step` (every request of it is sent) and wakes whoever sleeps
@@ -340,25 +305,6 @@ fn futex(word: &AtomicU32, op: i32, val: u32, limit: Option<Duration>) -> Option
     (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
 }
 
-/// A lockstep robot's loop: puts the calling thread under SCHED_BATCH if it runs under
-/// SCHED_OTHER (its nice value stays). Discovery's graph makes every robot runnable at once; a
-/// batch thread does not preempt the running one when it wakes, so each robot runs its step to
-/// its sleep instead of being cut off by the next woken robot (its caches lost, a context switch
-/// more), while discovery and the oracle, not batch, still preempt robots when the last
-/// announcement wakes them. Any other policy (SCHED_FIFO asked for) is left alone. True if it
-/// switched.
-#[allow(unsafe_code)]
-pub fn batch_scheduling() -> bool {
-    // SAFETY: two system calls on the calling thread with a valid parameter.
-    unsafe {
-        if libc::sched_getscheduler(0) != libc::SCHED_OTHER {
-            return false;
-        }
-        let param = libc::sched_param { sched_priority: 0 };
-        libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) == 0
-    }
-}
-
 /// A futex call with a bitset (`FUTEX_WAIT_BITSET` with its limit a point on CLOCK_MONOTONIC,
 /// or `FUTEX_WAKE_BITSET`); the error number if it failed, as [`futex`].
 #[allow(unsafe_code)]
@@ -411,9 +357,6 @@ fn map(file: &std::fs::File) -> std::io::Result<NonNull<Page>> {
 pub struct Announcer {
     barrier: Barrier,
     discovery: WakeNotifier,
-    /// The half-way announcement [prompts](Barrier::prompt) the oracle and discovery
-    /// (`COVEY_LOCKSTEP_HALF`: 1 on, 0 off).
-    half: bool,
 }
 
 impl Announcer {
@@ -422,8 +365,7 @@ impl Announcer {
     /// # Errors
     /// The barrier or the event service cannot be opened.
     pub fn open(links: &Links) -> Result<Announcer, LinkError> {
-        let half = std::env::var("COVEY_LOCKSTEP_HALF").is_ok_and(|v| v == "1");
-        Ok(Announcer { barrier: links.lockstep_barrier()?, discovery: links.discovery_waker()?, half })
+        Ok(Announcer { barrier: links.lockstep_barrier()?, discovery: links.discovery_waker()? })
     }
 
     /// The run's barrier (a robot sleeps on its graph signal).
@@ -441,15 +383,11 @@ impl Announcer {
     /// Call it after the state's `send` returned, never before: discovery takes the count as
     /// proof that every state of the step is in, and the oracle that every request is.
     pub fn announce_published_state(&self, step: u64) {
-        match self.barrier.count(step) {
-            Arrival::Last => {
-                self.barrier.ask(step);
-                if self.barrier.discovery_on_event() {
-                    let _ = self.discovery.notify();
-                }
+        if self.barrier.arrive(step) {
+            self.barrier.ask(step);
+            if self.barrier.discovery_on_event() {
+                let _ = self.discovery.notify();
             }
-            Arrival::Half if self.half => self.barrier.prompt(),
-            Arrival::Half | Arrival::Other => {}
         }
     }
 }

@@ -32,25 +32,6 @@ fn only_the_announcement_that_completes_a_step_is_the_last_and_steps_do_not_mix(
 }
 
 #[test]
-fn the_half_way_announcement_of_a_large_step_is_told_apart() {
-    let path = scratch("half");
-    let b = Barrier::open(&path).unwrap();
-    b.expect(0, 8);
-    let counts: Vec<Arrival> = (0..8).map(|_| b.count(0)).collect();
-    let mut want = vec![Arrival::Other; 8];
-    want[3] = Arrival::Half;
-    want[7] = Arrival::Last;
-    assert_eq!(counts, want);
-    // A small step has no half; nor has a count discovery has not set yet.
-    b.expect(1, 4);
-    assert!((0..3).all(|_| b.count(1) == Arrival::Other));
-    assert_eq!(b.count(1), Arrival::Last);
-    assert!((0..8).all(|_| b.count(2) == Arrival::Other));
-    drop(b);
-    std::fs::remove_file(&path).unwrap();
-}
-
-#[test]
 fn the_oracle_marks_what_it_was_asked_and_discovery_sees_it() {
     let path = scratch("oracle");
     let b = Barrier::open(&path).unwrap();
