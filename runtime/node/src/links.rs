@@ -11,10 +11,12 @@
 //!
 //! Lockstep counts its announcements on a barrier page beside the services ([`lockstep`]), so
 //! that only the last robot of a step wakes discovery and the oracle; the robots sleep on the
-//! page's futex, which discovery signals once per graph.
+//! page's futex, which discovery signals once per graph. Across hosts in realtime, each robot
+//! wakes its host's bridge through another page's futex when it publishes ([`publish_wake`]).
 
 mod graph;
 pub mod lockstep;
+pub mod publish_wake;
 
 pub use graph::GRAPH_TAP_BUFFER;
 
