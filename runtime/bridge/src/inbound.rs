@@ -263,7 +263,9 @@ impl<S: Sink> Inbound<S> {
             self.schedule(link, *s, now_ns);
         }
         self.scratch = states;
-        self.release(now_ns);
+        // Not `release`: the loop refreshes the publishers' connections; a publish connects
+        // its own publisher's new subscribers.
+        self.publish_due(now_ns);
         self.work.record(crate::now_ns().saturating_sub(now_ns));
     }
 
@@ -337,6 +339,10 @@ impl<S: Sink> Inbound<S> {
     /// was already mirrored of their robot. Returns how many were published.
     pub fn release(&mut self, now_ns: u64) -> usize {
         self.sink.refresh();
+        self.publish_due(now_ns)
+    }
+
+    fn publish_due(&mut self, now_ns: u64) -> usize {
         let mut published = 0;
         while self.queue.peek().is_some_and(|p| p.due_ns <= now_ns) {
             let p = self.queue.pop().expect("peeked");

@@ -5,12 +5,14 @@
 //! Batches: lockstep sends one per step, once every local robot's state of the step is in (so a
 //! host's step costs one Zenoh message however many robots it runs), or after [`LINGER_NS`] if
 //! one is missing; realtime sends what one look found (robots are phase-spread over the period,
-//! so holding a state for the host's last robot would age it by up to a period).
+//! so holding a state for the host's last robot would age it by up to a period), and looks when
+//! a local robot's publish wakes it ([`PublishWake`]) rather than every 50 us.
 
 use crate::inbound::Sink;
 use crate::wire::BatchWriter;
 use crate::{now_ns, us32};
 use covey_node::counters::NanosHistogram;
+use covey_node::links::publish_wake::PublishWake;
 use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
 use covey_wire::RobotStateSample;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -65,7 +67,7 @@ impl Sink for Mirror {
     fn publish(&mut self, s: &RobotStateSample) -> Result<(), String> {
         let id = s.robot_id as usize;
         let p = self.publishers.get_mut(id).and_then(Option::as_mut).ok_or("no publisher for that robot")?;
-        let _ = p.update_connections();
+        // No update_connections here: `send` connects a new subscriber itself (iceoryx2 0.10).
         let loaned = p.loan_uninit().map_err(|e| format!("{e:?}"))?;
         let mut sample = *s;
         // The remote robot's pid means nothing here: the process behind the state is this one.
@@ -92,6 +94,10 @@ pub struct Outbound {
     lockstep: bool,
     /// Lockstep: the robots announce on discovery's wake event; the bridge listens there too.
     wake: Option<Wake>,
+    /// Realtime: the local robots wake the bridge when they publish; the count before the last
+    /// look (see [`PublishWake`]).
+    published: Option<PublishWake>,
+    seen: u32,
     pending_since: Option<u64>,
     /// Lockstep: each local robot's newest state, and when a batch last went (see
     /// [`RESEND_NS`]).
@@ -110,6 +116,11 @@ pub struct Outbound {
     pub bytes: u64,
     /// First state of a batch in hand to Zenoh's put returned (the bridge's own time).
     pub work: NanosHistogram,
+    /// Of `work`, the bridge's own part: the look's start to the put called (draining the
+    /// subscriptions, encoding the batch).
+    pub own: NanosHistogram,
+    /// Of `work`, Zenoh's put call (which raw Zenoh pays too).
+    pub put: NanosHistogram,
     /// A local robot's publish to its state in the bridge's hand (the wake-up).
     pub pickup: NanosHistogram,
 }
@@ -120,6 +131,7 @@ impl Outbound {
     pub fn open(links: &Links, local: &[u32], lockstep: bool) -> Result<Outbound, crate::BridgeError> {
         let subs = local.iter().map(|&r| links.state_subscriber(r)).collect::<Result<Vec<_>, _>>()?;
         let wake = if lockstep { Some(links.discovery_wake()?) } else { None };
+        let published = if lockstep { None } else { Some(links.publish_wake()?) };
         let mut writer = BatchWriter::default();
         writer.begin();
         Ok(Outbound {
@@ -128,6 +140,8 @@ impl Outbound {
             writer,
             lockstep,
             wake,
+            published,
+            seen: 0,
             pending_since: None,
             newest: vec![None; local.len()],
             before: vec![None; local.len()],
@@ -138,6 +152,8 @@ impl Outbound {
             resent: 0,
             bytes: 0,
             work: NanosHistogram::default(),
+            own: NanosHistogram::default(),
+            put: NanosHistogram::default(),
             pickup: NanosHistogram::default(),
         })
     }
@@ -162,6 +178,10 @@ impl Outbound {
         host: u32,
         now: u64,
     ) -> Result<(), crate::BridgeError> {
+        if let Some(p) = &self.published {
+            // Before the look: a publish after it wakes the next sleep.
+            self.seen = p.mark();
+        }
         for (i, sub) in self.subs.iter().enumerate() {
             while let Ok(Some(sample)) = sub.receive() {
                 let s = sample.payload();
@@ -192,12 +212,16 @@ impl Outbound {
             return Ok(());
         }
         let count = u64::from(self.writer.count());
-        let msg = self.writer.finish(host, self.batches, us32(now_ns()));
+        let put_ns = now_ns();
+        let msg = self.writer.finish(host, self.batches, us32(put_ns));
         self.bytes += msg.len() as u64;
         self.last_sent_ns = now;
         self.resend_after_ns = RESEND_NS;
         publisher.put(msg).wait().map_err(|e| crate::BridgeError::Send(e.to_string()))?;
-        self.work.record(now_ns().saturating_sub(now));
+        let done = now_ns();
+        self.work.record(done.saturating_sub(now));
+        self.own.record(put_ns.saturating_sub(now));
+        self.put.record(done.saturating_sub(put_ns));
         self.batches += 1;
         self.states += count;
         self.writer.begin();
@@ -211,13 +235,16 @@ impl Outbound {
         self.pending_since.map(|s| (s + LINGER_NS).saturating_sub(now))
     }
 
-    /// Sleeps up to `d`: lockstep until a robot announces a state, realtime the whole time.
+    /// Sleeps up to `d` or until a local robot publishes (lockstep: announces) a state.
     pub fn wait(&self, d: Duration) {
-        match &self.wake {
-            Some(w) => {
+        match (&self.wake, &self.published) {
+            (Some(w), _) => {
                 let _ = w.timed_wait(|_| {}, d);
             }
-            None => std::thread::sleep(d),
+            (None, Some(p)) => {
+                let _ = p.sleep_unless_published(self.seen, d);
+            }
+            (None, None) => std::thread::sleep(d),
         }
     }
 }

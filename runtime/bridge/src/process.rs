@@ -34,7 +34,8 @@ pub struct BridgeOptions {
     /// Faults on every incoming link, from flags (after the file's: they win).
     pub every_link: Option<LinkFault>,
     pub seed: Option<u64>,
-    /// How often a realtime bridge looks for new local states (0: the default, a fiftieth of
+    /// How often the bridge looks for new local states besides being woken (0: the default;
+    /// realtime every millisecond, its robots wake it when they publish; lockstep a fiftieth of
     /// the period within 50 us..1 ms).
     pub poll_us: u64,
 }
@@ -154,8 +155,13 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
             i.freshness = Some(Freshness::new(owners, plan.hosts.len(), o.host, scenario.steps));
         }
     }
-    let poll_ns =
-        if o.poll_us > 0 { o.poll_us * 1000 } else { (spec.rate.ns() / 50).clamp(50_000, 1_000_000) };
+    // Realtime: a local robot's publish wakes the loop (`PublishWake`); it looks on its own only
+    // every millisecond, for the freshness samples' sake (delayed states set their own time).
+    let poll_ns = match o.poll_us {
+        0 if lockstep => (spec.rate.ns() / 50).clamp(50_000, 1_000_000),
+        0 => 1_000_000,
+        us => us * 1000,
+    };
     let mut last_beat = 0u64;
     let mut failure = None;
     while !stop.load(Ordering::Relaxed) {

@@ -32,6 +32,10 @@ pub struct BridgeCounters {
     pub pickup: Percentiles,
     /// A batch's first state in hand to Zenoh's put returned.
     pub send_work: Percentiles,
+    /// Of `send_work`, the bridge's own part (the look's start to the put called).
+    pub send_own: Percentiles,
+    /// Of `send_work`, Zenoh's put call (raw Zenoh pays it too).
+    pub send_put: Percentiles,
     /// A batch's arrival to its last state published here (the bridge's own time).
     pub receive_work: Percentiles,
     /// The sender's put to the arrival here (emulated hosts share the clock).
@@ -67,6 +71,8 @@ impl BridgeCounters {
             links: i.links.clone(),
             pickup: out.pickup.summary(),
             send_work: out.work.summary(),
+            send_own: out.own.summary(),
+            send_put: out.put.summary(),
             receive_work: i.work.summary(),
             transit: i.transit.summary(),
             neighbour_age: i.freshness.as_mut().map(|f| f.settle()).unwrap_or_default(),

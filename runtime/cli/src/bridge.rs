@@ -44,8 +44,9 @@ pub struct BridgeArgs {
     /// Seed of the fault draws (default: the fault plan's, else 1).
     #[arg(long)]
     seed: Option<u64>,
-    /// Realtime: how often to look for new local states, microseconds (default: a fiftieth of
-    /// the period, within 50..1000).
+    /// How often to look for new local states besides being woken, microseconds (default:
+    /// realtime 1000, its robots wake it when they publish; lockstep a fiftieth of the period,
+    /// within 50..1000).
     #[arg(long, default_value_t = 0)]
     poll_us: u64,
 }
