@@ -2,11 +2,15 @@
 //! pair (root and `ip netns`), so every byte goes through the kernel's network stack.
 //!
 //! - covey: host 0's robots 0..R publish a real state each tick in host 0's iceoryx2 domain
-//!   (realtime mode: the control data's QoS, drop on congestion); host 0's bridge, looking every
-//!   50 us, sends what it found as one batch over Zenoh; host 1's bridge publishes each state as
-//!   the robot's in host 1's domain; this process, as a neighbour in host 1 looking every 20 us,
-//!   reads the last robot's state. One way = its arrival minus the robot's publish time (the
-//!   namespaces share CLOCK_MONOTONIC).
+//!   (realtime mode: the control data's QoS, drop on congestion), each waking host 0's bridge
+//!   as a robot does (`covey_node::links::publish_wake`); the bridge sends what it found as one
+//!   batch over Zenoh; host 1's bridge publishes each state as the robot's in host 1's domain;
+//!   this process, as a neighbour in host 1 sleeping 20 us between looks (with the default
+//!   timer slack of 50 us, so a look every 70 us or so), reads the last robot's state. One way =
+//!   its read minus the robot's publish time (the namespaces share CLOCK_MONOTONIC). Beside it,
+//!   *published in host 1*: host 1's bridge's own age of each state just after publishing it (no
+//!   neighbour's look in it), the figure that corresponds to raw Zenoh's, taken at the
+//!   receiver's callback.
 //! - raw Zenoh: `covey bridge-probe zenoh-pub` in host 0's namespace to `zenoh-sub` in host 1's,
 //!   the same bytes (a batch of R states) and the bridge's QoS;
 //! - UDP: the same bytes as one datagram each.
@@ -14,8 +18,10 @@
 //!   three (see [`crate::hosts_fanout`]).
 //!
 //! The bridges' counters give their own time apart from the wake-ups (a state in hand to the
-//! put returned, an arrival to the last state published), and the veth's byte counters give
-//! the bytes on the wire per robot per step (headers of Zenoh, TCP and IP included).
+//! put called, the put itself, an arrival to the last state published), and the veth's byte
+//! counters give the bytes on the wire per robot per step (headers of Zenoh, TCP and IP
+//! included). What the bridge adds is covey's one way less raw Zenoh's (both pay one put and
+//! one Zenoh hop); its own work is the send's own part plus the receive work.
 
 use crate::error::BenchError;
 use covey_core::Point;
@@ -29,6 +35,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
+
+#[path = "hosts_baseline.rs"]
+mod baseline;
+use baseline::{baseline, Traffic};
 
 /// What one run of the hosts bench measured.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -46,10 +56,23 @@ pub struct HostsReport {
     pub bridge_pickup: Percentiles,
     /// Host 0's bridge: a batch's first state in hand to Zenoh's put returned.
     pub bridge_send_work: Percentiles,
+    /// Of the send work, the bridge's own part (the look's start to the put called).
+    pub bridge_send_own: Percentiles,
+    /// Of the send work, Zenoh's put call (raw Zenoh pays it too).
+    pub bridge_send_put: Percentiles,
     /// Host 1's bridge: a batch's arrival to its last state published and announced.
     pub bridge_receive_work: Percentiles,
     /// Host 0's put to host 1's arrival (Zenoh and the kernel).
     pub bridge_transit: Percentiles,
+    /// A robot's publish in host 0 to its state published in host 1 (host 1's bridge's age of
+    /// every state it mirrored, just after publishing it).
+    pub covey_published: Percentiles,
+    /// covey's one way (the neighbour's read) less raw Zenoh's, p50, µs.
+    pub covey_minus_zenoh_p50_us: f64,
+    /// The same with covey published in host 1, p50, µs.
+    pub published_minus_zenoh_p50_us: f64,
+    /// The bridges' own work at p50 (host 0's own send part plus host 1's receive work), µs.
+    pub bridge_own_work_p50_us: f64,
     pub payload_bytes: u64,
     /// Bytes host 0's veth sent per robot per tick (Zenoh, TCP and IP headers included).
     pub wire_bytes_per_robot_step: f64,
@@ -147,100 +170,22 @@ pub(crate) fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Ben
 }
 
 #[derive(serde::Deserialize)]
-struct ProbeOut {
-    one_way: Percentiles,
-    payload_bytes: u64,
-}
-
-#[derive(serde::Deserialize)]
 struct BridgeOut {
     pickup: Percentiles,
     send_work: Percentiles,
+    #[serde(default)]
+    send_own: Percentiles,
+    #[serde(default)]
+    send_put: Percentiles,
     receive_work: Percentiles,
     transit: Percentiles,
+    links: Vec<LinkOut>,
 }
 
-/// How much a case sends: `n` messages `interval_us` apart, `states` states in each.
-#[derive(Clone, Copy)]
-struct Traffic {
-    n: u32,
-    interval_us: u64,
-    states: u32,
-}
-
-/// The raw baseline of `kind` (`zenoh` or `udp`) from host 0's namespace to host 1's.
-fn baseline(
-    exe: &Path,
-    pair: &Pair,
-    kind: &str,
-    at_1: &str,
-    t: Traffic,
-    out: &Path,
-) -> Result<ProbeOut, BenchError> {
-    let Traffic { n, interval_us, states } = t;
-    let file = out.join(format!("{kind}.json"));
-    let s = |v: &str| v.to_string();
-    let (sub, publ) = if kind == "zenoh" {
-        let ep = format!("tcp/{at_1}:7447");
-        (
-            vec![
-                s("bridge-probe"),
-                s("zenoh-sub"),
-                s("--listen"),
-                ep.clone(),
-                s("--count"),
-                n.to_string(),
-                s("--out"),
-                file.display().to_string(),
-            ],
-            vec![
-                s("bridge-probe"),
-                s("zenoh-pub"),
-                s("--connect"),
-                ep,
-                s("--count"),
-                n.to_string(),
-                s("--interval-us"),
-                interval_us.to_string(),
-                s("--states"),
-                states.to_string(),
-            ],
-        )
-    } else {
-        let to = format!("{at_1}:7448");
-        (
-            vec![
-                s("bridge-probe"),
-                s("udp-sub"),
-                s("--bind"),
-                to.clone(),
-                s("--count"),
-                n.to_string(),
-                s("--out"),
-                file.display().to_string(),
-            ],
-            vec![
-                s("bridge-probe"),
-                s("udp-pub"),
-                s("--to"),
-                to,
-                s("--count"),
-                n.to_string(),
-                s("--interval-us"),
-                interval_us.to_string(),
-                s("--states"),
-                states.to_string(),
-            ],
-        )
-    };
-    let receiver = spawn(in_ns(exe, &pair.ns[1], &sub), &format!("the {kind} receiver"))?;
-    std::thread::sleep(Duration::from_millis(500));
-    finish(
-        spawn(in_ns(exe, &pair.ns[0], &publ), &format!("the {kind} sender"))?,
-        &format!("the {kind} sender"),
-    )?;
-    finish(receiver, &format!("the {kind} receiver"))?;
-    read(&file)
+#[derive(serde::Deserialize)]
+struct LinkOut {
+    from: u32,
+    age: Percentiles,
 }
 
 pub(crate) fn write_spec(
@@ -320,6 +265,8 @@ pub fn measure(
     let last = robots - 1;
     let sub = there.state_subscriber(last)?;
     let bridges = Bridges::start(exe, &pair, &specs)?;
+    // Host 0's bridge made its wake page; the robots here wake it as a robot process does.
+    let wake = here.existing_publish_wake()?;
     std::thread::sleep(Duration::from_secs(1));
     let tx_before = pair.tx_bytes(0);
     let mut one_way = NanosHistogram::default();
@@ -328,6 +275,9 @@ pub fn measure(
             let mut s = state(r as u32, tick);
             s.publish_time_ns = covey_node::clock::monotonic_ns();
             p.send_copy(s).map_err(BenchError::transport("a robot's state"))?;
+            if let Some(w) = &wake {
+                w.published();
+            }
         }
         let until = covey_node::clock::monotonic_ns() + 100_000_000;
         'wait: while covey_node::clock::monotonic_ns() < until {
@@ -345,7 +295,7 @@ pub fn measure(
     }
     let tx_bytes = pair.tx_bytes(0).saturating_sub(tx_before);
     bridges.stop()?;
-    drop((publishers, sub));
+    drop((publishers, sub, wake));
     drop((here, there));
     for p in &prefixes {
         p.remove_resources();
@@ -356,6 +306,12 @@ pub fn measure(
     let fanout = crate::hosts_fanout::measure(&setup, n, interval_us, crate::hosts_fanout::SUBSCRIBERS)?;
     let covey = one_way.summary();
     let ratio = covey.p50_ns as f64 / zenoh.one_way.p50_ns.max(1) as f64;
+    let published = b1.links.iter().find(|l| l.from == 0).map(|l| l.age.clone()).unwrap_or_default();
+    let us = |ns: u64| ns as f64 / 1000.0;
+    let zenoh_p50 = zenoh.one_way.p50_ns;
+    let minus_zenoh = |p: &Percentiles| us(p.p50_ns) - us(zenoh_p50);
+    let (covey_minus_zenoh_p50_us, published_minus_zenoh_p50_us) =
+        (minus_zenoh(&covey), minus_zenoh(&published));
     Ok(HostsReport {
         date_utc_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -368,9 +324,15 @@ pub fn measure(
         zenoh: zenoh.one_way,
         udp: udp.one_way,
         bridge_pickup: b0.pickup,
+        covey_minus_zenoh_p50_us,
+        published_minus_zenoh_p50_us,
+        bridge_own_work_p50_us: us(b0.send_own.p50_ns) + us(b1.receive_work.p50_ns),
         bridge_send_work: b0.send_work,
+        bridge_send_own: b0.send_own,
+        bridge_send_put: b0.send_put,
         bridge_receive_work: b1.receive_work,
         bridge_transit: b1.transit,
+        covey_published: published,
         payload_bytes: zenoh.payload_bytes,
         wire_bytes_per_robot_step: tx_bytes as f64 / (f64::from(n) * f64::from(robots)),
         covey_over_zenoh_p50: ratio,
@@ -378,8 +340,9 @@ pub fn measure(
     })
 }
 
-/// Both hosts' bridges, each in its namespace (realtime, looking every 50 us); ended and reaped
-/// on drop if [`Bridges::stop`] was not reached.
+/// Both hosts' bridges, each in its namespace (realtime: woken by host 0's robots' publishes,
+/// looking every millisecond besides); ended and reaped on drop if [`Bridges::stop`] was not
+/// reached.
 pub(crate) struct Bridges(Vec<Child>);
 
 impl Bridges {
@@ -393,8 +356,6 @@ impl Bridges {
                 specs[h as usize].display().to_string(),
                 "--host".into(),
                 h.to_string(),
-                "--poll-us".into(),
-                "50".into(),
             ];
             bridges.0.push(spawn(in_ns(exe, &pair.ns[h as usize], &args), "a bridge")?);
             let child = bridges.0.last_mut().expect("just pushed");
@@ -452,15 +413,26 @@ pub fn markdown(r: &HostsReport) -> String {
     };
     let mut s = String::from("| one way, µs | p50 | p99 | p99.9 | max | n |\n|---|---|---|---|---|---|\n");
     s += &row("covey (robot -> bridge -> Zenoh -> bridge -> subscriber)", &r.covey);
+    s += &row("covey, published in host 1 (bridge 1's age of each state)", &r.covey_published);
     s += &row("raw Zenoh, same bytes and QoS", &r.zenoh);
     s += &row("UDP, same bytes", &r.udp);
     s += &row("bridge 0: robot's publish to state in hand (wake-up)", &r.bridge_pickup);
     s += &row("bridge 0: in hand to put returned", &r.bridge_send_work);
+    s += &row("bridge 0: of which its own (look to put called)", &r.bridge_send_own);
+    s += &row("bridge 0: of which Zenoh's put call", &r.bridge_send_put);
     s += &row("bridge 0 put to bridge 1 arrival", &r.bridge_transit);
     s += &row("bridge 1: arrival to published and announced", &r.bridge_receive_work);
     s += &format!(
-        "\ncovey / raw Zenoh p50: {:.2}; payload {} bytes for {} states; {:.0} bytes on the wire per robot per step; load {}\n",
-        r.covey_over_zenoh_p50, r.payload_bytes, r.robots_per_host, r.wire_bytes_per_robot_step, r.load_average
+        "\ncovey / raw Zenoh p50: {:.2}; covey less raw Zenoh p50: {:.1} µs (published in host 1: {:.1} µs); \
+         the bridges' own work p50: {:.1} µs; payload {} bytes for {} states; {:.0} bytes on the wire per robot per step; load {}\n",
+        r.covey_over_zenoh_p50,
+        r.covey_minus_zenoh_p50_us,
+        r.published_minus_zenoh_p50_us,
+        r.bridge_own_work_p50_us,
+        r.payload_bytes,
+        r.robots_per_host,
+        r.wire_bytes_per_robot_step,
+        r.load_average
     );
     s + &crate::hosts_fanout::markdown(&r.fanout)
 }

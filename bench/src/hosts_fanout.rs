@@ -2,9 +2,9 @@
 //! host 1 (two network namespaces joined by a veth pair, as the single hop of
 //! [`crate::hosts`]), the one-way latency to the last of the 6 and to each.
 //!
-//! - covey: robot 0, alone on host 0, publishes one state each tick; host 0's bridge sends it as
-//!   a one-state batch; host 1's bridge checks it and publishes it once into host 1's domain as
-//!   robot 0's; 6 subscriber processes (`covey bench-peer`, role `mirror-rx`) each poll their
+//! - covey: robot 0, alone on host 0, publishes one state each tick (and wakes host 0's bridge,
+//!   as a robot does); host 0's bridge sends it as a one-state batch; host 1's bridge checks it
+//!   and publishes it once into host 1's domain as robot 0's; 6 subscriber processes (`covey bench-peer`, role `mirror-rx`) each poll their
 //!   own subscription of that service every 20 us, as the single hop's neighbour does. One
 //!   message crosses the wire; host 1's shared memory fans it out.
 //! - raw Zenoh: 6 `covey bridge-probe zenoh-sub` processes in host 1's namespace, each its own
@@ -228,12 +228,17 @@ fn covey_on(
     let here = Links::open(&prefixes[0], total, "bench-robot-0")?;
     let publisher = here.state_publisher(0)?;
     let bridges = Bridges::start(s.exe, s.pair, specs)?;
+    // Robot 0 wakes host 0's bridge as a robot process does.
+    let wake = here.existing_publish_wake()?;
     std::thread::sleep(Duration::from_secs(1));
     let before = s.pair.tx_bytes(0);
     for tick in 1..=u64::from(n) {
         let mut st = state(0, tick);
         st.publish_time_ns = monotonic_ns();
         publisher.send_copy(st).map_err(BenchError::transport("robot 0's state"))?;
+        if let Some(w) = &wake {
+            w.published();
+        }
         std::thread::sleep(Duration::from_micros(interval_us));
     }
     // The last states' way through both bridges.
@@ -245,7 +250,7 @@ fn covey_on(
         by_subscriber.push(r.per_sequence.iter().map(|&v| (v > 0).then_some(v)).collect::<Vec<_>>());
     }
     bridges.stop()?;
-    drop((publisher, here));
+    drop((publisher, wake, here));
     Ok(case_of(&by_subscriber, bytes as f64 / f64::from(n.max(1))))
 }
 
