@@ -73,7 +73,8 @@ impl Hosts {
     fn endpoint(&self, h: u32, tls: bool) -> String {
         let e = &self.plan.hosts[h as usize].listen[0];
         if tls {
-            e.replacen("tcp/", "tls/", 1)
+            // A secured bridge listens on QUIC (its TLS 1.3) at the plan's address.
+            e.replacen("tcp/", "quic/", 1)
         } else {
             e.clone()
         }
@@ -164,13 +165,16 @@ fn state(id: u32, step: u64) -> RobotStateSample {
 
 /// Publishes robot 0's states in host 0's domain until host 1's subscriber has one (returned),
 /// and checks that no forged state (step >= ROGUE_STEP) ever reached it.
-fn carry_robot_0(hosts: &Hosts) -> RobotStateSample {
+/// Publishes robot 0's states from step `first` on in host 0 until host 1 mirrors one newer than
+/// any before (a later call starts past the earlier one's steps: the bridge mirrors only newer
+/// states, and the subscriber gets the mirrored service's history at once).
+fn carry_robot_0(hosts: &Hosts, first: u64) -> RobotStateSample {
     let here = Links::open(&hosts.prefix(0), 20, "test-robot-0").unwrap();
     let there = Links::open(&hosts.prefix(1), 20, "test-neighbour").unwrap();
     let publisher = here.state_publisher(0).unwrap();
     let sub = there.state_subscriber(0).unwrap();
     let mut got = None;
-    for step in 1..=500u64 {
+    for step in first..first + 500 {
         let mut s = state(0, step);
         s.publish_time_ns = monotonic_ns();
         publisher.send_copy(s).unwrap();
@@ -179,7 +183,7 @@ fn carry_robot_0(hosts: &Hosts) -> RobotStateSample {
             assert!(r.payload().step < ROGUE_STEP, "a forged state was mirrored");
             got = Some(*r.payload());
         }
-        if got.is_some() && step > 20 {
+        if got.is_some_and(|g| g.step >= first) && step > first + 20 {
             break;
         }
     }
@@ -202,7 +206,7 @@ fn a_state_crosses_hosts_and_a_host_speaking_for_another_is_refused() {
     let mut hosts = Hosts::new("bridge-plain");
     hosts.start(0, &[]);
     hosts.start(1, &[]);
-    let got = carry_robot_0(&hosts);
+    let got = carry_robot_0(&hosts, 1);
     assert_mirrored(&got, hosts.bridges[1].1.id());
     let at_1 = hosts.endpoint(1, false);
     // "Host 2" (no certificates: plain TCP admits any peer) speaks for robot 1 (host 1's own)
@@ -224,14 +228,14 @@ fn a_state_crosses_hosts_and_a_host_speaking_for_another_is_refused() {
         ]);
         assert_eq!(r["connected"], true);
     }
-    let again = carry_robot_0(&hosts);
+    let again = carry_robot_0(&hosts, got.step + 1);
     assert!(again.step < ROGUE_STEP);
     let c = hosts.stop_all(1);
     assert_eq!(c["role"], "bridge");
     assert_eq!(rejected(&c, NOT_OWNER), 10, "{c}");
     assert_eq!(c["links"][2]["refused"], 10);
     assert_eq!(c["links"][2]["delivered"], 0);
-    assert!(c["links"][0]["delivered"].as_u64().unwrap() >= 2);
+    assert!(c["links"][0]["delivered"].as_u64().unwrap() >= 2, "{c}");
     assert_eq!(c["links"][0]["refused"], 0);
     for h in 0..3 {
         hosts.prefix(h).remove_resources();
@@ -251,7 +255,7 @@ fn with_the_runs_certificates_only_its_hosts_join_and_each_publishes_only_its_ow
     let tls = ["--tls", certs.to_str().unwrap()];
     hosts.start(0, &tls);
     hosts.start(1, &tls);
-    let got = carry_robot_0(&hosts);
+    let got = carry_robot_0(&hosts, 1);
     assert_mirrored(&got, hosts.bridges[1].1.id());
     let at_1 = hosts.endpoint(1, true);
     let forge = |dir: &PathBuf, key: &str, robot: &str| {
@@ -279,12 +283,12 @@ fn with_the_runs_certificates_only_its_hosts_join_and_each_publishes_only_its_ow
     assert_eq!(forge(&certs, "0", "0")["connected"], true);
     // Host 2 on its own key speaking for host 1's robot: through the ACL, refused by ownership.
     assert_eq!(forge(&certs, "2", "1")["connected"], true);
-    let again = carry_robot_0(&hosts);
+    let again = carry_robot_0(&hosts, got.step + 1);
     assert!(again.step < ROGUE_STEP);
     let c = hosts.stop_all(1);
     assert_eq!(rejected(&c, NOT_OWNER), 5, "{c}");
     let total: u64 = c["samples_rejected"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(total, 5, "nothing of the forged key reached the bridge: {c}");
     assert_eq!(c["links"][2]["batches"], 5);
-    assert!(c["links"][0]["delivered"].as_u64().unwrap() >= 2);
+    assert!(c["links"][0]["delivered"].as_u64().unwrap() >= 2, "{c}");
 }

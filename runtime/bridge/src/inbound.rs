@@ -7,9 +7,10 @@
 //! header must name the same host, and every state in it must be of a robot that host owns.
 
 use crate::faults::{Fate, LinkDice, LinkFaults};
+use crate::gaps::{unix_ms, Gap, Gaps, Holes, Seen, Ticks};
 use crate::wire::{self, Header, WireError};
 use covey_core::Region;
-use covey_node::counters::{NanosHistogram, Percentiles, ProcessCounters, SequenceTracker};
+use covey_node::counters::{NanosHistogram, Percentiles, ProcessCounters};
 use covey_wire::{Rejection, RobotStateSample};
 use serde::Serialize;
 use std::collections::BinaryHeap;
@@ -111,8 +112,16 @@ pub struct LinkCounters {
     /// Published into this host's domain.
     pub delivered: u64,
     /// Gaps in a robot's sequence numbers among the states that arrived (lost in transit or by
-    /// the sender), counted per robot.
+    /// the sender), counted per robot, less those that arrived after all (`recovered`).
     pub lost: u64,
+    /// States counted lost when a newer one of the robot came, that arrived after all
+    /// (reordered, or lockstep's resend): taken off `lost` (delivered or superseded instead).
+    pub recovered: u64,
+    /// The sender's batches that did not arrive (gaps in the header's tick): Zenoh messages lost
+    /// between the bridges, as opposed to states the sender never put in a batch.
+    pub batches_missed: u64,
+    /// Each gap with its times (the first [`crate::gaps::KEPT_GAPS`]).
+    pub gaps: Gaps,
     /// Delivered, but older than one period of the run when published here (the robot's
     /// publish to this publish; emulated hosts share the clock): a neighbour ticking at the run's
     /// rate had a period of its own to use a fresher state. Always 0 without a period.
@@ -135,11 +144,14 @@ pub struct LinkCounters {
     dice: Option<LinkDice>,
     #[serde(skip)]
     held: Option<RobotStateSample>,
+    #[serde(skip)]
+    ticks: Ticks,
 }
 
 impl LinkCounters {
-    pub fn settle(&mut self) {
+    pub fn settle(&mut self, start_ns: u64) {
         self.age = self.age_hist.summary();
+        self.gaps.settle(start_ns);
     }
 }
 
@@ -178,7 +190,8 @@ pub struct Inbound<S: Sink> {
     /// itself, is still published (a peer one step ahead resends it: see
     /// `outbound::Outbound`'s `before`); this host's robots and discovery wait for it.
     pub backfill: bool,
-    sequences: Vec<SequenceTracker>,
+    /// Each robot's sequence numbers as they arrived (a robot comes over one link only).
+    sequences: Vec<Holes>,
     queue: BinaryHeap<Pending>,
     order: u64,
     scratch: Vec<RobotStateSample>,
@@ -214,7 +227,7 @@ impl<S: Sink> Inbound<S> {
             newest: vec![None; robots],
             before: vec![None; robots],
             backfill: false,
-            sequences: vec![SequenceTracker::default(); robots],
+            sequences: vec![Holes::default(); robots],
             queue: BinaryHeap::with_capacity(4 * robots),
             order: 0,
             scratch: Vec::with_capacity(robots),
@@ -239,6 +252,8 @@ impl<S: Sink> Inbound<S> {
         };
         let link = from as usize;
         self.links[link].batches += 1;
+        let batches_missed = self.links[link].ticks.observe(header.tick);
+        self.links[link].batches_missed += batches_missed;
         let mut states = std::mem::take(&mut self.scratch);
         if let Err(e) = wire::states(msg, &header, &mut states) {
             self.scratch = states;
@@ -252,13 +267,35 @@ impl<S: Sink> Inbound<S> {
                 self.refuse(Some(from), e, 1);
                 continue;
             }
+            // Before the partition's drop: a state it dropped is counted there, not again as a
+            // gap when the next one comes through.
+            let l = &mut self.links[link];
+            match self.sequences[s.robot_id as usize].observe(s.sequence) {
+                Seen::Newer(missed) if missed > 0 => {
+                    l.lost += missed;
+                    self.counters.samples_missed += missed;
+                    let (robot, tick, unix_ms) = (s.robot_id, header.tick, unix_ms());
+                    l.gaps.note(Gap {
+                        at_ns: now_ns,
+                        unix_ms,
+                        robot,
+                        missed,
+                        tick,
+                        batches_missed,
+                        at_s: 0.0,
+                    });
+                }
+                Seen::Filled => {
+                    l.lost = l.lost.saturating_sub(1);
+                    l.recovered += 1;
+                    self.counters.samples_missed = self.counters.samples_missed.saturating_sub(1);
+                }
+                Seen::Newer(_) | Seen::Again => {}
+            }
             if cut {
-                self.links[link].dropped_partition += 1;
+                l.dropped_partition += 1;
                 continue;
             }
-            let missed = self.sequences[s.robot_id as usize].observe(s.sequence);
-            self.links[link].lost += missed;
-            self.counters.samples_missed += missed;
             self.counters.samples_received += 1;
             self.schedule(link, *s, now_ns);
         }
@@ -326,7 +363,7 @@ impl<S: Sink> Inbound<S> {
             self.links[p.link].pending += 1;
         }
         for l in &mut self.links {
-            l.settle();
+            l.settle(self.start_ns);
         }
     }
 

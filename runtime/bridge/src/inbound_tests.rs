@@ -110,7 +110,50 @@ fn gaps_are_lost_and_older_states_are_superseded() {
     i.receive("covey/state/0", &batch(0, &[state(0, 4)]), 20);
     i.receive("covey/state/0", &batch(0, &[state(0, 3), state(0, 4)]), 30);
     assert_eq!(i.sink.0, vec![(0, 1), (0, 4)]);
-    assert_eq!((i.links[0].lost, i.links[0].superseded), (2, 2));
+    // 2 and 3 were missing when 4 came; 3 came after all (superseded, not lost).
+    let l = &i.links[0];
+    assert_eq!((l.lost, l.recovered, l.superseded), (1, 1, 2));
+    assert_eq!((l.gaps.count, l.gaps.first[0].robot, l.gaps.first[0].missed), (1, 0, 2));
+    assert_eq!(i.counters.samples_missed, 1);
+}
+
+fn batch_at(host: u32, tick: u64, states: &[RobotStateSample]) -> Vec<u8> {
+    let mut w = BatchWriter::default();
+    w.begin();
+    for s in states {
+        w.push(s);
+    }
+    w.finish(host, tick, 0).to_vec()
+}
+
+#[test]
+fn a_batch_that_never_came_is_told_from_a_state_never_sent() {
+    let mut i = inbound(LinkFaults::default());
+    i.start_ns = 5;
+    i.receive("covey/state/0", &batch_at(0, 0, &[state(0, 1), state(3, 1)]), 10);
+    // Tick 1 never came: both robots' state 2 with it.
+    i.receive("covey/state/0", &batch_at(0, 2, &[state(0, 3), state(3, 3)]), 20);
+    // Tick 3 came, but robot 0's state 4 was never in a batch (the sender's pickup missed it).
+    i.receive("covey/state/0", &batch_at(0, 3, &[state(0, 5), state(3, 4)]), 30);
+    let l = &mut i.links[0];
+    l.settle(5);
+    assert_eq!((l.lost, l.batches_missed, l.gaps.count), (3, 1, 3), "{l:?}");
+    let seen: Vec<(u32, u64, u64, u64)> =
+        l.gaps.first.iter().map(|g| (g.robot, g.missed, g.tick, g.batches_missed)).collect();
+    assert_eq!(seen, vec![(0, 1, 2, 1), (3, 1, 2, 1), (0, 1, 3, 0)]);
+    assert!(l.gaps.first[0].at_s > 0.0 && l.gaps.first[0].unix_ms > 0);
+}
+
+#[test]
+fn a_state_a_partition_dropped_is_not_counted_again_as_a_gap() {
+    let faults =
+        LinkFaults { partitions: vec![Partition { host: 2, from_s: 1.0, for_s: 1.0 }], ..Default::default() };
+    let mut i = inbound(faults);
+    i.receive("covey/state/2", &batch(2, &[state(2, 1)]), 500_000_000);
+    i.receive("covey/state/2", &batch(2, &[state(2, 2)]), 1_500_000_000);
+    i.receive("covey/state/2", &batch(2, &[state(2, 3)]), 2_500_000_000);
+    let l = &i.links[2];
+    assert_eq!((l.delivered, l.dropped_partition, l.lost), (2, 1, 0), "{l:?}");
 }
 
 #[test]
@@ -189,6 +232,15 @@ fn in_lockstep_a_missed_state_one_step_older_is_still_mirrored_once() {
     lockstep.receive("covey/state/0", &batch(0, &[state(0, 3)]), 40);
     assert_eq!(lockstep.sink.0, vec![(0, 5), (0, 4)], "step 4 once; step 3 is two steps old");
     assert_eq!((lockstep.links[0].delivered, lockstep.links[0].superseded), (2, 4));
+    assert_eq!((lockstep.links[0].lost, lockstep.links[0].recovered), (0, 0), "the first seen was 5");
+    // A gap the resend fills is taken back off the lost.
+    let mut filled = inbound(LinkFaults::default());
+    filled.backfill = true;
+    filled.receive("covey/state/0", &batch(0, &[state(0, 3)]), 10);
+    filled.receive("covey/state/0", &batch(0, &[state(0, 5)]), 20);
+    filled.receive("covey/state/0", &resend, 30);
+    assert_eq!(filled.sink.0, vec![(0, 3), (0, 5), (0, 4)]);
+    assert_eq!((filled.links[0].lost, filled.links[0].recovered, filled.links[0].gaps.count), (0, 1, 1));
     // Without backfill (realtime) an older state is superseded, as before.
     let mut realtime = inbound(LinkFaults::default());
     realtime.receive("covey/state/0", &batch(0, &[state(0, 5)]), 10);

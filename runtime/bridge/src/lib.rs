@@ -46,6 +46,7 @@
 mod error;
 pub mod faults;
 pub mod freshness;
+pub mod gaps;
 pub mod inbound;
 pub mod liveness;
 pub mod outbound;

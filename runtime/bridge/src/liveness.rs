@@ -94,11 +94,20 @@ impl RemoteTokens {
             return Err("a liveliness token of a robot its host does not own");
         }
         let r = robot as usize;
+        // Told on stderr with the wall clock, to lay beside the links' gaps and Zenoh's log.
+        let at = crate::gaps::unix_ms();
         if alive {
+            if self.away[r].is_some() {
+                eprintln!(
+                    "bridge-{}: at {at} ms the token of robot {robot} (host {host}) came back",
+                    self.me
+                );
+            }
             self.heard[r] = true;
             self.away[r] = None;
         } else if self.heard[r] && self.away[r].is_none() {
             // A token never heard cannot go away (Zenoh tells a put first).
+            eprintln!("bridge-{}: at {at} ms the token of robot {robot} (host {host}) went away", self.me);
             self.away[r] = Some(now_ns);
         }
         Ok(())

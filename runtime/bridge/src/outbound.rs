@@ -8,10 +8,11 @@
 //! so holding a state for the host's last robot would age it by up to a period), and looks when
 //! a local robot's publish wakes it ([`PublishWake`]) rather than every 50 us.
 
+use crate::gaps::{unix_ms, Gap, Gaps};
 use crate::inbound::Sink;
 use crate::wire::BatchWriter;
 use crate::{now_ns, us32};
-use covey_node::counters::NanosHistogram;
+use covey_node::counters::{NanosHistogram, SequenceTracker};
 use covey_node::links::publish_wake::PublishWake;
 use covey_node::links::{Links, StatePublisher, StateSubscriber, Wake, WakeNotifier};
 use covey_wire::RobotStateSample;
@@ -89,6 +90,14 @@ impl Sink for Mirror {
 /// The local robots' states going out.
 pub struct Outbound {
     subs: Vec<StateSubscriber>,
+    /// The local robots' ids, in the order of `subs`.
+    robots: Vec<u32>,
+    /// Each local robot's sequence numbers as the bridge picked them up.
+    picked: Vec<SequenceTracker>,
+    /// States a local robot published that the bridge never picked up (its subscription's
+    /// buffer overflowed while the bridge did not run): lost before any batch, on every link.
+    pub pickup_missed: u64,
+    pub pickup_gaps: Gaps,
     fresh: Vec<bool>,
     writer: BatchWriter,
     lockstep: bool,
@@ -136,6 +145,10 @@ impl Outbound {
         writer.begin();
         Ok(Outbound {
             fresh: vec![false; subs.len()],
+            robots: local.to_vec(),
+            picked: vec![SequenceTracker::default(); local.len()],
+            pickup_missed: 0,
+            pickup_gaps: Gaps::default(),
             subs,
             writer,
             lockstep,
@@ -186,6 +199,12 @@ impl Outbound {
             while let Ok(Some(sample)) = sub.receive() {
                 let s = sample.payload();
                 self.pickup.record(now.saturating_sub(s.publish_time_ns));
+                let missed = self.picked[i].observe(s.sequence);
+                if missed > 0 {
+                    self.pickup_missed += missed;
+                    let (robot, unix_ms) = (self.robots[i], unix_ms());
+                    self.pickup_gaps.note(Gap { at_ns: now, unix_ms, robot, missed, ..Default::default() });
+                }
                 self.writer.push(s);
                 self.before[i] = self.newest[i].replace(*s);
                 self.fresh[i] = true;

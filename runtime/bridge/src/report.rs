@@ -17,6 +17,10 @@ pub struct Sent {
     pub resent: u64,
     /// Zenoh payload bytes (headers and states; Zenoh's and TCP's framing come on top).
     pub payload_bytes: u64,
+    /// States a local robot published that this bridge never picked up (its subscription
+    /// overflowed while the bridge did not run): missing on every link, before any batch.
+    pub pickup_missed: u64,
+    pub pickup_gaps: crate::gaps::Gaps,
 }
 
 /// `bridge-<h>.json`.
@@ -59,6 +63,8 @@ impl BridgeCounters {
         process.steps = out.batches;
         process.sample_resources();
         i.settle();
+        let mut pickup_gaps = out.pickup_gaps.clone();
+        pickup_gaps.settle(i.start_ns);
         BridgeCounters {
             process,
             host,
@@ -67,6 +73,8 @@ impl BridgeCounters {
                 states: out.states,
                 resent: out.resent,
                 payload_bytes: out.bytes,
+                pickup_missed: out.pickup_missed,
+                pickup_gaps,
             },
             links: i.links.clone(),
             pickup: out.pickup.summary(),

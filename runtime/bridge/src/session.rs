@@ -38,10 +38,24 @@ pub struct SessionPlan {
     pub tls: Option<HostFiles>,
 }
 
-/// `tcp/a:p` as `tls/a:p` when the run is secured.
+/// Zenoh's lease in lockstep: nothing heard from a host this long (not even a keep-alive) and
+/// its session is gone, and with it its robots' liveliness tokens (`liveness`). A slow or stopped
+/// host is waited for, not dropped, so this is long.
+pub const LOCKSTEP_LEASE_MS: u64 = 10_000;
+/// Zenoh's lease in realtime, where nothing waits on it (discovery drops a robot silent for
+/// 500 ms): short, so that a cut link's transport is closed and gone well before a heal can come
+/// (see [`config`]).
+pub const REALTIME_LEASE_MS: u64 = 3_000;
+/// A keep-alive every 250 ms when a link is idle; also how long a closing transport waits to
+/// flush what it still holds (Zenoh's default is a quarter of the lease: 2.5 s at 10 s).
+pub const KEEP_ALIVE_MS: u64 = 250;
+/// Batches Zenoh's real-time priority may hold (its maximum; its default is 2).
+pub const REAL_TIME_QUEUE: usize = 16;
+
+/// `tcp/a:p` (or `tls/a:p`) as `quic/a:p` when the run is secured (see [`config`]).
 pub fn secured(endpoint: &str, tls: bool) -> String {
-    match endpoint.strip_prefix("tcp/") {
-        Some(rest) if tls => format!("tls/{rest}"),
+    match endpoint.strip_prefix("tcp/").or_else(|| endpoint.strip_prefix("tls/")) {
+        Some(rest) if tls => format!("quic/{rest}"),
         _ => endpoint.to_string(),
     }
 }
@@ -145,11 +159,19 @@ fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), Se
     set(c, "access_control/policies", &policies)
 }
 
-/// The session's configuration.
+/// The session's configuration, for a realtime run (see [`config_for`]).
 ///
 /// # Errors
 /// Zenoh refused a key (a malformed endpoint).
 pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
+    config_for(plan, false)
+}
+
+/// The session's configuration, for a lockstep run or a realtime one (the lease differs).
+///
+/// # Errors
+/// Zenoh refused a key (a malformed endpoint).
+pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, SessionError> {
     let mut c = zenoh::Config::default();
     let tls = plan.tls.is_some();
     let listen: Vec<String> = plan.listen.iter().map(|e| secured(e, tls)).collect();
@@ -172,6 +194,21 @@ pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
         "connect/retry",
         &Retry { period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2.0 },
     )?;
+    // Drop on congestion should mean the link cannot carry the states, not that Zenoh's sending
+    // thread was held off for a millisecond: every put is a batch of its own (express), and with
+    // Zenoh's 2 real-time batches the third put within such a stall was dropped (on a loaded
+    // 2-core machine, a few a minute on live links; docs/HOSTS.md, "Losses on live links").
+    set(&mut c, "transport/link/tx/queue/size/real_time", &REAL_TIME_QUEUE)?;
+    // A transport whose lease ran out during a cut waits to flush its queue for a keep-alive
+    // period before it closes (2.5 s by Zenoh's defaults). A link reopened after the heal within
+    // that time joins the dying transport and is closed with it: the states on it are lost and
+    // the transport opened next can be left unrouted (measured: a 10 s cut, the lease expiring
+    // at the heal). So the flush waits 250 ms, and in realtime the lease is 3 s: a cut longer
+    // than that has closed its transport long before the heal, a shorter one keeps it (TCP
+    // carries on where it stopped).
+    let lease = if lockstep { LOCKSTEP_LEASE_MS } else { REALTIME_LEASE_MS };
+    set(&mut c, "transport/link/tx/lease", &lease)?;
+    set(&mut c, "transport/link/tx/keep_alive", &(lease / KEEP_ALIVE_MS))?;
     set(&mut c, "scouting/multicast/enabled", &false)?;
     set(&mut c, "scouting/gossip/enabled", &false)?;
     set(&mut c, "open/return_conditions/connect_scouted", &false)?;
@@ -189,12 +226,36 @@ pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
     Ok(c)
 }
 
-/// Opens the session.
+/// Zenoh's own log on this process's stderr (`processes/bridge-<h>.log`; zenoh's helper writes
+/// to stdout, which the launcher discards) when RUST_LOG asks for it, e.g.
+/// `RUST_LOG=zenoh_transport=debug`: its links and transports opening and closing and why, to
+/// lay beside the links' gaps (`gaps`). Nothing without RUST_LOG.
+fn log_from_env() {
+    if let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .with_ansi(false)
+            .with_thread_names(true)
+            .try_init();
+    }
+}
+
+/// Opens a realtime run's session (see [`open_for`]).
 ///
 /// # Errors
 /// The configuration is refused or a listen endpoint cannot be bound.
 pub fn open(plan: &SessionPlan) -> Result<zenoh::Session, SessionError> {
-    let c = config(plan)?;
+    open_for(plan, false)
+}
+
+/// Opens the session of a lockstep or a realtime run.
+///
+/// # Errors
+/// The configuration is refused or a listen endpoint cannot be bound.
+pub fn open_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Session, SessionError> {
+    log_from_env();
+    let c = config_for(plan, lockstep)?;
     zenoh::open(c).wait().map_err(|e| SessionError::Open(e.to_string()))
 }
 
@@ -223,7 +284,8 @@ mod tests {
 
     #[test]
     fn endpoints_are_secured_and_the_acl_names_every_other_host() {
-        assert_eq!(secured("tcp/10.77.0.1:7447", true), "tls/10.77.0.1:7447");
+        assert_eq!(secured("tcp/10.77.0.1:7447", true), "quic/10.77.0.1:7447");
+        assert_eq!(secured("tls/10.77.0.1:7447", true), "quic/10.77.0.1:7447");
         assert_eq!(secured("tcp/10.77.0.1:7447", false), "tcp/10.77.0.1:7447");
         assert_eq!(secured("tls/1.2.3.4:1", false), "tls/1.2.3.4:1");
         let files = HostFiles::in_dir(std::path::Path::new("/nonexistent"), 1);
@@ -236,10 +298,15 @@ mod tests {
         };
         let c = config(&plan).unwrap();
         let text = format!("{c}");
-        assert!(text.contains("tls/127.0.0.1:7001"), "{text}");
+        assert!(text.contains("quic/127.0.0.1:7001"), "{text}");
         for want in ["covey-host-0", "covey-host-2", "covey/state/0", "covey/state/2"] {
             assert!(text.contains(want), "{want} missing from the ACL");
         }
         assert!(!text.contains("covey-host-1\""), "no rule lets a peer pass for this host");
+        for want in ["lease:3000", "keep_alive:12", "real_time:16"] {
+            assert!(text.replace('"', "").contains(want), "{want} missing from {text}");
+        }
+        let lockstep = format!("{}", config_for(&plan, true).unwrap()).replace('"', "");
+        assert!(lockstep.contains("keep_alive:40,lease:10000"), "{lockstep}");
     }
 }

@@ -7,7 +7,11 @@
 //!   lockstep's resent ones (which arrive superseded).
 //! - delivered: published into host j's domain (each state at most once).
 //! - lost: dropped by the link's fault draws, lost in transit (gaps in a robot's sequence
-//!   numbers among the states that arrived) and dropped during a partition.
+//!   numbers among the states that arrived, less those that arrived after all) and dropped
+//!   during a partition. Of the lost in transit, the batches that never arrived (gaps in the
+//!   sender's batch ticks: Zenoh messages lost between the bridges) are told apart from the
+//!   states the sending bridge never picked up (its subscription overflowed while it did not
+//!   run; counted by the sender, on every link from it).
 //! - late: delivered, but older than one period of the run when mirrored (the robot's publish
 //!   to the mirror's publish; realtime only).
 //! - superseded: arrived after a newer state of the robot had been mirrored (not published).
@@ -37,6 +41,7 @@ struct BridgeFile {
 struct SentFile {
     states: u64,
     resent: u64,
+    pickup_missed: u64,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -47,6 +52,8 @@ struct LinkFile {
     states: u64,
     delivered: u64,
     lost: u64,
+    recovered: u64,
+    batches_missed: u64,
     late: u64,
     superseded: u64,
     pending: u64,
@@ -81,6 +88,13 @@ pub struct LinkRow {
     pub lost_fault: u64,
     pub lost_in_transit: u64,
     pub lost_partition: u64,
+    /// Counted lost when a newer state came, then arrived after all (reordered, resent).
+    pub recovered: u64,
+    /// The sender's batches that never arrived (Zenoh messages lost between the bridges).
+    pub batches_missed: u64,
+    /// States the sending bridge never picked up from its robots (counted by the sender; in
+    /// `lost_in_transit` of each of its links that heard it then).
+    pub lost_at_pickup: u64,
     pub late: u64,
     pub superseded: u64,
     pub duplicated: u64,
@@ -135,9 +149,8 @@ fn pooled<'a>(counts: impl Iterator<Item = &'a [(u64, u64)]>) -> Percentiles {
 /// file leaves that host's links out), for a run whose period is `period_ns` (0: lockstep).
 pub fn report(files: &[PathBuf], period_ns: u64) -> LinksReport {
     let bridges: Vec<Option<BridgeFile>> = files.iter().map(|p| read_bridge(p)).collect();
-    let sent_by = |h: u32| {
-        bridges.get(h as usize).and_then(Option::as_ref).map_or(0, |b| b.sent.states + b.sent.resent)
-    };
+    let sender = |h: u32| bridges.get(h as usize).and_then(Option::as_ref);
+    let sent_by = |h: u32| sender(h).map_or(0, |b| b.sent.states + b.sent.resent);
     let mut links = Vec::new();
     for b in bridges.iter().flatten() {
         for l in b.links.iter().filter(|l| l.from != b.host) {
@@ -158,6 +171,9 @@ pub fn report(files: &[PathBuf], period_ns: u64) -> LinksReport {
                 lost_fault: l.dropped_fault,
                 lost_in_transit: l.lost,
                 lost_partition: l.dropped_partition,
+                recovered: l.recovered,
+                batches_missed: l.batches_missed,
+                lost_at_pickup: sender(l.from).map_or(0, |b| b.sent.pickup_missed),
                 late: l.late,
                 superseded: l.superseded,
                 duplicated: l.duplicated,
@@ -223,6 +239,20 @@ pub fn text(r: &LinksReport) -> String {
                 "-".into()
             },
         );
+    }
+    let transit: Vec<String> = r
+        .links
+        .iter()
+        .filter(|l| l.lost_in_transit + l.recovered > 0)
+        .map(|l| {
+            format!(
+                "{} -> {} {} ({} batches never arrived; the sender never picked up {}; {} more came after all)",
+                l.from, l.to, l.lost_in_transit, l.batches_missed, l.lost_at_pickup, l.recovered
+            )
+        })
+        .collect();
+    if !transit.is_empty() {
+        let _ = writeln!(s, "\nlost in transit: {}.", transit.join("; "));
     }
     if r.late_after_ns > 0 {
         let _ = writeln!(
@@ -295,7 +325,7 @@ mod tests {
             &dir,
             0,
             r#"{"host":0,"sent":{"states":1000},"links":[{"from":0,"to":0},
-               {"from":1,"to":0,"states":1190,"delivered":1170,"lost":5,"late":3,"superseded":2,
+               {"from":1,"to":0,"states":1190,"delivered":1170,"lost":5,"recovered":1,"batches_missed":2,"late":3,"superseded":2,
                 "pending":1,"dropped_fault":12,"duplicated":0,"age":{"count":1170,"p50_ns":2000000,"p99_ns":3000000,"p999_ns":0,"max_ns":0}}],
                "neighbour_age":[{"from":0,"local":true,"counts":[[1000000,10]],"silent":0},
                                 {"from":1,"local":false,"counts":[[3000000,10]],"silent":2}]}"#,
@@ -303,7 +333,7 @@ mod tests {
         let b1 = bridge(
             &dir,
             1,
-            r#"{"host":1,"sent":{"states":1200},"links":[{"from":0,"to":1,"states":990,"delivered":985,"dropped_fault":5},{"from":1,"to":1}]}"#,
+            r#"{"host":1,"sent":{"states":1200,"pickup_missed":3},"links":[{"from":0,"to":1,"states":990,"delivered":985,"dropped_fault":5},{"from":1,"to":1}]}"#,
         );
         let r = report(&[b0, b1], 20_000_000);
         assert_eq!(r.links.len(), 2);
@@ -312,6 +342,7 @@ mod tests {
         assert_eq!((l.lost, l.unaccounted), (5, 10), "sent 1000 = 985 + 5 + 10 not heard");
         let l = &r.links[1];
         assert_eq!((l.from, l.to, l.sent, l.lost, l.late), (1, 0, 1200, 17, 3));
+        assert_eq!((l.recovered, l.batches_missed, l.lost_at_pickup), (1, 2, 3), "host 1 never picked up 3");
         assert_eq!(l.unaccounted, 1200 - (1170 + 17 + 2 + 1));
         assert!((l.loss_ratio - 17.0 / 1190.0).abs() < 1e-12, "{}", l.loss_ratio);
         let a = r.neighbour_age.clone().unwrap();
@@ -322,6 +353,7 @@ mod tests {
         let t = text(&r);
         assert!(t.contains("| 1 -> 0 | 1200 | 1170 | 17 (12 + 5 + 0) | 1.43% | 3 | 2 | 10 |"), "{t}");
         assert!(t.contains("older than one period (20.0 ms)"), "{t}");
+        assert!(t.contains("lost in transit: 1 -> 0 5 (2 batches never arrived; the sender never picked up 3; 1 more came after all)."), "{t}");
         let before = "{\n  \"mode\": \"realtime\",\n  \"param_err\": 1.2120000000000001e-9\n}";
         std::fs::write(dir.join("summary.json"), before).unwrap();
         write(&dir, &r).unwrap();
