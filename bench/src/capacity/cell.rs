@@ -300,14 +300,14 @@ pub fn run(
     })?;
     let connected_s = swarm.connected_s;
     let span = swarm.end_ns() - swarm.start_ns;
-    // Leave out the first quarter (up to 2 s: the first graph, subscriptions and answers; the
-    // heartbeat read then is at least a second into the run, beats come once a second) and the
-    // last tenth (up to 1 s: the second reading must see every process still running, and its
-    // beats, up to a second old, come before the first robots finish).
+    // Leave out the first quarter (up to 2 s, and until the start-up is over: `CpuWindow` starts
+    // after the first graph and the subscriptions it brings; the heartbeat read then is at least
+    // a second into the run, beats come once a second) and the last tenth (up to 1 s: the second
+    // reading must see every process still running, and its beats, up to two seconds old, come
+    // before the first robots finish).
     let warm = (span / 4).min(2_000_000_000);
     let tail = (span / 10).min(1_000_000_000);
-    let mut window =
-        CpuWindow { from_ns: swarm.start_ns + warm, to_ns: swarm.end_ns() - tail, first: None, last: None };
+    let mut window = CpuWindow::new(swarm.start_ns + warm, swarm.end_ns() - tail);
     let sup_opts = SupervisorOptions {
         observe_every: Duration::from_millis(50),
         label: label.to_string(),

@@ -101,19 +101,49 @@ fn snapshot(swarm: &Swarm, at_ns: u64, memory: bool) -> Snapshot {
     Snapshot { at_ns, procs, beats }
 }
 
-/// Reads /proc twice: once `warm_ns` after the common start, once `before_end_ns` before the
-/// planned end (while every process still runs); nothing in between, so that the reading itself
-/// (two files per process) takes no CPU from the swarm during the window.
+/// After discovery's first beat that counts a graph, the window starts this much later: its
+/// first graph comes after it gathered for 2 s at least, and the moves that graph starts open
+/// about two subscriptions per robot within about 1.5 s (500 robots at 20 Hz, measured), a storm
+/// of late ticks that is the start-up's, not the steady swarm's. The beat (once a second) comes
+/// up to a second after the graph.
+pub(super) const AFTER_FIRST_GRAPH_NS: u64 = 2_000_000_000;
+
+/// Reads /proc twice: once the swarm is past its start-up (`from_ns` after the common start and
+/// [`AFTER_FIRST_GRAPH_NS`] after discovery's first beat that counts a graph, but no later than
+/// halfway to `to_ns`), once at `to_ns` before the planned end (while every process still runs);
+/// nothing in between, so that the reading itself (two files per process) takes no CPU from the
+/// swarm during the window.
 pub(super) struct CpuWindow {
     pub(super) from_ns: u64,
     pub(super) to_ns: u64,
+    /// When a discovery beat that counts a graph was first seen.
+    pub(super) graph_seen_ns: Option<u64>,
     pub(super) first: Option<Snapshot>,
     pub(super) last: Option<Snapshot>,
 }
 
+impl CpuWindow {
+    pub(super) fn new(from_ns: u64, to_ns: u64) -> Self {
+        CpuWindow { from_ns, to_ns, graph_seen_ns: None, first: None, last: None }
+    }
+
+    /// Whether the first reading is due at `now_ns`.
+    pub(super) fn starts_at(&self, now_ns: u64) -> bool {
+        let latest = self.from_ns + self.to_ns.saturating_sub(self.from_ns) / 2;
+        let settled = self.graph_seen_ns.is_some_and(|g| now_ns >= g + AFTER_FIRST_GRAPH_NS);
+        now_ns >= self.from_ns && (settled || now_ns >= latest) && now_ns < self.to_ns
+    }
+}
+
 impl Observer for CpuWindow {
     fn observe(&mut self, swarm: &Swarm, _: &[SupervisorEvent], now_ns: u64) {
-        if self.first.is_none() && now_ns >= self.from_ns && now_ns < self.to_ns {
+        if self.graph_seen_ns.is_none() {
+            let beat = Heartbeat::read(&beat_path(&swarm.spec.dir, "discovery"));
+            if beat.is_some_and(|b| b.steps > 0) {
+                self.graph_seen_ns = Some(now_ns);
+            }
+        }
+        if self.first.is_none() && self.starts_at(now_ns) {
             self.first = Some(snapshot(swarm, now_ns, false));
         } else if self.first.is_some()
             && self.last.is_none()
@@ -183,6 +213,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_window_starts_after_the_first_graph_has_settled_or_halfway_at_the_latest() {
+        let s = 1_000_000_000;
+        let mut w = CpuWindow::new(2 * s, 19 * s);
+        assert!(!w.starts_at(2 * s), "no graph seen yet");
+        assert!(w.starts_at(10 * s + 500_000_000), "halfway to the end without a graph");
+        w.graph_seen_ns = Some(3 * s);
+        assert!(!w.starts_at(3 * s) && !w.starts_at(4 * s));
+        assert!(w.starts_at(3 * s + AFTER_FIRST_GRAPH_NS));
+        assert!(!w.starts_at(19 * s), "never at or after the end");
+        // A graph seen before the first quarter is over: the quarter still counts.
+        w.graph_seen_ns = Some(0);
+        assert!(!w.starts_at(s) && w.starts_at(2 * s));
+    }
+
+    #[test]
     fn cpu_per_tick_is_the_difference_of_two_readings_over_the_ticks_due() {
         let p = |role, user, system, run_ns, wait_ns| {
             Some(ProcSample {
@@ -218,7 +263,7 @@ mod tests {
             ],
             beats: Vec::new(),
         };
-        let w = CpuWindow { from_ns: 0, to_ns: 0, first: Some(first), last: Some(last) };
+        let w = CpuWindow { first: Some(first), last: Some(last), ..CpuWindow::new(0, 0) };
         let (c, private) = w.per_tick(2, 10.0).expect("both readings");
         assert_eq!((c.window_s, c.robot_ticks), (2.0, 40.0));
         assert!((c.total_us - 10_000.0 / 40.0).abs() < 1e-9, "{}", c.total_us);
@@ -231,7 +276,7 @@ mod tests {
         assert!((c.cores_busy - 0.005).abs() < 1e-12 && (c.oracle_cores - 0.002).abs() < 1e-12);
         assert!((c.robot_voluntary_switches - 100.0).abs() < 1e-9);
         assert_eq!(private, [900, 900]);
-        let missing = CpuWindow { from_ns: 0, to_ns: 0, first: None, last: None };
+        let missing = CpuWindow::new(0, 0);
         assert!(missing.per_tick(2, 10.0).is_none());
     }
 }
