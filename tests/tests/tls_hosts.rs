@@ -1,5 +1,7 @@
 //! `covey run --hosts 2 --tls` in lockstep: Zenoh between the emulated hosts over TLS with
-//! mutual authentication and the run's own certificates still gives `covey simulate`'s bytes;
+//! mutual authentication and the run's own certificates (QUIC's TLS 1.3: Zenoh 1.10's TLS-over-TCP
+//! link reads and writes one rustls connection from two threads at once and drops its link under
+//! load, docs/HOSTS.md) still gives `covey simulate`'s bytes;
 //! while the run lasts both bridges are given the run's certificate folder (owner-only, a
 //! certificate and key per host), and after it no key of the run is left anywhere.
 //!
@@ -65,7 +67,6 @@ fn modes(dir: &Path) -> Modes {
 }
 
 #[test]
-#[ignore = "doubtful since 3d49244: over TLS a link loses states in transit in about half the runs (20-310 a link, none on plain TCP) and the liveliness tokens then take the peer host as gone, so the graphs leave the simulator's; not diagnosed; run with --run-ignored all"]
 fn lockstep_on_two_hosts_over_tls_gives_the_simulators_bytes_and_leaves_no_key() {
     let dir = Scratch::new("hosts-tls");
     let sim = dir.join("sim");
