@@ -340,3 +340,53 @@ pub fn robot_pid(launcher: &std::process::Child, robot: u32) -> nix::unistd::Pid
         .map(|(pid, _)| nix::unistd::Pid::from_raw(pid as i32))
         .unwrap_or_else(|| panic!("robot {robot} is not a child of the launcher"))
 }
+
+/// Whether the tests run as root (then runs across hosts are network namespaces, and SCHED_FIFO
+/// and locked memory are permitted).
+pub fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap_or_default()
+        .lines()
+        .any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(1) == Some("0"))
+}
+
+/// The link-fault flags of `covey run --hosts` and `covey host` (one clap struct) refused in one
+/// line before anything starts: `run` gives the command line with the flags appended; `dir`
+/// holds the plan files it writes.
+///
+/// # Panics
+/// If a bad value is not refused so.
+pub fn assert_link_faults_refused(dir: &Scratch, run: impl Fn(&[&str]) -> Output) {
+    assert_refused("loss above 1", &run(&["--loss", "1.5"]), "--loss must be a probability in [0, 1]");
+    assert_refused("negative delay", &run(&["--delay-ms", "-2"]), "--delay-ms");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, "[[link]]\nfrom = 5\nloss = 0.1\n").expect("the plan is written");
+    let plan_arg = plan.display().to_string();
+    assert_refused("a host beyond the run", &run(&["--link-faults", &plan_arg]), "host 5");
+}
+
+/// A test's own child, killed and reaped if the test ends (or fails) before it does.
+#[derive(Debug)]
+pub struct Reaped(pub Option<std::process::Child>);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            reap(c);
+        }
+    }
+}
+
+/// The certificate folders (`--tls`) of launcher `pid`: `covey-tls-<pid>x<nonce>` in the temp
+/// folder.
+pub fn certificate_folders(pid: u32) -> Vec<PathBuf> {
+    let stem = format!("covey-tls-{pid}x");
+    std::fs::read_dir(std::env::temp_dir())
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&stem))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default()
+}

@@ -109,3 +109,71 @@ fn missing_file_unknown_preset_and_bad_flags() {
     let o = covey(&["convergence", "--preset", "paper-basic", "--dt", "0.5"], dir.path());
     assert_refused("step too long for k", &o, "controller.k");
 }
+
+/// Bad input to the commands across hosts is refused as everywhere else, before anything
+/// starts: exit 2, one line naming the flag, no output folder.
+#[test]
+fn runs_across_hosts_refuse_bad_input_before_anything_starts() {
+    let dir = Scratch::new("bad-hosts-args");
+    let out = dir.join("out");
+    let (out_arg, mcap) = (out.display().to_string(), dir.join("run.mcap").display().to_string());
+    let run = ["run", "--preset", "paper-consensus", "--duration", "1", "--out", &out_arg];
+    let soak =
+        ["soak", "--preset", "paper-consensus", "--robots", "4", "--duration", "5s", "--out", &out_arg];
+    let host = [
+        "host",
+        "--preset",
+        "paper-consensus",
+        "--duration",
+        "1",
+        "--hosts",
+        "2",
+        "--host",
+        "0",
+        "--out",
+        &out_arg,
+    ];
+    let with = |base: &[&str], extra: &[&str]| -> Vec<String> {
+        base.iter().chain(extra).map(|a| a.to_string()).collect()
+    };
+    let cases: Vec<(&str, Vec<String>, &str)> = vec![
+        ("run --hosts --record", with(&run, &["--hosts", "2", "--record", &mcap]), "--record"),
+        ("run --hosts --foxglove", with(&run, &["--hosts", "2", "--foxglove"]), "--foxglove"),
+        ("soak --hosts --record", with(&soak, &["--hosts", "2", "--record", &mcap]), "--record"),
+        ("soak: more hosts than robots", with(&soak, &["--hosts", "5"]), "--hosts 5"),
+        ("soak --tls without --hosts", with(&soak, &["--tls"]), "--hosts"),
+        (
+            "host: endpoint without a protocol",
+            with(&host, &["--listen", "127.0.0.1:7447"]),
+            "--listen 127.0.0.1:7447",
+        ),
+        (
+            "host: empty connect address",
+            with(&host, &["--listen", "tcp/127.0.0.1:0", "--connect", "tcp/"]),
+            "--connect tcp/",
+        ),
+        (
+            "host: unknown bridge flag",
+            with(&host, &["--listen", "tcp/127.0.0.1:0", "--bridge-arg=--bogus"]),
+            "--bridge-arg",
+        ),
+        (
+            "host: a bridge loss above 1",
+            with(&host, &["--listen", "tcp/127.0.0.1:0", "--bridge-arg=--loss", "--bridge-arg=2"]),
+            "--bridge-arg",
+        ),
+        (
+            "host: a bridge certificate folder without the files",
+            with(
+                &host,
+                &["--listen", "tcp/127.0.0.1:0", "--bridge-arg=--tls", "--bridge-arg=/no/such/folder"],
+            ),
+            "/no/such/folder",
+        ),
+    ];
+    for (case, args, expect) in cases {
+        let o = covey(&args, dir.path());
+        assert_refused(case, &o, expect);
+        assert!(!out.exists(), "{case}: an output folder was created");
+    }
+}

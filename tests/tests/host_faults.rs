@@ -5,7 +5,7 @@
 //!
 //! In nextest's `heavy` group (.config/nextest.toml): one run across hosts at a time.
 
-use covey_tests::{assert_refused, covey, read_json, spawn_covey, Scratch};
+use covey_tests::{assert_link_faults_refused, covey, read_json, spawn_covey, Scratch};
 use std::path::Path;
 
 fn host_line(h: u32, out: &Path, listen: u16, connect: Option<u16>, extra: &[&str]) -> Vec<String> {
@@ -39,13 +39,7 @@ fn host_line(h: u32, out: &Path, listen: u16, connect: Option<u16>, extra: &[&st
 fn bad_link_faults_of_a_host_are_refused_in_one_line() {
     let dir = Scratch::new("host-faults-bad");
     let out = dir.join("h0");
-    let run = |extra: &[&str]| covey(&host_line(0, &out, 7999, None, extra), dir.path());
-    assert_refused("loss above 1", &run(&["--loss", "1.5"]), "--loss must be a probability in [0, 1]");
-    assert_refused("negative delay", &run(&["--delay-ms", "-2"]), "--delay-ms");
-    let plan = dir.join("plan.toml");
-    std::fs::write(&plan, "[[link]]\nfrom = 5\nloss = 0.1\n").unwrap();
-    let plan_arg = plan.display().to_string();
-    assert_refused("a host beyond the run", &run(&["--link-faults", &plan_arg]), "host 5");
+    assert_link_faults_refused(&dir, |extra| covey(&host_line(0, &out, 7999, None, extra), dir.path()));
     assert!(!out.exists(), "nothing was started");
 }
 

@@ -9,7 +9,8 @@
 //! runs across hosts (two at once on two cores starve each other).
 
 use covey_tests::{
-    assert_refused, covey, processes_matching, read_json, shm_files_with_prefix, stderr, stdout, Scratch,
+    assert_link_faults_refused, assert_refused, covey, processes_matching, read_json, shm_files_with_prefix,
+    stderr, stdout, Scratch,
 };
 use serde_json::Value;
 use std::path::Path;
@@ -171,12 +172,9 @@ fn bad_link_faults_are_refused_in_one_line() {
         line.extend(flags);
         covey(&line, dir.path())
     };
-    assert_refused("loss above 1", &run(&["--loss", "1.5"]), "--loss must be a probability in [0, 1]");
-    assert_refused("negative delay", &run(&["--delay-ms", "-2"]), "--delay-ms");
+    assert_link_faults_refused(&dir, run);
     let plan = dir.join("plan.toml");
-    std::fs::write(&plan, "[[link]]\nfrom = 5\nloss = 0.1\n").unwrap();
     let plan_arg = plan.display().to_string();
-    assert_refused("a host beyond the run", &run(&["--link-faults", &plan_arg]), "host 5");
     std::fs::write(&plan, "[[link]]\nlatency = 3\n").unwrap();
     assert_refused("an unknown key", &run(&["--link-faults", &plan_arg]), "plan.toml");
     let missing = dir.join("none.toml").display().to_string();

@@ -152,3 +152,41 @@ fn an_impossible_jitter_budget_is_a_no_go_that_names_it() {
     assert!(shm_files_with_prefix(soak["iceoryx2_prefix"].as_str().unwrap()).is_empty());
     covey_tests::assert_run_cleaned_up(&out);
 }
+
+#[test]
+fn a_recorded_rehearsal_runs_the_recorders_loop_with_the_manifests_settings() {
+    let dir = Scratch::new("rehearse-recorder-rt");
+    // Small and short; the verdict may be either on a busy machine: what the recorder applied
+    // is what this test is about.
+    let manifest = EXAMPLE
+        .replacen("robots = 20", "robots = 6", 1)
+        .replacen("duration_s = 60.0", "duration_s = 4.0", 1)
+        .replacen("at_s = 20.0", "at_s = 2.0", 1)
+        .replacen("[budgets]", "[process.recorder]\ncpus = [0]\npriority = { fifo = 35 }\n\n[budgets]", 1);
+    let path = dir.join("recorded.toml");
+    std::fs::write(&path, manifest).unwrap();
+    let out = dir.join("out");
+    let file = dir.join("rehearsal.mcap");
+    let (p, o, f) = (path.display().to_string(), out.display().to_string(), file.display().to_string());
+    let run = covey(&["rehearse", &p, "--out", &o, "--record", &f, "-q"], dir.path());
+    assert!(matches!(run.status.code(), Some(0 | 1)), "a verdict: {:?}\n{}", run.status.code(), stderr(&run));
+    let report = read_json(&out.join("rehearsal.json"));
+    let requested = &report["settings_requested"]["recorder"];
+    assert_eq!(*requested, serde_json::json!({"cpus": [0], "priority": {"fifo": 35}, "lock_memory": false}));
+    // Read back by the recorder's receiving loop itself, and the same in its counters.
+    let applied = &report["settings_applied"]["recorder"];
+    assert_eq!(applied["cpus"], serde_json::json!([0]), "{applied}");
+    let root = covey_tests::is_root();
+    if root {
+        assert_eq!(applied["scheduler"], "SCHED_FIFO 35", "{applied}");
+    } else {
+        assert!(applied["priority_error"].is_string(), "{applied}");
+    }
+    assert_eq!(read_json(&out.join("processes/recorder.json"))["rt"], *applied);
+    // One machine: no bridge ran.
+    assert!(report["settings_applied"]["bridge"].is_null(), "{}", report["settings_applied"]);
+    let md = std::fs::read_to_string(out.join("rehearsal.md")).unwrap();
+    assert!(md.contains("- recorder: {"), "{md}");
+    assert!(file.exists(), "the recording was written");
+    covey_tests::assert_run_cleaned_up(&out);
+}

@@ -8,7 +8,9 @@
 //! nextest's `heavy` test group (.config/nextest.toml) runs these one at a time with the other
 //! runs across hosts (two at once on two cores starve each other).
 
-use covey_tests::{assert_edits_refused, covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch};
+use covey_tests::{
+    assert_edits_refused, assert_refused, covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch,
+};
 use serde_json::Value;
 use std::path::Path;
 
@@ -98,6 +100,7 @@ fn the_hosts_example_judges_every_link_against_its_hosts_budget() {
         assert!((budget(&report, &name)["measured"].as_f64().unwrap() - ms).abs() < 1e-9, "{name}: {r}");
     }
     // Each host ran its own robots on its own CPUs; the plan is the manifest's.
+    let root = covey_tests::is_root();
     let hosts = report["hosts"]["hosts"].as_array().expect("rehearsal.json has the hosts");
     let plan = soak["hosts"]["plan"]["hosts"].as_array().unwrap();
     for (h, (robots, cpus)) in
@@ -109,15 +112,24 @@ fn the_hosts_example_judges_every_link_against_its_hosts_budget() {
         assert_eq!(plan[h]["robots"], serde_json::json!(robots));
         assert_eq!(hosts[h]["cpus"], serde_json::json!(cpus));
         let applied = &hosts[h]["settings_applied"];
-        for role in ["oracle".to_string(), "discovery".into(), format!("robot-{}", robots[0])] {
+        let roles =
+            ["oracle".to_string(), "discovery".into(), format!("bridge-{h}"), format!("robot-{}", robots[0])];
+        for role in roles {
             assert_eq!(applied[&role]["cpus"], serde_json::json!(cpus), "host {h} {role}: {applied}");
         }
+        // The bridge's own priority and memory ([process.bridge]) as read back by the bridge, or
+        // where this machine refuses them, said so.
+        let bridge = &applied[&format!("bridge-{h}")];
+        if root {
+            assert_eq!(bridge["scheduler"], "SCHED_FIFO 22", "host {h}: {bridge}");
+            assert_eq!(bridge["memory_locked"], true, "host {h}: {bridge}");
+        } else {
+            assert!(bridge["priority_error"].is_string(), "host {h}: {bridge}");
+        }
     }
+    assert_eq!(report["settings_applied"]["bridge"], hosts[0]["settings_applied"]["bridge-0"]);
+    assert_eq!(report["settings_requested"]["bridge"]["priority"], serde_json::json!({"fifo": 22}));
     // The network as it was, said in the report and the output.
-    let root = std::fs::read_to_string("/proc/self/status")
-        .unwrap_or_default()
-        .lines()
-        .any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(1) == Some("0"));
     let network = report["hosts"]["network"].as_str().unwrap();
     if network == "loopback" {
         let why = report["hosts"]["why_loopback"].as_str().expect("why the hosts are on loopback");
@@ -206,8 +218,6 @@ fn bad_host_tables_are_refused_with_one_line_naming_the_key() {
         mcap.to_str().unwrap(),
     ];
     let o = covey(&args, dir.path());
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(err.contains("not a rehearsal across hosts ([[host]])") && !out.exists(), "{err}");
+    assert_refused("--record beside [[host]]", &o, "not a rehearsal across hosts ([[host]])");
+    assert!(!out.exists(), "an output folder was created");
 }

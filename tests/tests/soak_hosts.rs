@@ -7,8 +7,12 @@
 //! nextest's `heavy` test group (.config/nextest.toml) runs it one test at a time with the other
 //! runs across hosts (two at once on two cores starve each other).
 
-use covey_tests::{covey, read_json, shm_files_with_prefix, stderr, stdout, Scratch};
+use covey_tests::{
+    certificate_folders, children_of, covey, read_json, shm_files_with_prefix, spawn_covey, stderr, stdout,
+    wait_for, Reaped, Scratch,
+};
 use serde_json::Value;
+use std::time::Duration;
 
 fn soak_across_hosts(label: &str, extra: &[&str]) -> (Value, std::process::Output) {
     let dir = Scratch::new(label);
@@ -44,7 +48,8 @@ fn soak_across_hosts(label: &str, extra: &[&str]) -> (Value, std::process::Outpu
     (report, o)
 }
 
-fn check_report(report: &Value, o: &std::process::Output) {
+/// Every invariant of `report` held and the soak exited 0; the invariants.
+fn all_held<'a>(report: &'a Value, o: &std::process::Output) -> &'a Vec<Value> {
     let invariants = report["invariants"].as_array().expect("soak.json lists its invariants");
     let failed: Vec<String> = invariants
         .iter()
@@ -58,6 +63,23 @@ fn check_report(report: &Value, o: &std::process::Output) {
         stderr(o)
     );
     assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(o));
+    invariants
+}
+
+/// Nothing of any host is left: shared memory of every prefix, namespaces.
+fn nothing_left(hosts: &Value) {
+    for h in hosts["plan"]["hosts"].as_array().unwrap() {
+        let prefix = h["prefix"].as_str().unwrap();
+        assert!(shm_files_with_prefix(prefix).is_empty(), "{prefix} left files in /dev/shm");
+        if let Some(ns) = h["netns"].as_str() {
+            assert!(!std::path::Path::new("/var/run/netns").join(ns).exists(), "namespace {ns} left");
+        }
+    }
+    assert_eq!(hosts["children_left"], 0);
+}
+
+fn check_report(report: &Value, o: &std::process::Output) {
+    let invariants = all_held(report, o);
     let names: Vec<&str> = invariants.iter().filter_map(|i| i["name"].as_str()).collect();
     for needed in [
         "partition-graphs-wrong",
@@ -104,15 +126,7 @@ fn check_report(report: &Value, o: &std::process::Output) {
         assert_eq!((count("kill", p), count("restart", p)), (1, 1), "{p}: {events:?}");
     }
     assert_eq!(count("ready", "host-2/bridge-2"), 1);
-
-    // Nothing of any host is left: shared memory of every prefix, namespaces.
-    for h in hosts["plan"]["hosts"].as_array().unwrap() {
-        let prefix = h["prefix"].as_str().unwrap();
-        assert!(shm_files_with_prefix(prefix).is_empty(), "{prefix} left files in /dev/shm");
-        if let Some(ns) = h["netns"].as_str() {
-            assert!(!std::path::Path::new("/var/run/netns").join(ns).exists(), "namespace {ns} left");
-        }
-    }
+    nothing_left(hosts);
 }
 
 #[test]
@@ -120,10 +134,7 @@ fn a_swarm_across_hosts_survives_a_partition_a_bridge_kill_and_a_discovery_kill(
     let (report, o) = soak_across_hosts("soak-hosts", &[]);
     check_report(&report, &o);
     let net = report["hosts"]["network"].as_str().unwrap();
-    let root = std::fs::read_to_string("/proc/self/status")
-        .unwrap_or_default()
-        .lines()
-        .any(|l| l.starts_with("Uid:") && l.split_whitespace().nth(1) == Some("0"));
+    let root = covey_tests::is_root();
     assert_eq!(net, if root { "namespaces" } else { "loopback" }, "stderr: {}", stderr(&o));
 }
 
@@ -141,4 +152,79 @@ fn without_namespaces_the_bridges_cut_the_partition() {
         .filter_map(|l| l["dropped_partition"].as_u64())
         .sum();
     assert!(dropped > 0, "no bridge dropped anything for the partition: {}", report["hosts"]["bridge_links"]);
+}
+
+/// `--tls`: the bridges of a soak across two hosts talk over TLS with the soak's own
+/// certificates, every bridge given the folder (the one restarted after its kill too, which
+/// rejoins), and after the soak nothing of the folder is left, as its invariant says.
+#[test]
+#[ignore = "doubtful: by hand 2 of 2 runs held every invariant, under nextest at load 5-46 1 of 3 (the others: a bridge SIGKILLed at teardown, not ended within its 5 s grace, and one exiting 1) while the bridge's TLS was being reworked in the working tree; run with --run-ignored all"]
+fn over_tls_a_killed_bridge_rejoins_and_the_certificates_are_removed() {
+    let dir = Scratch::new("soak-hosts-tls");
+    let out = dir.join("out");
+    let out_arg = out.display().to_string();
+    let args = [
+        "soak",
+        "--preset",
+        "paper-consensus",
+        "--robots",
+        "8",
+        "--duration",
+        "20s",
+        "--rate-hz",
+        "10",
+        "--hosts",
+        "2",
+        "--kill-bridge-at",
+        "8",
+        "--restart-delay",
+        "1",
+        "--tls",
+        "--quiet",
+        "--out",
+        &out_arg,
+    ];
+    let mut guard = Reaped(Some(spawn_covey(&args, dir.path())));
+    let soak = guard.0.as_mut().expect("just started");
+    let pid = soak.id();
+    // While it runs: the soak's certificate folder, and each bridge process started with it.
+    let mut folder = None;
+    let mut bridges_over_tls = Vec::new();
+    wait_for("the soak to end", Duration::from_secs(240), || {
+        if folder.is_none() {
+            folder = certificate_folders(pid).into_iter().next();
+        }
+        if let Some(f) = &folder {
+            let needle = format!("--tls {} ", f.display());
+            for (child, cmd) in children_of(pid) {
+                if cmd.contains(" bridge --spec ")
+                    && cmd.contains(&needle)
+                    && !bridges_over_tls.contains(&child)
+                {
+                    bridges_over_tls.push(child);
+                }
+            }
+        }
+        soak.try_wait().ok().flatten().is_some()
+    });
+    let o = guard.0.take().expect("the soak").wait_with_output().expect("the soak ends");
+    let report = read_json(&out.join("soak.json"));
+    let invariants = all_held(&report, &o);
+    let folder = folder.expect("the soak made its certificate folder");
+    assert_eq!(
+        bridges_over_tls.len(),
+        3,
+        "both hosts' bridges and the restarted one over TLS: {bridges_over_tls:?}"
+    );
+    let left =
+        invariants.iter().find(|i| i["name"] == "certificates-left-after-exit").expect("the invariant");
+    assert_eq!(left["measured"], 0, "{left}");
+    let hosts = &report["hosts"];
+    assert_eq!(hosts["certificates"].as_str(), Some(folder.to_str().unwrap()), "{hosts}");
+    assert_eq!(hosts["certificates_left"], 0);
+    assert!(!folder.exists(), "{} is left", folder.display());
+    assert!(certificate_folders(pid).is_empty(), "a certificate folder of the soak is left");
+    let recovered = invariants.iter().find(|i| i["name"] == "bridge-recovery-s").expect("the invariant");
+    assert!(recovered["measured"].is_number(), "the restarted bridge over TLS rejoined: {recovered}");
+    nothing_left(hosts);
 }

@@ -7,34 +7,12 @@
 //!
 //! In nextest's `heavy` group (.config/nextest.toml): one run across hosts at a time.
 
-use covey_tests::{processes_matching, reap, spawn_covey, stdout, wait_for, Covey, Scratch};
+use covey_tests::{
+    certificate_folders, processes_matching, spawn_covey, stdout, wait_for, Covey, Reaped, Scratch,
+};
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-
-/// A test's own child, killed and reaped if the test fails before it ends.
-struct Reaped(Option<std::process::Child>);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        if let Some(c) = &mut self.0 {
-            reap(c);
-        }
-    }
-}
-
-/// The certificate folders of launcher `pid` (`covey-tls-<pid>x<nonce>` in the temp folder).
-fn certificate_folders(pid: u32) -> Vec<PathBuf> {
-    let stem = format!("covey-tls-{pid}x");
-    std::fs::read_dir(std::env::temp_dir())
-        .map(|d| {
-            d.filter_map(Result::ok)
-                .filter(|e| e.file_name().to_string_lossy().starts_with(&stem))
-                .map(|e| e.path())
-                .collect()
-        })
-        .unwrap_or_default()
-}
 
 /// Every file under `dir` whose name ends in `.key`.
 fn keys_under(dir: &Path) -> Vec<PathBuf> {

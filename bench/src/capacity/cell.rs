@@ -36,7 +36,7 @@ pub fn role_settings(s: &CellSettings) -> RoleSettings {
         priority: if s.fifo { Priority::Fifo(crate::env::FIFO_LEVEL) } else { Priority::Inherit },
         lock_memory: s.lock_memory,
     };
-    RoleSettings { robot: one.clone(), oracle: one.clone(), discovery: one }
+    RoleSettings { robot: one.clone(), oracle: one.clone(), discovery: one, ..RoleSettings::default() }
 }
 
 /// Everything a cell measured.

@@ -82,6 +82,13 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         signal_hook::flag::register(sig, Arc::clone(&stop))?;
     }
     let (spec, plan, faults) = inputs(o)?;
+    // The run's settings for its bridges (a rehearsal's `[process.bridge]`, its host's CPUs), on
+    // this thread, the loop's, before the Zenoh session exists: its threads, which receive the
+    // other hosts' states and mirror them, start with them too.
+    let applied = covey_node::rt::apply(&spec.settings.bridge);
+    if !applied.complete() {
+        eprintln!("bridge-{}: real-time settings partly refused: {}", o.host, applied.describe());
+    }
     let scenario = spec.scenario().map_err(|e| BridgeError::Spec(e.to_string()))?;
     let me = plan.host(o.host)?.clone();
     let n = scenario.robots();
@@ -211,10 +218,11 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
     }
     drop(_subscriber);
     drop(_alive);
-    let counters = {
+    let mut counters = {
         let mut i = lock(&inbound);
         BridgeCounters::gather(&mut i, &out, o.host, o.incarnation)
     };
+    counters.process.rt = Some(applied);
     let _ = beat.write(&heartbeat(&lock(&inbound), &out, o.incarnation, now_ns()));
     counters.save(&spec.counters_path(&name))?;
     let _ = zsession.close().wait();

@@ -69,7 +69,8 @@ fn failure(e: BridgeError) -> Failure {
     }
 }
 
-pub fn run(a: BridgeArgs) -> Result<(), Failure> {
+/// What the bridge is told by its command line.
+fn options(a: BridgeArgs) -> BridgeOptions {
     let flags = [a.delay_ms, a.jitter_ms, a.loss, a.duplicate, a.reorder];
     let every_link = flags.iter().any(Option::is_some).then(|| LinkFault {
         delay_ms: a.delay_ms.unwrap_or(0.0),
@@ -79,7 +80,7 @@ pub fn run(a: BridgeArgs) -> Result<(), Failure> {
         reorder: a.reorder.unwrap_or(0.0),
         ..LinkFault::default()
     });
-    covey_bridge::serve_bridge(&BridgeOptions {
+    BridgeOptions {
         spec: a.spec,
         host: a.host,
         incarnation: a.incarnation,
@@ -88,8 +89,46 @@ pub fn run(a: BridgeArgs) -> Result<(), Failure> {
         every_link,
         seed: a.seed,
         poll_us: a.poll_us,
-    })
-    .map_err(failure)
+    }
+}
+
+pub fn run(a: BridgeArgs) -> Result<(), Failure> {
+    covey_bridge::serve_bridge(&options(a)).map_err(failure)
+}
+
+/// Checks `extra`, the arguments `covey host --bridge-arg` hands to host `host`'s bridge in a
+/// run of `hosts` hosts, before anything starts: read as the bridge reads its command line, its
+/// link faults valid for the run, a `--tls` folder holding the host's certificate files. A bad
+/// one would otherwise stop the bridge at its start and the host with it.
+///
+/// # Errors
+/// One of them is bad input (one line naming it).
+pub(crate) fn check_extra_args(host: u32, hosts: usize, extra: &[String]) -> Result<(), Failure> {
+    use clap::Parser;
+    use covey_bridge::faults::LinkFaults;
+    #[derive(Parser)]
+    #[command(name = "covey bridge", no_binary_name = true)]
+    struct Line {
+        #[command(flatten)]
+        args: BridgeArgs,
+    }
+    if extra.is_empty() {
+        return Ok(());
+    }
+    let bad = |e: &dyn std::fmt::Display| Failure::BadInput(format!("--bridge-arg: {e}"));
+    let mut line = vec!["--spec".to_string(), "run.json".into(), "--host".into(), host.to_string()];
+    line.extend(extra.iter().cloned());
+    let o = options(Line::try_parse_from(&line).map_err(|e| bad(&crate::clap_line(&e)))?.args);
+    let mut faults = match &o.link_faults {
+        Some(p) => LinkFaults::load(p).map_err(|e| bad(&e))?,
+        None => LinkFaults::default(),
+    };
+    faults.links.extend(o.every_link);
+    faults.validate(hosts).map_err(|e| bad(&e))?;
+    if let Some(dir) = &o.tls {
+        covey_bridge::tls::HostFiles::in_dir(dir, host).check().map_err(|e| bad(&e))?;
+    }
+    Ok(())
 }
 
 pub fn certs(a: CertsArgs) -> Result<(), Failure> {

@@ -216,6 +216,7 @@ fn machine_run(args: &HostArgs) -> Result<HostRun, Failure> {
     if args.listen.is_empty() && args.connect.is_empty() && n > 1 {
         return Err(Failure::BadInput("give this host's --listen or --connect endpoints".into()));
     }
+    check_endpoints(args, n)?;
     let rule = args.assign.rule();
     let lists = assign(&rule, n, &sc.initial_positions).map_err(|e| Failure::BadInput(e.to_string()))?;
     let prefix = RunPrefix::generate();
@@ -242,12 +243,41 @@ fn machine_run(args: &HostArgs) -> Result<HostRun, Failure> {
     })
 }
 
+/// The Zenoh endpoints as the bridge's session will read them (`<protocol>/<address>`), so that
+/// a malformed one is refused here rather than stopping the bridge at its start.
+fn check_endpoints(args: &HostArgs, hosts: usize) -> Result<(), Failure> {
+    for (flag, endpoints) in [("--listen", &args.listen), ("--connect", &args.connect)] {
+        for e in endpoints {
+            if !e.split_once('/').is_some_and(|(p, a)| !p.is_empty() && !a.is_empty()) {
+                return Err(Failure::BadInput(format!(
+                    "{flag} {e}: a Zenoh endpoint is <protocol>/<address>, e.g. tcp/0.0.0.0:7447"
+                )));
+            }
+            let plan = covey_bridge::session::SessionPlan {
+                me: args.host,
+                hosts,
+                listen: if flag == "--listen" { vec![e.clone()] } else { Vec::new() },
+                connect: if flag == "--connect" { vec![e.clone()] } else { Vec::new() },
+                tls: None,
+            };
+            if let Err(why) = covey_bridge::session::config(&plan) {
+                // Zenoh's message, without the source locations it appends.
+                let why = why.to_string();
+                let why = why.split(" at /").next().unwrap_or(&why).split_whitespace().collect::<Vec<_>>();
+                return Err(Failure::BadInput(format!("{flag} {e}: {}", why.join(" "))));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `covey host`.
 pub(crate) fn host(args: HostArgs) -> Result<(), Failure> {
     let run = match &args.run {
         Some(path) => HostRun::load(path).map_err(Failure::BadInput)?,
         None => machine_run(&args)?,
     };
+    crate::bridge::check_extra_args(args.host, run.plan.hosts.len(), &args.bridge_arg)?;
     let mut bridge_args = args.link_faults.bridge_args(run.plan.hosts.len())?;
     bridge_args.extend(args.bridge_arg.iter().cloned());
     let opts =
@@ -321,14 +351,8 @@ pub(crate) fn run_hosts(
     quiet: bool,
 ) -> Result<(), Failure> {
     let mut bridge_args = e.faults.bridge_args(e.hosts.max(1))?;
-    // Made before the hosts start, removed when this ends (drop), however the run ends.
-    let certs = if e.tls {
-        let c = crate::run_certs::RunCerts::make(sc, e.hosts, &e.assign.rule())?;
-        bridge_args.extend(["--tls".to_string(), c.dir().display().to_string()]);
-        Some(c)
-    } else {
-        None
-    };
+    // Removed below, or when this ends (drop), however the run ends.
+    let certs = crate::run_certs::for_run(e.tls, sc, e.hosts, &e.assign.rule(), &mut bridge_args)?;
     let opts = EmulateOptions {
         hosts: e.hosts,
         assignment: e.assign.rule(),

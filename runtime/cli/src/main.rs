@@ -342,18 +342,25 @@ fn parse_cli() -> Result<Cli, ExitCode> {
             let _ = e.print();
             return ExitCode::SUCCESS;
         }
-        let rendered = e.render().to_string();
-        let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
-        let mut message = lines.next().unwrap_or("error: invalid command line").to_string();
-        if message.ends_with(':') {
-            // "the following required arguments were not provided:" names them on the next line.
-            if let Some(next) = lines.next() {
-                message = format!("{message} {next}");
-            }
-        }
-        eprintln!("{message} (see `covey --help`)");
+        eprintln!("error: {} (see `covey --help`)", clap_line(&e));
         ExitCode::from(2)
     })
+}
+
+/// A usage error of clap's as one line, without its `error: ` (clap's message and, when it ends
+/// in a colon, the next line, which names what it means).
+pub(crate) fn clap_line(e: &clap::Error) -> String {
+    let rendered = e.render().to_string();
+    let mut lines = rendered.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("invalid command line");
+    let mut message = first.strip_prefix("error: ").unwrap_or(first).to_string();
+    if message.ends_with(':') {
+        // "the following required arguments were not provided:" names them on the next line.
+        if let Some(next) = lines.next() {
+            message = format!("{message} {next}");
+        }
+    }
+    message
 }
 
 /// Restores the default action of SIGPIPE, so that `covey simulate ... | head` ends quietly as

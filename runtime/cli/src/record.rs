@@ -86,6 +86,20 @@ impl RecordArgs {
         }))
     }
 
+    /// Refuses a recording of a run across hosts (`what`: the run), as bad input: one recorder
+    /// hears one host's iceoryx2 domain, and a recording of every host is not made yet.
+    ///
+    /// # Errors
+    /// `--record` or `--foxglove` was given.
+    pub fn refuse_across_hosts(&self, what: &str) -> Result<(), Failure> {
+        if self.record.is_some() || self.foxglove.is_some() {
+            return Err(Failure::BadInput(format!(
+                "--record and --foxglove record one machine's swarm, not {what}"
+            )));
+        }
+        Ok(())
+    }
+
     /// The scene's display rate, Hz.
     pub fn display_hz(&self) -> f64 {
         self.display_hz.unwrap_or(DISPLAY_HZ)

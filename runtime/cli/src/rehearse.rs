@@ -30,7 +30,10 @@ pub fn run(args: RehearseArgs) -> Result<(), Failure> {
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
     let opts = RehearseOptions { out: out.clone(), quiet: args.quiet, exe };
-    let r = rehearse::rehearse(&deployment, &opts).map_err(|e| Failure::Run(e.to_string()))?;
+    let r = rehearse::rehearse(&deployment, &opts).map_err(|e| match e {
+        rehearse::RehearseError::Refused(why) => Failure::BadInput(why),
+        e => Failure::Run(e.to_string()),
+    })?;
     println!(
         "covey rehearse `{}`: {} robots, verdict: {}",
         deployment.manifest.name,

@@ -73,6 +73,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let mode = Mode::from(args.mode);
     let out = args.out.unwrap_or_else(|| PathBuf::from("covey-out").join(format!("run-{}", sc.name)));
     if let Some(n) = args.hosts {
+        args.record.refuse_across_hosts("a run across hosts (--hosts)")?;
         let e = hosts::EmulatedRun {
             hosts: n,
             assign: args.assign,

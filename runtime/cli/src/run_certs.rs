@@ -1,8 +1,10 @@
-//! `covey run --hosts N --tls`: the run's own certificates (one CA, a certificate and key per
-//! host, from covey-bridge's `tls`: files 0600 in a 0700 folder, the CA's key never written) in
-//! the temp folder, named after this launcher (`covey-tls-<pid>x<nonce>`), removed when the run
-//! ends however it ends (SIGINT included: the emulated run handles it and returns). A folder that
-//! a crashed launcher left is removed at the next `--tls` start, as its namespaces are.
+//! `--tls` of `covey run --hosts N` and `covey soak --hosts N`: the run's own certificates (one
+//! CA, a certificate and key per host, from covey-bridge's `tls`: files 0600 in a 0700 folder,
+//! the CA's key never written) in the temp folder, named after this launcher
+//! (`covey-tls-<pid>x<nonce>`), handed to every bridge ([`for_run`]), removed when the run ends
+//! however it ends (SIGINT included: the emulated run handles it and returns; the soak removes
+//! them at its teardown and judges that nothing is left). A folder that a crashed launcher left
+//! is removed at the next `--tls` start, as its namespaces are.
 //!
 //! Whether the hosts get namespaces or loopback ports is decided when the run starts, after the
 //! certificates are made; so each host's certificate names the addresses of both: its
@@ -37,6 +39,26 @@ fn sweep_stale(parent: &Path) -> usize {
         }
     }
     removed
+}
+
+/// With `tls`, the run's certificates for `hosts` hosts of `sc` by `rule`, made before the hosts
+/// start, and `bridge_args` extended to hand them to every bridge; removed on drop.
+///
+/// # Errors
+/// As [`RunCerts::make`].
+pub(crate) fn for_run(
+    tls: bool,
+    sc: &Scenario,
+    hosts: usize,
+    rule: &Assignment,
+    bridge_args: &mut Vec<String>,
+) -> Result<Option<RunCerts>, Failure> {
+    if !tls {
+        return Ok(None);
+    }
+    let c = RunCerts::make(sc, hosts, rule)?;
+    bridge_args.extend(["--tls".to_string(), c.dir().display().to_string()]);
+    Ok(Some(c))
 }
 
 /// Every host with the addresses it would listen on in namespaces and on loopback ports.

@@ -90,6 +90,10 @@ pub struct SoakArgs {
     /// ... for this many seconds, then heal.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     partition_for: f64,
+    /// Zenoh between the hosts over TLS with mutual authentication and access control, with
+    /// certificates made for the soak and removed at its teardown (as `covey run --hosts --tls`).
+    #[arg(long, requires = "hosts")]
+    tls: bool,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -176,14 +180,22 @@ fn plan(args: &SoakArgs) -> Result<FaultPlan, Failure> {
     Ok(plan)
 }
 
-/// The soak across hosts of `--hosts N` and its faults.
-fn hosts_options(args: &SoakArgs, duration_s: f64) -> Result<Option<soak::HostsOptions>, Failure> {
+/// The soak across hosts of `--hosts N` and its faults, checked before anything starts.
+fn hosts_options(
+    args: &SoakArgs,
+    sc: &covey_node::scenario::Scenario,
+    duration_s: f64,
+) -> Result<Option<soak::HostsOptions>, Failure> {
     let Some(n) = args.hosts else { return Ok(None) };
     if n < 2 {
         return Err(Failure::BadInput(format!(
             "--hosts must be at least 2 for a soak across hosts, got {n}"
         )));
     }
+    args.record.refuse_across_hosts("a soak across hosts (--hosts)")?;
+    // The plan's own refusals (more hosts than robots) are bad input too.
+    covey_node::hosts::assign(&args.assign.rule(), n, &sc.initial_positions)
+        .map_err(|e| Failure::BadInput(format!("--hosts {n}: {e}")))?;
     let host = args.fault_host.unwrap_or(n as u32 - 1);
     if host as usize >= n {
         return Err(Failure::BadInput(format!("--fault-host {host} is not below --hosts {n}")));
@@ -222,6 +234,8 @@ fn hosts_options(args: &SoakArgs, duration_s: f64) -> Result<Option<soak::HostsO
         kill_bridges,
         partitions,
         launch: Vec::new(),
+        bridge_args: Vec::new(),
+        certificates: None,
     }))
 }
 
@@ -257,6 +271,16 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("covey-out/soak"));
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(format!("cannot find the covey executable: {e}")))?;
+    let mut hosts = hosts_options(&args, &sc, duration_s)?;
+    // The soak removes them at its teardown and judges that; the drop, however the soak ends.
+    let _certs = match &mut hosts {
+        Some(h) => {
+            let c = crate::run_certs::for_run(args.tls, &sc, h.hosts, &h.assignment, &mut h.bridge_args)?;
+            h.certificates = c.as_ref().map(|c| c.dir().to_path_buf());
+            c
+        }
+        None => None,
+    };
     let opts = SoakOptions {
         rate,
         out,
@@ -268,7 +292,7 @@ pub fn run(args: SoakArgs) -> Result<(), Failure> {
         sample_every: Duration::from_secs_f64(sample_every),
         launch: LaunchSettings { recording: args.record.launch()?, ..Default::default() },
         figures: false,
-        hosts: hosts_options(&args, duration_s)?,
+        hosts,
     };
     let o = soak::soak(&sc, &opts).map_err(|e| Failure::Run(e.to_string()))?;
     println!(

@@ -125,6 +125,12 @@ pub struct RoleSettings {
     pub oracle: RtSettings,
     #[serde(default)]
     pub discovery: RtSettings,
+    /// Across hosts, each host's bridge (its loop and Zenoh's threads).
+    #[serde(default)]
+    pub bridge: RtSettings,
+    /// The recorder's receiving loop; None: one SCHED_FIFO level above the robots.
+    #[serde(default)]
+    pub recorder: Option<RtSettings>,
 }
 
 fn default_watchdog() -> u64 {

@@ -36,13 +36,27 @@ pub fn realtime_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The receiving loop's priority: one SCHED_FIFO level above the robots' (level 1 if they are
-/// not FIFO, which still puts it before every ordinary process).
-fn receive_priority(spec: &RunSpec) -> Priority {
-    match spec.settings.robot.priority {
+/// The receiving loop's settings: the run's for the recorder (a rehearsal manifest's
+/// `[process.recorder]`), else one SCHED_FIFO level above the robots' (level 1 if they are not
+/// FIFO, which still puts it before every ordinary process).
+fn receive_settings(spec: &RunSpec) -> RtSettings {
+    if let Some(s) = &spec.settings.recorder {
+        return s.clone();
+    }
+    let priority = match spec.settings.robot.priority {
         Priority::Fifo(level) => Priority::Fifo((level + 1).min(99)),
         Priority::Inherit | Priority::Nice(_) => Priority::Fifo(1),
-    }
+    };
+    RtSettings { priority, ..RtSettings::default() }
+}
+
+/// `recorder.json`: the recorder's account and what took effect of its receiving loop's
+/// settings (read back as every role's `rt`).
+#[derive(serde::Serialize)]
+struct Account<'a> {
+    #[serde(flatten)]
+    report: &'a crate::writer::RecorderReport,
+    rt: &'a rt::RtApplied,
 }
 
 /// Realtime: the pause between two looks over every subscription, a quarter of the robots'
@@ -116,10 +130,11 @@ pub fn record_run(
     }
     let config = WriterConfig::new(&scenario, spec.mode, display_hz, spec.dir.clone());
     let (writer, queue) = Writer::spawn(recording, scenario, config).map_err(RecorderError::Setup)?;
-    // The receiving loop is what must keep up (the writer has its queue): it runs a SCHED_FIFO
-    // level above the robots where permitted (the writer thread, made already, stays as it was),
-    // so that hundreds of runnable robots do not hold it off past its buffers. A look is short.
-    let receiving = rt::apply(&RtSettings { priority: receive_priority(&spec), ..RtSettings::default() });
+    // The receiving loop is what must keep up (the writer has its queue): by default it runs a
+    // SCHED_FIFO level above the robots where permitted (the writer thread, made already, stays
+    // as it was), so that hundreds of runnable robots do not hold it off past its buffers. A
+    // look is short.
+    let receiving = rt::apply(&receive_settings(&spec));
     eprintln!("recorder: receiving loop at {}", receiving.describe());
     spec.handshake("recorder").map_err(RecorderError::Setup)?;
 
@@ -186,7 +201,8 @@ pub fn record_run(
         .map_err(RecorderError::Finish)?;
     eprintln!("recorder: {report}");
     // The account, beside the other processes' counters (samples lost are a failure of the run).
-    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    let json = serde_json::to_string_pretty(&Account { report: &report, rt: &receiving })
+        .expect("the report serialises");
     std::fs::write(spec.counters_path("recorder"), json + "\n")
         .map_err(|e| RecorderError::Finish(format!("cannot write recorder.json: {e}")))?;
     Ok(())

@@ -34,6 +34,8 @@ pub(super) fn soak_options(h: &HostsDeployment) -> HostsOptions {
         kill_bridges: Vec::new(),
         partitions: Vec::new(),
         launch: h.hosts.iter().map(|x| x.launch.clone()).collect(),
+        bridge_args: Vec::new(),
+        certificates: None,
     }
 }
 
@@ -148,8 +150,8 @@ pub struct HostJson {
     /// The budget of the links into it.
     pub link_budget: LinkBudget,
     pub robots: Vec<u32>,
-    /// What took effect in its `discovery`, `oracle` and first robot (`robot-<id>`), read back
-    /// from their counters (`None`: the process wrote none).
+    /// What took effect in its bridge (`bridge-<h>`), `discovery`, `oracle` and first robot
+    /// (`robot-<id>`), read back from their counters (`None`: the process wrote none).
     pub settings_applied: BTreeMap<String, Option<RtApplied>>,
 }
 
@@ -168,13 +170,18 @@ pub(super) fn document(d: &Deployment, o: Option<&SoakOutcome>, out: &Path) -> O
                 host: x.id,
                 link_budget: x.link_budget,
                 robots: x.robots.clone(),
-                settings_applied: ["discovery".to_string(), "oracle".into(), format!("robot-{first}")]
-                    .into_iter()
-                    .map(|role| {
-                        let a = applied(&dir, &role);
-                        (role, a)
-                    })
-                    .collect(),
+                settings_applied: [
+                    format!("bridge-{}", x.id),
+                    "discovery".to_string(),
+                    "oracle".into(),
+                    format!("robot-{first}"),
+                ]
+                .into_iter()
+                .map(|role| {
+                    let a = applied(&dir, &role);
+                    (role, a)
+                })
+                .collect(),
             }
         })
         .collect();
@@ -205,21 +212,23 @@ pub(super) fn markdown(md: &mut String, doc: &HostsJson) {
     let _ = writeln!(md, "\n## Hosts\n\n{}\n", network_line(doc));
     let _ = writeln!(
         md,
-        "| host | robots | cpus | links into it: latency p99 ms, loss % | robot's settings read back |"
+        "| host | robots | cpus | links into it: latency p99 ms, loss % | robot's and bridge's settings read back |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|");
     let show = |v: Option<f64>| v.map_or("-".to_string(), |v| v.to_string());
     for x in &doc.hosts {
-        let robot = x.settings_applied.iter().find(|(role, _)| role.starts_with("robot-"));
-        let took = match robot {
-            Some((role, Some(a))) => format!(
-                "{role}: {}, cpus {:?}{}",
-                a.scheduler,
-                a.cpus,
-                if a.memory_locked { ", memory locked" } else { "" }
-            ),
-            _ => "not measured".to_string(),
-        };
+        let read_back =
+            |prefix: &str| match x.settings_applied.iter().find(|(role, _)| role.starts_with(prefix)) {
+                Some((role, Some(a))) => format!(
+                    "{role}: {}, cpus {:?}{}",
+                    a.scheduler,
+                    a.cpus,
+                    if a.memory_locked { ", memory locked" } else { "" }
+                ),
+                Some((role, None)) => format!("{role}: not measured"),
+                None => "not measured".to_string(),
+            };
+        let took = format!("{}; {}", read_back("robot-"), read_back("bridge-"));
         let _ = writeln!(
             md,
             "| {} | {:?} | {} | {}, {} | {took} |",

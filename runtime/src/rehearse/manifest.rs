@@ -92,7 +92,9 @@ impl Default for StartupEntry {
     }
 }
 
-/// `[process.oracle]`, `[process.discovery]`, `[process.robots]`.
+/// `[process.oracle]`, `[process.discovery]`, `[process.robots]`, and the real-time settings
+/// alone of `[process.bridge]` (each host's, across hosts) and `[process.recorder]` (its
+/// receiving loop, with `--record`), which are not parts of the start-up order.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessEntries {
@@ -102,6 +104,12 @@ pub struct ProcessEntries {
     pub discovery: ProcessEntry,
     #[serde(default)]
     pub robots: ProcessEntry,
+    /// Absent: the launcher's scheduling, any CPU.
+    #[serde(default)]
+    pub bridge: Option<RtSettings>,
+    /// Absent: one SCHED_FIFO level above the robots.
+    #[serde(default)]
+    pub recorder: Option<RtSettings>,
 }
 
 /// How one kind of process runs: its real-time settings (`cpus`, `priority`, `lock_memory`:
@@ -315,35 +323,16 @@ impl Manifest {
             return Err(field("startup.order", "must name oracle, discovery and robots, each once"));
         }
         positive("startup.connect_timeout_s", m.startup.connect_timeout_s)?;
-        let cpus = current_cpus();
-        for (name, p) in [
-            ("oracle", &m.process.oracle),
-            ("discovery", &m.process.discovery),
-            ("robots", &m.process.robots),
-        ] {
-            if let Some(bad) = p.cpus.iter().find(|c| !cpus.contains(c)) {
-                return Err(field(
-                    format!("process.{name}.cpus"),
-                    format!("names CPU {bad}, but this machine lets covey use {cpus:?}"),
-                ));
-            }
-            match p.priority {
-                Priority::Fifo(l) if !(1..=99).contains(&l) => {
-                    return Err(field(
-                        format!("process.{name}.priority"),
-                        format!("fifo must be 1..=99, got {l}"),
-                    ))
-                }
-                Priority::Nice(n) if !(-20..=19).contains(&n) => {
-                    return Err(field(
-                        format!("process.{name}.priority"),
-                        format!("nice must be -20..=19, got {n}"),
-                    ))
-                }
-                _ => {}
-            }
+        let p = &m.process;
+        for (name, p) in [("oracle", &p.oracle), ("discovery", &p.discovery), ("robots", &p.robots)] {
+            check_rt(name, &p.rt())?;
             if let Some(t) = p.ready_timeout_s {
                 positive(&format!("process.{name}.ready_timeout_s"), t)?;
+            }
+        }
+        for (name, rt) in [("bridge", &p.bridge), ("recorder", &p.recorder)] {
+            if let Some(rt) = rt {
+                check_rt(name, rt)?;
             }
         }
         let b = m.budgets.clone().unwrap_or_default();
@@ -400,6 +389,8 @@ impl Manifest {
                 robot: m.process.robots.rt(),
                 oracle: m.process.oracle.rt(),
                 discovery: m.process.discovery.rt(),
+                bridge: m.process.bridge.clone().unwrap_or_default(),
+                recorder: m.process.recorder.clone(),
             },
             watchdog_overruns: m.process.robots.watchdog_overruns.unwrap_or(10),
             connect_timeout_s: m.startup.connect_timeout_s,
@@ -438,6 +429,26 @@ impl Manifest {
         let robots = if s.positions.is_some() { None } else { s.robots };
         Scenario::new(file, Overrides { duration: self.duration_s, robots, seed: None })
             .map_err(|e| field("swarm", e.to_string()))
+    }
+}
+
+/// `[process.<name>]`'s CPUs (allowed on this machine) and priority (in range).
+fn check_rt(name: &str, rt: &RtSettings) -> Result<(), ManifestError> {
+    let cpus = current_cpus();
+    if let Some(bad) = rt.cpus.iter().find(|c| !cpus.contains(c)) {
+        return Err(field(
+            format!("process.{name}.cpus"),
+            format!("names CPU {bad}, but this machine lets covey use {cpus:?}"),
+        ));
+    }
+    match rt.priority {
+        Priority::Fifo(l) if !(1..=99).contains(&l) => {
+            Err(field(format!("process.{name}.priority"), format!("fifo must be 1..=99, got {l}")))
+        }
+        Priority::Nice(n) if !(-20..=19).contains(&n) => {
+            Err(field(format!("process.{name}.priority"), format!("nice must be -20..=19, got {n}")))
+        }
+        _ => Ok(()),
     }
 }
 

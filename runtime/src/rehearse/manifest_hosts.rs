@@ -21,8 +21,8 @@ pub struct HostEntry {
     /// Absent on every host: `[swarm] assign` deals them.
     #[serde(default)]
     pub robots: Option<HostRobots>,
-    /// The CPUs every process of the host (oracle, discovery, robots) is pinned to, in place of
-    /// `[process.*].cpus`; absent: those.
+    /// The CPUs every process of the host (oracle, discovery, bridge, robots) is pinned to, in
+    /// place of `[process.*].cpus`; absent: those.
     #[serde(default)]
     pub cpus: Option<Vec<usize>>,
     /// The budget of the links into this host, key by key over `[link_budget]`.
@@ -133,7 +133,7 @@ pub struct PlannedHost {
 /// # Errors
 /// One host, more hosts than robots, hosts that give robots in different forms, a robot out of
 /// range or on two hosts or on none, a CPU this machine does not allow, a budget out of range,
-/// `[link_budget]` or `[swarm] assign` without hosts.
+/// `[link_budget]`, `[swarm] assign` or `[process.bridge]` without hosts.
 pub(super) fn check(
     m: &Manifest,
     scenario: &Scenario,
@@ -145,6 +145,9 @@ pub(super) fn check(
         }
         if m.swarm.assign.is_some() {
             return Err(field("swarm.assign", "needs [[host]] tables: it deals the robots to hosts"));
+        }
+        if m.process.bridge.is_some() {
+            return Err(field("process.bridge", "needs [[host]] tables: a bridge joins hosts"));
         }
         return Ok(None);
     }
@@ -190,7 +193,7 @@ pub(super) fn check(
             let mut launch = launch.clone();
             if let Some(cpus) = &h.cpus {
                 let s = &mut launch.settings;
-                for rt in [&mut s.robot, &mut s.oracle, &mut s.discovery] {
+                for rt in [&mut s.robot, &mut s.oracle, &mut s.discovery, &mut s.bridge] {
                     rt.cpus = cpus.clone();
                 }
             }

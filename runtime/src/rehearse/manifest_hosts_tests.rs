@@ -12,8 +12,8 @@ use covey_node::hosts::Assignment;
 
 const EXAMPLE: &str = include_str!("../../../manifests/rehearsal-hosts.toml");
 
-/// `text` written to a file of its own and loaded.
-fn load(label: &str, text: &str) -> Result<Deployment, String> {
+/// `text` written to a file of its own (named after `label`) and loaded.
+pub(super) fn load(label: &str, text: &str) -> Result<Deployment, String> {
     let dir = std::env::temp_dir().join(format!("covey-manifest-hosts-{}-{label}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("m.toml");
@@ -26,6 +26,13 @@ fn load(label: &str, text: &str) -> Result<Deployment, String> {
 /// `text` without its `[link_budget]` table.
 fn without_link_budget(text: &str) -> String {
     text.replacen("[link_budget]\nlatency_p99_ms = 50.0    # one period at 20 Hz\nloss_pct = 1.0\n", "", 1)
+}
+
+/// `text` without its `[process.bridge]` table (a bridge needs hosts).
+fn without_bridge(text: &str) -> String {
+    let at = text.find("# Each host's bridge").expect("the example's [process.bridge]");
+    let end = at + text[at..].find("\n\n").expect("a blank line after it") + 2;
+    format!("{}{}", &text[..at], &text[end..])
 }
 
 /// The example with its `[budgets]` replaced by an `[mcu]` (a manifest that runs no swarm).
@@ -66,7 +73,7 @@ fn the_example_gives_each_host_its_robots_cpus_and_link_budget() {
     let host_2 = LinkBudget { latency_p99_ms: Some(40.0), loss_pct: Some(1.0) };
     assert_eq!(budgets, [default, default, host_2], "[link_budget] filled in key by key");
     // Without [[host]] the manifest rehearses one machine.
-    let one = without_link_budget(&with_hosts(""));
+    let one = without_bridge(&without_link_budget(&with_hosts("")));
     assert!(load("one", &one).unwrap().hosts.is_none());
 }
 

@@ -2,6 +2,7 @@
 //! launcher's two keys, and a bad key is refused on its own line.
 
 use super::manifest::{Manifest, ProcessEntry};
+use super::manifest_hosts_tests::load;
 use covey_node::rt::{Priority, RtSettings};
 
 const EXAMPLE: &str = include_str!("../../../manifests/rehearsal-20.toml");
@@ -66,4 +67,69 @@ fn a_bad_process_key_is_refused_on_its_own_line() {
         assert!(e.contains(expect) && !e.contains('\n'), "{replace}: {e}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+const HOSTS: &str = include_str!("../../../manifests/rehearsal-hosts.toml");
+
+#[test]
+fn the_bridge_and_the_recorder_take_their_own_tables_and_a_hosts_cpus_pin_its_bridge() {
+    // Without the tables: the bridge as launched, the recorder by its own rule (None).
+    let d = load("rt-plain", EXAMPLE).unwrap();
+    assert_eq!(
+        (d.launch.settings.bridge.clone(), d.launch.settings.recorder.clone()),
+        (RtSettings::default(), None)
+    );
+    let recorder = EXAMPLE.replacen(
+        "[budgets]",
+        "[process.recorder]\ncpus = [0]\npriority = { fifo = 40 }\n\n[budgets]",
+        1,
+    );
+    let d = load("rt-recorder", &recorder).unwrap();
+    let want = RtSettings { cpus: vec![0], priority: Priority::Fifo(40), lock_memory: false };
+    assert_eq!(d.launch.settings.recorder, Some(want));
+    // Across hosts (the example's [process.bridge]): its priority and memory, each host's CPUs.
+    let d = load("rt-bridge", HOSTS).unwrap();
+    assert_eq!(d.launch.settings.bridge.priority, Priority::Fifo(22));
+    let hosts = d.hosts.expect("across hosts");
+    for (x, cpus) in hosts.hosts.iter().zip([vec![0], vec![1], vec![0, 1]]) {
+        let b = &x.launch.settings.bridge;
+        assert_eq!((&b.cpus, b.priority, b.lock_memory), (&cpus, Priority::Fifo(22), true), "host {}", x.id);
+    }
+}
+
+#[test]
+fn a_bad_bridge_or_recorder_table_is_refused_on_one_line_naming_the_key() {
+    let bridge = "priority = { fifo = 22 }";
+    for (label, base, (find, replace), expect) in [
+        ("bridge-fifo", HOSTS, (bridge, "priority = { fifo = 100 }"), "`process.bridge.priority`"),
+        (
+            "bridge-timeout",
+            HOSTS,
+            (bridge, "ready_timeout_s = 5.0"),
+            "unknown field `ready_timeout_s`, expected one of `cpus`, `priority`, `lock_memory`",
+        ),
+        (
+            "recorder-nice",
+            EXAMPLE,
+            ("[budgets]", "[process.recorder]\npriority = { nice = 30 }\n[budgets]"),
+            "`process.recorder.priority`",
+        ),
+        (
+            "recorder-cpu",
+            EXAMPLE,
+            ("[budgets]", "[process.recorder]\ncpus = [4096]\n[budgets]"),
+            "`process.recorder.cpus`",
+        ),
+        (
+            "bridge-alone",
+            EXAMPLE,
+            ("[budgets]", "[process.bridge]\npriority = { fifo = 5 }\n[budgets]"),
+            "`process.bridge` needs [[host]]",
+        ),
+    ] {
+        assert!(base.contains(find), "{label}: {find}");
+        let text = base.replacen(find, replace, 1);
+        let e = load(&format!("rt-{label}"), &text).expect_err(label);
+        assert!(e.contains(expect) && !e.contains('\n'), "{label}: {e}");
+    }
 }

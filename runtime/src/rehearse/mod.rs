@@ -78,6 +78,9 @@ pub enum RehearseError {
     /// The microcontroller's part could not be made (a tool missing, the host run failed).
     #[error("mcu: {0}")]
     Mcu(String),
+    /// What was asked cannot be rehearsed (bad input, refused before anything starts).
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// Rehearses `d` and writes the verdict into `opts.out`.
@@ -88,10 +91,10 @@ pub fn rehearse(d: &Deployment, opts: &RehearseOptions) -> Result<Rehearsal, Reh
     let m = &d.manifest;
     if d.hosts.is_some() && d.launch.recording.is_some() {
         // One recorder hears one host's domain; a recording of every host is not made yet.
-        return Err(RehearseError::Soak(SoakError::Hosts(
+        return Err(RehearseError::Refused(
             "--record and --foxglove record one machine's swarm, not a rehearsal across hosts ([[host]])"
                 .into(),
-        )));
+        ));
     }
     std::fs::create_dir_all(&opts.out)
         .map_err(|source| RehearseError::Create { path: opts.out.clone(), source })?;

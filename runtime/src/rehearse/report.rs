@@ -40,12 +40,15 @@ pub struct RehearsalJson<'a> {
     pub startup: Option<Vec<Ready>>,
 }
 
-/// What took effect in the oracle, discovery and robot 0, read back from their counters
-/// (`None`: the process wrote none).
+/// What took effect in the bridge (across hosts: host 0's), discovery, the oracle, the
+/// recorder's receiving loop (with `--record`) and robot 0, read back from their counters
+/// (`None`: the process wrote none, or did not run).
 #[derive(Debug, Serialize)]
 pub struct Applied {
+    pub bridge: Option<RtApplied>,
     pub discovery: Option<RtApplied>,
     pub oracle: Option<RtApplied>,
+    pub recorder: Option<RtApplied>,
     #[serde(rename = "robot-0")]
     pub robot_0: Option<RtApplied>,
 }
@@ -101,8 +104,10 @@ pub fn document<'a>(
         rate_hz: m.rate_hz,
         robots: d.scenario.robots(),
         settings_applied: Applied {
+            bridge: d.hosts.as_ref().and_then(|_| applied(&services, "bridge-0")),
             discovery: applied(&services, "discovery"),
             oracle: applied(&services, "oracle"),
+            recorder: applied(out, "recorder"),
             robot_0: applied(out, "robot-0"),
         },
         settings_requested: &d.launch.settings,
@@ -174,7 +179,10 @@ fn swarm_markdown(md: &mut String, doc: &RehearsalJson, machine: &MachineReport)
     md.push_str(&check::table(doc.checks, &TableStyle { item: "check", ..BUDGETS_TABLE }));
     let _ = writeln!(md, "\n## What took effect\n");
     let a = &doc.settings_applied;
-    for (role, applied) in [("oracle", &a.oracle), ("discovery", &a.discovery), ("robot-0", &a.robot_0)] {
+    let roles = [("oracle", &a.oracle), ("discovery", &a.discovery), ("robot-0", &a.robot_0)];
+    // The bridge (host 0's) and the recorder only where they ran.
+    let ran = [("bridge-0", &a.bridge), ("recorder", &a.recorder)];
+    for (role, applied) in roles.into_iter().chain(ran.into_iter().filter(|(_, a)| a.is_some())) {
         let shown = applied.as_ref().map_or("not measured".to_string(), |a| {
             serde_json::to_string(a).expect("real-time settings serialise")
         });
@@ -210,7 +218,13 @@ mod tests {
             name: "m",
             rate_hz: 50.0,
             robots: 10,
-            settings_applied: Applied { discovery: None, oracle: Some(RtApplied::default()), robot_0: None },
+            settings_applied: Applied {
+                bridge: None,
+                discovery: None,
+                oracle: Some(RtApplied::default()),
+                recorder: None,
+                robot_0: None,
+            },
             settings_requested: &requested,
             startup: Some(vec![Ready { part: "oracle", ready_after_s: 0.01 }]),
         };
@@ -222,7 +236,12 @@ mod tests {
         assert!(documented(docs, &top), "docs/REHEARSAL.md does not list rehearsal.json's fields as {top:?}");
         let budget = fields_in_order(&budgets[0]);
         assert!(documented(docs, &budget), "docs/REHEARSAL.md does not list a budget's fields as {budget:?}");
-        assert_eq!(fields_in_order(&doc.settings_applied), ["discovery", "oracle", "robot-0"]);
+        let applied = fields_in_order(&doc.settings_applied);
+        assert_eq!(applied, ["bridge", "discovery", "oracle", "recorder", "robot-0"]);
+        assert!(
+            documented(docs, &applied),
+            "docs/REHEARSAL.md does not list settings_applied as {applied:?}"
+        );
         let v = serde_json::to_value(&doc).unwrap();
         assert_eq!(v["startup"][0]["part"], "oracle");
         assert_eq!(v["budgets"][0]["limit"], 30.0);

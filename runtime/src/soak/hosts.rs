@@ -51,6 +51,11 @@ pub struct HostsOptions {
     /// Per host (by id), what its processes run with in place of [`SoakOptions::launch`]
     /// (`covey rehearse`'s `[[host]]` CPUs); empty: the soak's for every host.
     pub launch: Vec<LaunchSettings>,
+    /// More arguments of every bridge (`--tls <dir>`: the run's certificates).
+    pub bridge_args: Vec<String>,
+    /// The folder of the run's certificates (`--tls`): removed at the teardown, and judged
+    /// (`certificates-left-after-exit`).
+    pub certificates: Option<PathBuf>,
 }
 
 /// What one host's thread brings back.
@@ -80,6 +85,9 @@ pub struct HostsOutcome {
     pub namespaces_left: Vec<String>,
     /// Shared-memory files of any host's prefix left after teardown.
     pub shm_left: usize,
+    /// The run's certificate folder (`--tls`; None: plain TCP) and what of it was left after
+    /// teardown (the folder and its files).
+    pub certificates: Option<(PathBuf, usize)>,
     /// Child processes of this launcher still there after teardown.
     pub children_left: usize,
     /// Each host's bridge's per-link counters (its `bridge-<h>.json` `links`).
@@ -248,7 +256,8 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
     std::fs::create_dir_all(&hosts_dir)
         .map_err(|source| SoakError::Write { path: hosts_dir.clone(), source })?;
     // Without namespaces the bridges cut the partition themselves, timed from their host's start.
-    let bridge_args = partition::bridge_args(network, &h.partitions, &hosts_dir)?;
+    let mut bridge_args = partition::bridge_args(network, &h.partitions, &hosts_dir)?;
+    bridge_args.extend(h.bridge_args.iter().cloned());
     let mut namespaces = match network {
         Network::Namespaces => Namespaces::create(&plan).map_err(|e| hosts_error(e.to_string()))?,
         _ => Namespaces::default(),
@@ -298,8 +307,9 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
         .into_iter()
         .map(|t| t.join().unwrap_or_else(|_| Err(hosts_error("a host's thread panicked"))))
         .collect();
-    // Teardown whatever happened: every host's shared memory, then the namespaces (and veths).
-    let left = teardown::teardown(&plan, &mut namespaces);
+    // Teardown whatever happened: every host's shared memory, then the namespaces (and veths),
+    // then the run's certificates.
+    let left = teardown::teardown(&plan, &mut namespaces, h.certificates.as_deref());
     let mut done = Vec::new();
     for r in results {
         done.push(r?);
@@ -307,7 +317,7 @@ pub(super) fn run(scenario: &Scenario, opts: &SoakOptions, h: &HostsOptions) -> 
     let dirs: Vec<PathBuf> = plan.hosts.iter().map(|x| host_dir(&opts.out, x.id)).collect();
     let run = merge(&dirs, &opts.out, opts.figures).map_err(|e| hosts_error(e.to_string()))?;
     let children = teardown::children_left();
-    finish(opts, plan, network, why_loopback, done, run, partitions, left.namespaces, left.shm, children)
+    finish(opts, plan, network, why_loopback, done, run, partitions, left, children)
 }
 
 /// The invariants and the merged accounts of the hosts.
@@ -320,8 +330,7 @@ fn finish(
     done: Vec<HostDone>,
     run: crate::swarm::gather::RunOutcome,
     partitions: Vec<PartitionDone>,
-    namespaces_left: Vec<String>,
-    shm_left: usize,
+    left: teardown::Left,
     children: usize,
 ) -> Result<HostsRun, SoakError> {
     let memberships: Vec<Vec<MembershipEvent>> = done.iter().map(|d| read_events(&d.spec)).collect();
@@ -356,7 +365,7 @@ fn finish(
         })
         .collect();
     let (mut cross_checks, facts) = cross::check(&evidence, &partitions, opts.rate.hz(), &opts.limits);
-    let ns_left = namespaces_left.len()
+    let ns_left = left.namespaces.len()
         + netns::list().iter().filter(|n| plan.hosts.iter().any(|x| x.netns.as_ref() == Some(n))).count();
     cross_checks.push(covey_node::check::Check::new(
         "namespaces-left-after-exit",
@@ -375,6 +384,18 @@ fn finish(
         children == 0,
         "processes whose parent is the soak, still there after every host's teardown",
     ));
+    if let Some((dir, n)) = &left.certificates {
+        cross_checks.push(covey_node::check::Check::new(
+            "certificates-left-after-exit",
+            *n,
+            0u64,
+            *n == 0,
+            format!(
+                "the run's certificate folder {} and its files (a key per host) still there after teardown",
+                dir.display()
+            ),
+        ));
+    }
     let bridge_links = done
         .iter()
         .map(|d| {
@@ -407,8 +428,9 @@ fn finish(
         windows: facts.windows,
         lost_inside: facts.lost_inside,
         lost_outside: facts.lost_outside,
-        namespaces_left,
-        shm_left,
+        namespaces_left: left.namespaces,
+        shm_left: left.shm,
+        certificates: left.certificates,
         children_left: children,
         bridge_links,
         first_start_ns,

@@ -54,6 +54,10 @@ pub(super) struct HostsJson<'a> {
     pub namespaces_left: &'a [String],
     pub shm_files_left: usize,
     pub children_left: usize,
+    /// `--tls`: the run's certificate folder (None: plain TCP) ...
+    pub certificates: Option<String>,
+    /// ... and what of it was left after teardown (the folder and its files).
+    pub certificates_left: Option<usize>,
     pub bridge_links: &'a [serde_json::Value],
 }
 
@@ -96,6 +100,8 @@ fn hosts_json<'a>(h: &'a HostsOutcome) -> HostsJson<'a> {
         namespaces_left: &h.namespaces_left,
         shm_files_left: h.shm_left,
         children_left: h.children_left,
+        certificates: h.certificates.as_ref().map(|(d, _)| d.display().to_string()),
+        certificates_left: h.certificates.as_ref().map(|(_, n)| *n),
         bridge_links: &h.bridge_links,
     }
 }
@@ -341,6 +347,13 @@ fn hosts_markdown(md: &mut String, h: &HostsOutcome) {
     }
     for w in j.windows {
         let _ = writeln!(md, "- loss window: {} from {:.2} s to {:.2} s", w.cause, w.from_s, w.to_s);
+    }
+    if let (Some(dir), Some(left)) = (&j.certificates, j.certificates_left) {
+        let _ = writeln!(
+            md,
+            "- Zenoh between hosts over TLS with mutual authentication and access control, with the run's certificates in {dir}: {}",
+            if left == 0 { "removed at teardown".to_string() } else { format!("{left} left after teardown") }
+        );
     }
     let _ = writeln!(
         md,

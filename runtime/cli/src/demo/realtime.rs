@@ -85,6 +85,7 @@ pub fn measure(
         robot: periodic_settings(),
         oracle: periodic_settings(),
         discovery: periodic_settings(),
+        ..RoleSettings::default()
     };
     let rate = Period::from_hz(RATE_HZ).map_err(|e| e.to_string())?;
     let opts = RunOptions {
