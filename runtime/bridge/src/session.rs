@@ -38,17 +38,15 @@ pub struct SessionPlan {
     pub tls: Option<HostFiles>,
 }
 
-/// Zenoh's lease in lockstep: nothing heard from a host this long (not even a keep-alive) and
-/// its session is gone, and with it its robots' liveliness tokens (`liveness`). A slow or stopped
-/// host is waited for, not dropped, so this is long.
-pub const LOCKSTEP_LEASE_MS: u64 = 10_000;
-/// Zenoh's lease in realtime, where nothing waits on it (discovery drops a robot silent for
-/// 500 ms): short, so that a cut link's transport is closed and gone well before a heal can come
-/// (see [`config`]).
-pub const REALTIME_LEASE_MS: u64 = 3_000;
+/// Zenoh's lease (its default): nothing heard from a host this long (not even a keep-alive) and
+/// its session is gone, and in lockstep with it its robots' liveliness tokens (`liveness`).
+pub const LEASE_MS: u64 = 10_000;
 /// A keep-alive every 250 ms when a link is idle; also how long a closing transport waits to
-/// flush what it still holds (Zenoh's default is a quarter of the lease: 2.5 s at 10 s).
+/// flush what it still holds (Zenoh's default is a quarter of the lease: 2.5 s).
 pub const KEEP_ALIVE_MS: u64 = 250;
+/// The first reconnection after a link failed waits this long: past the flush above, so that the
+/// failed transport is gone and the new link makes a transport of its own (see [`config`]).
+pub const RECONNECT_FIRST_MS: i64 = 500;
 /// Batches Zenoh's real-time priority may hold (its maximum; its default is 2).
 pub const REAL_TIME_QUEUE: usize = 16;
 
@@ -159,7 +157,7 @@ fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), Se
     set(c, "access_control/policies", &policies)
 }
 
-/// The session's configuration, for a realtime run (see [`config_for`]).
+/// The session's configuration (see [`config_for`]).
 ///
 /// # Errors
 /// Zenoh refused a key (a malformed endpoint).
@@ -167,11 +165,13 @@ pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
     config_for(plan, false)
 }
 
-/// The session's configuration, for a lockstep run or a realtime one (the lease differs).
+/// The session's configuration, for a lockstep run or a realtime one (the same today: the
+/// choice is kept where the two could differ).
 ///
 /// # Errors
 /// Zenoh refused a key (a malformed endpoint).
 pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, SessionError> {
+    let _ = lockstep;
     let mut c = zenoh::Config::default();
     let tls = plan.tls.is_some();
     let listen: Vec<String> = plan.listen.iter().map(|e| secured(e, tls)).collect();
@@ -180,7 +180,7 @@ pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, S
     set(&mut c, "listen/endpoints", &listen)?;
     set(&mut c, "connect/endpoints", &connect)?;
     // Keep trying in the background (a peer that starts later, a restarted bridge, a healed
-    // partition), soon: a tenth of a second first, a second at most.
+    // partition), soon: half a second first (see RECONNECT_FIRST_MS), a second at most.
     set(&mut c, "connect/timeout_ms", &-1)?;
     set(&mut c, "connect/exit_on_failure", &false)?;
     #[derive(Serialize)]
@@ -192,7 +192,7 @@ pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, S
     set(
         &mut c,
         "connect/retry",
-        &Retry { period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2.0 },
+        &Retry { period_init_ms: RECONNECT_FIRST_MS, period_max_ms: 1000, period_increase_factor: 2.0 },
     )?;
     // Drop on congestion should mean the link cannot carry the states, not that Zenoh's sending
     // thread was held off for a millisecond: every put is a batch of its own (express), and with
@@ -200,15 +200,14 @@ pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, S
     // 2-core machine, a few a minute on live links; docs/HOSTS.md, "Losses on live links").
     set(&mut c, "transport/link/tx/queue/size/real_time", &REAL_TIME_QUEUE)?;
     // A transport whose lease ran out during a cut waits to flush its queue for a keep-alive
-    // period before it closes (2.5 s by Zenoh's defaults). A link reopened after the heal within
-    // that time joins the dying transport and is closed with it: the states on it are lost and
-    // the transport opened next can be left unrouted (measured: a 10 s cut, the lease expiring
-    // at the heal). So the flush waits 250 ms, and in realtime the lease is 3 s: a cut longer
-    // than that has closed its transport long before the heal, a shorter one keeps it (TCP
-    // carries on where it stopped).
-    let lease = if lockstep { LOCKSTEP_LEASE_MS } else { REALTIME_LEASE_MS };
-    set(&mut c, "transport/link/tx/lease", &lease)?;
-    set(&mut c, "transport/link/tx/keep_alive", &(lease / KEEP_ALIVE_MS))?;
+    // period before it closes (2.5 s by Zenoh's defaults), and Zenoh reconnects 0.1 s after the
+    // failure: the new link joined the dying transport and was closed with it, the states on it
+    // lost, and the transport opened next could stay unrouted (measured: a 10 s cut, the lease
+    // running out at the heal). So the flush waits 250 ms and the first reconnection 500 ms.
+    // (A shorter lease, closing a cut link long before its heal, left reconnections started
+    // during the cut to come 2.5-3.5 s after the heal: measured too.)
+    set(&mut c, "transport/link/tx/lease", &LEASE_MS)?;
+    set(&mut c, "transport/link/tx/keep_alive", &(LEASE_MS / KEEP_ALIVE_MS))?;
     set(&mut c, "scouting/multicast/enabled", &false)?;
     set(&mut c, "scouting/gossip/enabled", &false)?;
     set(&mut c, "open/return_conditions/connect_scouted", &false)?;
@@ -303,10 +302,8 @@ mod tests {
             assert!(text.contains(want), "{want} missing from the ACL");
         }
         assert!(!text.contains("covey-host-1\""), "no rule lets a peer pass for this host");
-        for want in ["lease:3000", "keep_alive:12", "real_time:16"] {
+        for want in ["keep_alive:40,lease:10000", "real_time:16", "period_init_ms:500"] {
             assert!(text.replace('"', "").contains(want), "{want} missing from {text}");
         }
-        let lockstep = format!("{}", config_for(&plan, true).unwrap()).replace('"', "");
-        assert!(lockstep.contains("keep_alive:40,lease:10000"), "{lockstep}");
     }
 }
