@@ -28,8 +28,10 @@
 //!   2 on bad input (one line).
 //! - `--tls <dir>`: the run's certificates (made by `covey bridge-certs`: `ca.pem`,
 //!   `host-<h>.pem`, `host-<h>.key`, all 0600 in a 0700 folder; the CA's key is never written).
-//!   With it, Zenoh runs over TLS with mutual authentication and access control, and `tcp/`
-//!   endpoints of the plan are taken as `tls/` at the same address. The launcher removes the
+//!   With it, Zenoh runs over QUIC (TLS 1.3) with mutual authentication and access control, and
+//!   `tcp/` (or `tls/`) endpoints of the plan are taken as `quic/` at the same address: Zenoh
+//!   1.10's TLS-over-TCP link reads and writes one rustls connection from two threads at once and
+//!   drops (once aborted) under load (docs/HOSTS.md, "Losses on live links"). The launcher removes the
 //!   folder at teardown. Without it: plain TCP, no authentication (loopback tests).
 //! - Link faults apply to what this bridge receives, per incoming link (from host j): flags apply
 //!   to every link; `--link-faults` reads the `[[link]]` and `[[partition]]` tables of a fault

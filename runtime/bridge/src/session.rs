@@ -1,7 +1,7 @@
 //! The bridge's Zenoh session: peer mode on explicit endpoints (no multicast scouting, no
 //! gossip: a host talks to the hosts the plan names and to no one else), reconnecting in the
-//! background, and with the run's certificates TLS with mutual authentication plus access
-//! control: a peer may publish only on its own host's state key, and only a peer whose
+//! background, and with the run's certificates QUIC (TLS 1.3) with mutual authentication plus
+//! access control: a peer may publish only on its own host's state key, and only a peer whose
 //! certificate the run's CA signed gets a link at all.
 //!
 //! The QoS of the states (a control loop's data: the newest matters, a late one is worthless):
