@@ -47,9 +47,9 @@ pub struct RunOutcome {
 }
 
 impl RunOutcome {
-    /// Processes whose last incarnation ended with a non-zero status of its own (an error, not a
-    /// signal: a fault plan's kill or the supervisor's give-up is a signal and is listed in
-    /// `failed` only). A run with one did not do what it was asked.
+    /// Processes whose last incarnation ended with a non-zero status of its own or crashed (an
+    /// error; a fault plan's kill or the supervisor's give-up is a signal covey sent and is listed
+    /// in `failed` only). A run with one did not do what it was asked.
     pub fn errored(&self) -> Vec<&ExitRecord> {
         errored(&self.facts.exits)
     }
@@ -60,7 +60,10 @@ impl RunOutcome {
         (!errored.is_empty()).then(|| {
             let names: Vec<String> = errored
                 .iter()
-                .map(|e| format!("{} (status {})", e.name, e.code.unwrap_or_default()))
+                .map(|e| match e.signal {
+                    Some(sig) => format!("{} (crashed on signal {sig})", e.name),
+                    None => format!("{} (status {})", e.name, e.code.unwrap_or_default()),
+                })
                 .collect();
             format!(
                 "{} process(es) ended with an error: {}; their logs are in processes/, the outputs hold what was recorded",
@@ -79,8 +82,18 @@ fn errored(exits: &[ExitRecord]) -> Vec<&ExitRecord> {
             last.insert(&e.name, e);
         }
     }
-    last.into_values().filter(|e| e.signal.is_none() && e.code.is_some_and(|c| c != 0)).collect()
+    last.into_values()
+        .filter(|e| match e.signal {
+            Some(sig) => CRASHES.contains(&sig),
+            None => e.code.is_some_and(|c| c != 0),
+        })
+        .collect()
 }
+
+/// Signals covey never sends (it sends KILL, TERM, INT, STOP and CONT): a process ended by one
+/// crashed (an abort, a bad memory access), and that is an error of its own.
+const CRASHES: [i32; 7] =
+    [libc::SIGILL, libc::SIGTRAP, libc::SIGABRT, libc::SIGBUS, libc::SIGFPE, libc::SIGSEGV, libc::SIGSYS];
 
 /// Why the results could not be gathered.
 #[derive(Debug, thiserror::Error)]
@@ -366,6 +379,11 @@ mod tests {
         ];
         let names: Vec<_> = errored(&bad).iter().map(|e| (e.name.as_str(), e.code)).collect();
         assert_eq!(names, vec![("robot-2", Some(3))]);
+        // A crash (an abort, a bad memory access) is the process's own error, whatever sent it.
+        let crashed =
+            [exit("bridge-1", 0, None, Some(libc::SIGABRT)), exit("robot-3", 0, None, Some(libc::SIGSEGV))];
+        let names: Vec<_> = errored(&crashed).iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, vec!["bridge-1", "robot-3"]);
     }
 
     use super::*;
