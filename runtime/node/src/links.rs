@@ -17,6 +17,7 @@
 mod graph;
 pub mod lockstep;
 pub mod publish_wake;
+mod shm_page;
 
 pub use graph::GRAPH_TAP_BUFFER;
 

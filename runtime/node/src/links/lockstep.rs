@@ -32,6 +32,7 @@
 //! resources). Its contents are atomics only; zero is a valid state (nothing counted, nothing
 //! asked), so whichever process opens it first may create it.
 
+use super::shm_page::{futex, futex_bitset, map, unmap, PAGE_LEN};
 use super::{LinkError, Links, WakeNotifier};
 use crate::transport::SHM_DIR;
 use std::fs::OpenOptions;
@@ -78,7 +79,6 @@ const SLOTS: usize = 4;
 fn tag(step: u64) -> u64 {
     u64::from((step as u32).wrapping_add(1))
 }
-const PAGE_LEN: u64 = 4096;
 const _: () = assert!(std::mem::size_of::<Page>() as u64 <= PAGE_LEN);
 
 /// The lockstep barrier page of a run, mapped into this process.
@@ -288,67 +288,10 @@ fn robot_bit(id: u32) -> u32 {
     1 << (id % 32)
 }
 
-/// One futex call on `word` (shared between processes: the page is a shared mapping, so not the
-/// private variant); the error number if it failed (a wait: `ETIMEDOUT` after its limit,
-/// `EAGAIN` if the word had changed already).
-#[allow(unsafe_code)]
-fn futex(word: &AtomicU32, op: i32, val: u32, limit: Option<Duration>) -> Option<i32> {
-    let ts = limit.map(|d| libc::timespec {
-        tv_sec: d.as_secs() as libc::time_t,
-        tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
-    });
-    let ts_ptr = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
-    // SAFETY: `word` lives in a mapping valid for the call; the timeout (if any) outlives it.
-    let rc = unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), 0u32)
-    };
-    (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
-}
-
-/// A futex call with a bitset (`FUTEX_WAIT_BITSET` with its limit a point on CLOCK_MONOTONIC,
-/// or `FUTEX_WAKE_BITSET`); the error number if it failed, as [`futex`].
-#[allow(unsafe_code)]
-fn futex_bitset(word: &AtomicU32, op: i32, val: u32, until: Option<Duration>, bits: u32) -> Option<i32> {
-    let ts = until.map(|d| libc::timespec {
-        tv_sec: d.as_secs() as libc::time_t,
-        tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
-    });
-    let ts_ptr = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
-    // SAFETY: `word` lives in a mapping valid for the call; the limit (if any) outlives it.
-    let rc = unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), bits)
-    };
-    (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
-}
-
 impl Drop for Barrier {
     fn drop(&mut self) {
-        // SAFETY: the mapping made in `open`, not used after this.
-        #[allow(unsafe_code)]
-        unsafe {
-            libc::munmap(self.page.as_ptr().cast(), PAGE_LEN as usize);
-        }
+        unmap(self.page);
     }
-}
-
-#[allow(unsafe_code)]
-fn map(file: &std::fs::File) -> std::io::Result<NonNull<Page>> {
-    use std::os::fd::AsRawFd;
-    // SAFETY: a shared mapping of a file of at least PAGE_LEN bytes; checked for failure.
-    let ptr = unsafe {
-        libc::mmap(
-            std::ptr::null_mut(),
-            PAGE_LEN as usize,
-            libc::PROT_READ | libc::PROT_WRITE,
-            libc::MAP_SHARED,
-            file.as_raw_fd(),
-            0,
-        )
-    };
-    if ptr == libc::MAP_FAILED {
-        return Err(std::io::Error::last_os_error());
-    }
-    NonNull::new(ptr.cast()).ok_or_else(|| std::io::Error::other("mmap gave a null page"))
 }
 
 /// What a publisher of robot states does, in lockstep, after each state it publishes: a robot

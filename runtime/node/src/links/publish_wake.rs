@@ -15,6 +15,7 @@
 //! The page is one file in /dev/shm named with the run's prefix, removed with the run's other
 //! resources; zero is a valid state.
 
+use super::shm_page::{futex, map, unmap, PAGE_LEN};
 use super::{LinkError, Links};
 use crate::transport::SHM_DIR;
 use iceoryx2::service::Service;
@@ -32,7 +33,6 @@ struct Page {
     sleeping: AtomicU32,
 }
 
-const PAGE_LEN: u64 = 4096;
 const _: () = assert!(std::mem::size_of::<Page>() as u64 <= PAGE_LEN);
 
 /// The publish wake-up page of a run, mapped into this process.
@@ -129,48 +129,8 @@ impl<S: Service> Links<S> {
 
 impl Drop for PublishWake {
     fn drop(&mut self) {
-        // SAFETY: the mapping made in `open`, not used after this.
-        #[allow(unsafe_code)]
-        unsafe {
-            libc::munmap(self.page.as_ptr().cast(), PAGE_LEN as usize);
-        }
+        unmap(self.page);
     }
-}
-
-/// One futex call on `word` (shared between processes, so not the private variant); the error
-/// number if it failed (a wait: `ETIMEDOUT` after its limit, `EAGAIN` if the word had moved).
-#[allow(unsafe_code)]
-fn futex(word: &AtomicU32, op: i32, val: u32, limit: Option<Duration>) -> Option<i32> {
-    let ts = limit.map(|d| libc::timespec {
-        tv_sec: d.as_secs() as libc::time_t,
-        tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
-    });
-    let ts_ptr = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
-    // SAFETY: `word` lives in a mapping valid for the call; the timeout (if any) outlives it.
-    let rc = unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, ts_ptr, std::ptr::null::<u32>(), 0u32)
-    };
-    (rc < 0).then(|| std::io::Error::last_os_error().raw_os_error().unwrap_or(0))
-}
-
-#[allow(unsafe_code)]
-fn map(file: &std::fs::File) -> std::io::Result<NonNull<Page>> {
-    use std::os::fd::AsRawFd;
-    // SAFETY: a shared mapping of a file of at least PAGE_LEN bytes; checked for failure.
-    let ptr = unsafe {
-        libc::mmap(
-            std::ptr::null_mut(),
-            PAGE_LEN as usize,
-            libc::PROT_READ | libc::PROT_WRITE,
-            libc::MAP_SHARED,
-            file.as_raw_fd(),
-            0,
-        )
-    };
-    if ptr == libc::MAP_FAILED {
-        return Err(std::io::Error::last_os_error());
-    }
-    NonNull::new(ptr.cast()).ok_or_else(|| std::io::Error::other("mmap gave a null page"))
 }
 
 #[cfg(test)]
