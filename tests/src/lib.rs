@@ -390,3 +390,25 @@ pub fn certificate_folders(pid: u32) -> Vec<PathBuf> {
         })
         .unwrap_or_default()
 }
+
+/// Asserts a robot's counters (`processes/robot-<id>.json`) say its loop allocated nothing of
+/// its own over `steps` steps: the counter is real (the same thread allocated while it set up),
+/// the loop's own count is 0, and what iceoryx2 0.10 allocates inside, accounted apart, is at
+/// most one block per loaned sample or request (two loans a step) plus connection set-up.
+pub fn assert_loop_allocates_nothing_of_its_own(id: impl Display, c: &serde_json::Value, steps: u64) {
+    let startup = c["startup_allocations"].as_u64();
+    assert!(startup.is_some_and(|n| n > 0), "robot {id}: no allocations counted at set-up: {c}");
+    assert_eq!(
+        c["loop_allocations"].as_u64(),
+        Some(0),
+        "robot {id} allocated in its loop, by part: {}",
+        c["loop_allocations_by_part"]
+    );
+    let loans = c["loop_allocations_by_part"]["iceoryx2 loan"].as_u64().unwrap_or(0);
+    assert!(loans <= 2 * steps, "robot {id}: {loans} loan allocations in {steps} steps");
+    let by_part = c["loop_allocations_by_part"].as_object().unwrap();
+    assert!(
+        by_part.keys().all(|k| k.starts_with("iceoryx2 ")),
+        "robot {id}: allocations outside iceoryx2: {by_part:?}"
+    );
+}

@@ -34,24 +34,7 @@ fn a_realtime_swarm_allocates_nothing_in_its_control_loops() {
         let c = robot_counters(&out, id);
         let steps = c["steps"].as_u64().unwrap();
         assert!(steps >= 1000, "robot {id} ran only {steps} steps: {c}");
-        // The counter is real: the same thread allocated while it set up.
-        let startup = c["startup_allocations"].as_u64();
-        assert!(startup.is_some_and(|n| n > 0), "robot {id}: no allocations counted at set-up: {c}");
-        assert_eq!(
-            c["loop_allocations"].as_u64(),
-            Some(0),
-            "robot {id} allocated in its loop, by part: {}",
-            c["loop_allocations_by_part"]
-        );
-        // What iceoryx2 0.10 allocates inside is accounted apart: one block per loaned sample
-        // or request (two loans a step), plus connection set-up when a neighbour subscribes.
-        let loans = c["loop_allocations_by_part"]["iceoryx2 loan"].as_u64().unwrap_or(0);
-        assert!(loans <= 2 * steps, "robot {id}: {loans} loan allocations in {steps} steps");
-        let by_part = c["loop_allocations_by_part"].as_object().unwrap();
-        assert!(
-            by_part.keys().all(|k| k.starts_with("iceoryx2 ")),
-            "robot {id}: allocations outside iceoryx2: {by_part:?}"
-        );
+        assert_loop_allocates_nothing_of_its_own(id, &c, steps);
         // Every tick is timed by phase, in the loop's order, once per phase per tick, and the
         // controller's phase took time.
         let phases = c["tick_phases"].as_array().expect("tick_phases");

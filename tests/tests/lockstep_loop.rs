@@ -18,23 +18,7 @@ fn a_lockstep_swarm_allocates_nothing_in_its_control_loops_and_times_each_step()
         let c = read_json(&out.join("processes").join(format!("robot-{id}.json")));
         let steps = c["steps"].as_u64().unwrap();
         assert_eq!(steps, 300, "robot {id}: 3 s at dt = 0.01: {c}");
-        // The counter is real: the same thread allocated while it set up.
-        let startup = c["startup_allocations"].as_u64();
-        assert!(startup.is_some_and(|n| n > 0), "robot {id}: no allocations counted at set-up: {c}");
-        assert_eq!(
-            c["loop_allocations"].as_u64(),
-            Some(0),
-            "robot {id} allocated in its loop, by part: {}",
-            c["loop_allocations_by_part"]
-        );
-        // iceoryx2's own: one block per loaned sample or request (two loans a step).
-        let loans = c["loop_allocations_by_part"]["iceoryx2 loan"].as_u64().unwrap_or(0);
-        assert!(loans <= 2 * steps, "robot {id}: {loans} loan allocations in {steps} steps");
-        let by_part = c["loop_allocations_by_part"].as_object().unwrap();
-        assert!(
-            by_part.keys().all(|k| k.starts_with("iceoryx2 ")),
-            "robot {id}: allocations outside iceoryx2: {by_part:?}"
-        );
+        assert_loop_allocates_nothing_of_its_own(id, &c, steps);
         // Every step is timed, each phase once a step; the wait for the graph and the
         // controller took time.
         let phases = c["tick_phases"].as_array().expect("tick_phases");
