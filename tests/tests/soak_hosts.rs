@@ -158,7 +158,6 @@ fn without_namespaces_the_bridges_cut_the_partition() {
 /// certificates, every bridge given the folder (the one restarted after its kill too, which
 /// rejoins), and after the soak nothing of the folder is left, as its invariant says.
 #[test]
-#[ignore = "doubtful: by hand 2 of 2 runs held every invariant, under nextest 1 of 3 at load 5-46 and 2 of 2 at load 2 (the failures: a bridge SIGKILLed at teardown, not ended within its 5 s grace, and one exiting 1) while the bridge's TLS was being reworked in the working tree; run with --run-ignored all"]
 fn over_tls_a_killed_bridge_rejoins_and_the_certificates_are_removed() {
     let dir = Scratch::new("soak-hosts-tls");
     let out = dir.join("out");
