@@ -129,7 +129,7 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         connect: me.connect.clone(),
         tls,
     };
-    let zsession = session::open_for(&zplan, lockstep)?;
+    let zsession = session::open(&zplan)?;
     let publisher = session::state_publisher(&zsession, o.host, lockstep)?;
     let sink = Arc::clone(&inbound);
     let _subscriber = zsession

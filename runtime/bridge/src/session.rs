@@ -157,21 +157,11 @@ fn access_control(c: &mut zenoh::Config, me: u32, hosts: usize) -> Result<(), Se
     set(c, "access_control/policies", &policies)
 }
 
-/// The session's configuration (see [`config_for`]).
+/// The session's configuration (the same for lockstep and realtime runs).
 ///
 /// # Errors
 /// Zenoh refused a key (a malformed endpoint).
 pub fn config(plan: &SessionPlan) -> Result<zenoh::Config, SessionError> {
-    config_for(plan, false)
-}
-
-/// The session's configuration, for a lockstep run or a realtime one (the same today: the
-/// choice is kept where the two could differ).
-///
-/// # Errors
-/// Zenoh refused a key (a malformed endpoint).
-pub fn config_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Config, SessionError> {
-    let _ = lockstep;
     let mut c = zenoh::Config::default();
     let tls = plan.tls.is_some();
     let listen: Vec<String> = plan.listen.iter().map(|e| secured(e, tls)).collect();
@@ -240,21 +230,13 @@ fn log_from_env() {
     }
 }
 
-/// Opens a realtime run's session (see [`open_for`]).
+/// Opens the session.
 ///
 /// # Errors
 /// The configuration is refused or a listen endpoint cannot be bound.
 pub fn open(plan: &SessionPlan) -> Result<zenoh::Session, SessionError> {
-    open_for(plan, false)
-}
-
-/// Opens the session of a lockstep or a realtime run.
-///
-/// # Errors
-/// The configuration is refused or a listen endpoint cannot be bound.
-pub fn open_for(plan: &SessionPlan, lockstep: bool) -> Result<zenoh::Session, SessionError> {
     log_from_env();
-    let c = config_for(plan, lockstep)?;
+    let c = config(plan)?;
     zenoh::open(c).wait().map_err(|e| SessionError::Open(e.to_string()))
 }
 
