@@ -262,6 +262,9 @@ pub fn crossbeam(env: &Env, wake: WakeMode, budget: PingPongBudget) -> Result<Pi
     let end = monotonic_ns() + (budget.max_seconds * 1e9) as u64;
     std::thread::scope(|s| {
         let echo = s.spawn(|| {
+            // The echo owns its ends: when it gives up (a second without a ping), the pinger's
+            // next send fails instead of blocking on a full channel for ever.
+            let (ping_rx, pong_tx) = (ping_rx, pong_tx);
             let applied = rt::apply(&env.endpoint(1));
             let st = payload::state(1);
             let mut oneway = NanosHistogram::default();
