@@ -216,17 +216,54 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         }
         out.wait(Duration::from_nanos(wait.max(1_000)));
     }
-    drop(_subscriber);
-    drop(_alive);
+    // What the bridge recorded goes to disk first, then Zenoh is let go within a bound: its
+    // close can be slow (`CLOSE_WAIT`), and the callbacks that still run meanwhile change
+    // nothing that was saved.
     let mut counters = {
         let mut i = lock(&inbound);
         BridgeCounters::gather(&mut i, &out, o.host, o.incarnation)
     };
     counters.process.rt = Some(applied);
     let _ = beat.write(&heartbeat(&lock(&inbound), &out, o.incarnation, now_ns()));
-    counters.save(&spec.counters_path(&name))?;
-    let _ = zsession.close().wait();
+    let saved = counters.save(&spec.counters_path(&name));
+    close_within(CLOSE_WAIT, o.host, move || {
+        drop((_subscriber, _alive, local_tokens, publisher));
+        zsession.close().wait()
+    });
+    saved?;
     failure.map_or(Ok(()), Err)
+}
+
+/// How long the bridge waits for its Zenoh session to close at exit. Zenoh's close first waits
+/// for its connection attempts to end and only then says goodbye on the links; an attempt over
+/// QUIC to a host whose bridge is already gone waits out Zenoh's 10 s open timeout (nothing
+/// answers or refuses a UDP datagram there, where a TCP connect is refused at once), so a
+/// secured bridge whose peer ended first outlived its launcher's 5 s grace and was SIGKILLed.
+pub const CLOSE_WAIT: Duration = Duration::from_secs(2);
+
+/// Runs `close` (the undeclarations and the session's close) on a thread of its own and waits
+/// for it at most `wait`; a close still under way then is left to the process's exit (the
+/// peers' leases end those links), said on stderr.
+fn close_within(wait: Duration, host: u32, close: impl FnOnce() -> zenoh::Result<()> + Send + 'static) {
+    let started = std::time::Instant::now();
+    let (done, closed) = std::sync::mpsc::channel();
+    let spawned = std::thread::Builder::new().name("zenoh-close".into()).spawn(move || {
+        let _ = done.send(close().map_err(|e| e.to_string()));
+    });
+    if let Err(e) = spawned {
+        // The closure went with the failed spawn, and dropping the session closed it.
+        eprintln!("bridge-{host}: no thread to close the Zenoh session on ({e}); it was dropped");
+        return;
+    }
+    match closed.recv_timeout(wait) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => eprintln!("bridge-{host}: the Zenoh session did not close cleanly: {e}"),
+        Err(_) => eprintln!(
+            "bridge-{host}: the Zenoh session was still closing after {:.1} s (a connection \
+             attempt to a host that is gone); exiting without waiting for it",
+            started.elapsed().as_secs_f64()
+        ),
+    }
 }
 
 /// Follows the other hosts' robots' liveliness tokens into `tokens` (the loop settles the list
