@@ -79,7 +79,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         let links = Links::open(&spec.prefix(), robots, "oracle")?;
         let servers = serve::open_servers(&links, robots, ORACLE_REQUESTS_REALTIME)?;
         spec.handshake("oracle").map_err(OracleError::Handshake)?;
-        serve::realtime(&servers, &answerer, workers, &stop, &mut counters, beats.as_mut());
+        let poll_ns = serve::poll_ns(spec.rate.ns());
+        serve::realtime(&servers, &answerer, workers, poll_ns, &stop, &mut counters, beats.as_mut());
         counters.sample_resources();
         counters.save(&spec.counters_path("oracle"))?;
         return Ok(());
@@ -96,8 +97,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
     // Lockstep: the last robot of a step (or discovery) wakes the oracle once for the whole step
     // at the barrier (covey_node::links::lockstep: a futex on its page); the oracle answers every
     // request and marks the step answered, which discovery waits for before its graph wakes the
-    // robots. Realtime robots poll, so the oracle polls too (every millisecond, above) rather than
-    // pay two system calls per measurement.
+    // robots. Realtime robots poll, so the oracle polls too (at a tenth of their period, above)
+    // rather than pay two system calls per measurement.
     while !stop.load(Ordering::Relaxed) {
         let now = monotonic_ns();
         if now >= last_beat + BEAT_NS {
@@ -119,6 +120,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         }
         if asked > 0 && !barrier.answered(asked - 1) {
             barrier.mark_answered(asked);
+            // Keeps this core out of its idle halt for the robots the graph wakes.
+            barrier.linger_until_graph(covey_node::links::lockstep::Barrier::linger_limit());
         }
     }
     if let Some(w) = &mut beats {

@@ -1,5 +1,6 @@
 //! Answering: one request checked and answered ([`Answerer`]), a shard's queue drained, and the
-//! realtime service, where worker threads share the shards and poll them every millisecond.
+//! realtime service, where worker threads share the shards and poll them at a tenth of the
+//! robots' period ([`poll_ns`]).
 //!
 //! Why shards (`covey_node::links::oracle_shards`): inside iceoryx2 0.10 a server's receive walks
 //! its clients' connections to find a request, and every response it loans and sends walks them
@@ -97,8 +98,20 @@ pub struct Tally {
     pub rejected: AtomicU64,
 }
 
-/// The realtime poll: every shard drained once a millisecond.
-const POLL_NS: u64 = 1_000_000;
+/// The realtime poll's bounds (see [`poll_ns`]).
+const POLL_MIN_NS: u64 = 250_000;
+const POLL_MAX_NS: u64 = 50_000_000;
+
+/// How often the realtime workers drain their shards, for robots ticking every `period_ns`: a
+/// tenth of the period (within 0.25-50 ms). A robot sends its request at the end of a tick and
+/// takes the answer at its next one, a period later, so an answer within a tenth of it leaves
+/// nine tenths for the oracle's own stalls. Each poll is a wake-up of the oracle (about 50 us of
+/// CPU on this machine, docs/BENCHMARKS.md) and a walk of every shard's client connections
+/// whether or not a request waits: polling every millisecond whatever the rate spent 1,000 of
+/// them a second at 20 Hz where 200 do.
+pub fn poll_ns(period_ns: u64) -> u64 {
+    (period_ns / 10).clamp(POLL_MIN_NS, POLL_MAX_NS)
+}
 /// The oracle beats about once a second.
 pub const BEAT_NS: u64 = 1_000_000_000;
 
@@ -117,12 +130,14 @@ pub fn threads(shards: usize) -> Result<usize, String> {
 }
 
 /// Serves realtime robots until `stop`: `workers` threads, worker w polling the shards
-/// w, w + workers, ...; the first beats. The workers' counts end in `counters`, the polls'
-/// lateness in its `wake_lateness` and a poll's work in its `tick_work`.
+/// w, w + workers, ... every `poll_ns`; the first beats. The workers' counts end in `counters`,
+/// the polls' lateness in its `wake_lateness` and a poll's work in its `tick_work`.
+#[allow(clippy::too_many_arguments)]
 pub fn realtime(
     servers: &[OracleServer],
     answerer: &Answerer<'_>,
     workers: usize,
+    poll_ns: u64,
     stop: &AtomicBool,
     counters: &mut ProcessCounters,
     beats: Option<&mut HeartbeatWriter>,
@@ -131,9 +146,12 @@ pub fn realtime(
     let (pid, tally_ref) = (counters.pid, &tally);
     let per_worker: Vec<(ProcessCounters, NanosHistogram, NanosHistogram)> = std::thread::scope(|scope| {
         let handles: Vec<_> = (1..workers)
-            .map(|w| scope.spawn(move || poll(servers, w, workers, answerer, stop, tally_ref, None, pid)))
+            .map(|w| {
+                scope
+                    .spawn(move || poll(servers, (w, workers), poll_ns, answerer, stop, tally_ref, None, pid))
+            })
             .collect();
-        let mut all = vec![poll(servers, 0, workers, answerer, stop, tally_ref, beats, pid)];
+        let mut all = vec![poll(servers, (0, workers), poll_ns, answerer, stop, tally_ref, beats, pid)];
         all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
         all
     });
@@ -154,13 +172,14 @@ pub fn realtime(
     counters.tick_work = work.summary();
 }
 
-/// One worker: its shards drained once every [`POLL_NS`] on absolute deadlines (a late poll
-/// is recorded, never made up for), the heartbeat if it has the writer.
+/// One worker: its shards (`first`, then every `every`th) drained once every `poll_ns` on
+/// absolute deadlines (a late poll is recorded, never made up for), the heartbeat if it has the
+/// writer.
 #[allow(clippy::too_many_arguments)]
 fn poll(
     servers: &[OracleServer],
-    first: usize,
-    every: usize,
+    (first, every): (usize, usize),
+    poll_ns: u64,
     answerer: &Answerer<'_>,
     stop: &AtomicBool,
     tally: &Tally,
@@ -185,7 +204,7 @@ fn poll(
                 let _ = w.write(&beat(pid, tally, now));
             }
         }
-        due = (due + POLL_NS).max(now);
+        due = (due + poll_ns).max(now);
         sleep_until(due);
     }
     if let Some(w) = beats {
@@ -206,5 +225,18 @@ pub fn beat(pid: u32, tally: &Tally, now: u64) -> Heartbeat {
         samples_received: tally.received.load(Ordering::Relaxed),
         samples_rejected: tally.rejected.load(Ordering::Relaxed),
         ..Default::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::poll_ns;
+
+    #[test]
+    fn the_poll_is_a_tenth_of_the_period_within_its_bounds() {
+        assert_eq!(poll_ns(50_000_000), 5_000_000, "20 Hz");
+        assert_eq!(poll_ns(10_000_000), 1_000_000, "100 Hz");
+        assert_eq!(poll_ns(1_000_000), 250_000, "1 kHz: the floor");
+        assert_eq!(poll_ns(10_000_000_000), 50_000_000, "0.1 Hz: the ceiling");
     }
 }
