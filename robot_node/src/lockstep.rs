@@ -51,9 +51,12 @@ impl Robot {
         // Each phase is timed as in realtime (`tick_phases`); "wake-up" is the wait for graph k:
         // asleep until the swarm's last state and discovery's graph, then taking it.
         self.acc.phases.start(monotonic_ns());
+        // Discovery's graph signal when the last graph was taken (none yet).
+        let mut taken = None;
         for k in 0..steps {
             // 1. The graph of epoch k (built from everyone's positions of step k).
-            charged!(self.acc.meter, Phase::Graph, self.await_graph(k))?;
+            charged!(self.acc.meter, Phase::Graph, self.await_graph(k, taken))?;
+            taken = Some(self.ports.graph_signal());
             self.acc.lap(TickPhase::WakeUp);
             // 2. A subscription to each neighbour it names (new ones from the opener thread).
             charged!(self.acc.meter, Phase::Subscriptions, self.await_subscriptions(k))?;
@@ -99,8 +102,15 @@ impl Robot {
         self.end(steps, &state)
     }
 
-    /// Waits for the graph of epoch `k`; lockstep needs this robot's list whole.
-    fn await_graph(&mut self, k: u64) -> Result<(), RobotError> {
+    /// Waits for the graph of epoch `k`; lockstep needs this robot's list whole. `taken` is
+    /// discovery's graph signal read after the last graph was taken: while it has not moved,
+    /// graph `k` is not out (it needs this robot's state `k`, just announced), so the robot
+    /// sleeps before its first look.
+    fn await_graph(&mut self, k: u64, taken: Option<u32>) -> Result<(), RobotError> {
+        if let Some(seen) = taken.filter(|&s| s == self.ports.graph_signal()) {
+            self.ports.sleep(seen, LOCKSTEP_POLL);
+            charged!(self.acc.meter, Phase::Iceoryx2Connections, self.ports.refresh_publisher());
+        }
         let got = self.wait_until(LOCKSTEP_WAIT, LOCKSTEP_POLL, |r| {
             r.ports.receive_graphs(&mut r.graph, &mut r.acc);
             r.graph.epoch().is_some_and(|e| e >= k)
@@ -138,7 +148,7 @@ impl Robot {
         let mut looks = 0u32;
         let mut look = |r: &mut Self| {
             charged!(r.acc.meter, Phase::Iceoryx2Connections, r.hood.update_connections());
-            r.hood.drain(&mut r.acc.counters);
+            r.hood.drain_up_to(k, &mut r.acc.counters);
             if r.hood.all_at(k) {
                 return true;
             }

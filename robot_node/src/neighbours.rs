@@ -226,8 +226,16 @@ impl NeighbourTable {
     /// Takes every waiting sample of every subscription; checks each (dropped and counted if it
     /// fails) and keeps the accepted ones by step.
     pub fn drain(&mut self, counters: &mut ProcessCounters) {
+        self.drain_up_to(u64::MAX, counters);
+    }
+
+    /// As [`NeighbourTable::drain`], but a subscription is left once a sample of `step` or later
+    /// came from it (lockstep: the rest is a later step's, taken then; the receive that would
+    /// find nothing costs a walk of iceoryx2's connections).
+    pub fn drain_up_to(&mut self, step: u64, counters: &mut ProcessCounters) {
         for link in self.links.as_mut_slice() {
             while let Some(sample) = link.subscriber.take() {
+                let reached = sample.step >= step;
                 counters.samples_received += 1;
                 match sample.to_state(link.id, &self.region, self.basis_len) {
                     Ok(state) => {
@@ -251,6 +259,9 @@ impl NeighbourTable {
                         link.recent[slot] = Some(r);
                     }
                     Err(why) => counters.reject(why),
+                }
+                if reached {
+                    break;
                 }
             }
         }
@@ -346,6 +357,12 @@ impl Neighbourhood {
     /// Takes and checks every waiting sample.
     pub fn drain(&mut self, counters: &mut ProcessCounters) {
         self.table.drain(counters);
+    }
+
+    /// Takes and checks the waiting samples of each subscription up to the first of `step` or
+    /// later (lockstep).
+    pub fn drain_up_to(&mut self, step: u64, counters: &mut ProcessCounters) {
+        self.table.drain_up_to(step, counters);
     }
 
     /// Whether every named neighbour's state of `step` is in.

@@ -6,7 +6,6 @@ use crate::error::DiscoveryError;
 use crate::state::Discovery;
 use covey_core::Point;
 use covey_node::clock::{monotonic_ns, Periodic};
-use covey_node::links::lockstep::Barrier;
 use covey_node::spec::Period;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
@@ -81,31 +80,65 @@ impl Discovery {
     /// A live robot sent nothing for [`LOCKSTEP_STALL_NS`].
     fn await_states(&mut self, k: u64) -> Result<bool, DiscoveryError> {
         let started = monotonic_ns();
+        // On one host the barrier says how many robots of step k are still to come, and
+        // discovery sleeps on its prompts; across hosts on its event (the last local
+        // announcement and the bridge's mirrored states notify it).
+        let one_host = self.lockstep.as_ref().is_some_and(|b| !b.discovery_on_event());
+        let many_to_come =
+            |d: &Self| d.lockstep.as_ref().and_then(|b| b.left(k)).is_some_and(|left| left > 1);
+        // While more than one robot is to come the states are not looked at (each robot's
+        // subscription would be received from in vain), unless the poll's timeout woke it.
+        let mut look = !(one_host && many_to_come(self));
+        let mut spun = false;
         loop {
             // Read before the look, so that an announcement after it ends the sleep at once.
-            let seen = self.lockstep.as_ref().map(Barrier::ask_signal);
-            self.drain();
-            self.check_liveness();
-            let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
-            match missing {
-                None => return Ok(true),
-                Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
-                    return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
+            let seen = match &self.lockstep {
+                Some(b) if one_host => b.near_signal(),
+                Some(b) => b.ask_signal(),
+                None => 0,
+            };
+            if look {
+                self.drain();
+                self.check_liveness();
+                let missing = self.members.iter().position(|m| !m.dead && m.at_step(k).is_none());
+                match missing {
+                    None => return Ok(true),
+                    Some(robot) if monotonic_ns() > started + LOCKSTEP_STALL_NS => {
+                        return Err(DiscoveryError::Stalled { step: k, robot: robot as u32 })
+                    }
+                    Some(_) => {}
                 }
-                Some(_) => {}
             }
             if self.stopped() {
                 return Ok(false);
             }
-            // The last robot's announcement wakes discovery (on one host, the barrier's asks;
-            // across hosts, its event, which mirrored states notify too); the timeout is for a
-            // robot that died before announcing (found by the liveness check).
-            match (&self.lockstep, seen) {
-                (Some(barrier), Some(seen)) if !barrier.discovery_on_event() => {
-                    barrier.sleep_unless_asked(seen, LOCKSTEP_POLL);
+            match &self.lockstep {
+                Some(b) if one_host => {
+                    // One robot of the step to come: its core is busy and every other robot
+                    // is asleep, so discovery spins for its announcement on the free core
+                    // rather than sleep and be woken (on this VM a woken process waits for its
+                    // CPU to come out of its idle halt). Once a step: a robot that died
+                    // before announcing is found by the liveness check, asleep.
+                    if !spun && self.near_spin_ns > 0 && b.left(k) == Some(1) {
+                        spun = true;
+                        let until = monotonic_ns() + self.near_spin_ns;
+                        while b.left(k) == Some(1) && monotonic_ns() < until {
+                            // Yields, not a bare spin: the last robot may be queued on this
+                            // very CPU (the prompt's wake-up put discovery where the kernel
+                            // chose), and it must not wait for the spin to end.
+                            std::thread::yield_now();
+                        }
+                        look = true;
+                        continue;
+                    }
+                    // The announcement that leaves one robot to come, and the last, wake
+                    // discovery; the timeout is for a robot that died before announcing.
+                    let woken = b.sleep_unless_near(seen, LOCKSTEP_POLL);
+                    look = !woken || !many_to_come(self);
                 }
                 _ => {
                     let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
+                    look = true;
                 }
             }
             let _ = self.publisher.update_connections();
@@ -130,7 +163,8 @@ impl Discovery {
                 return;
             }
             if now < started + self.oracle_spin_ns {
-                std::hint::spin_loop();
+                // Yields: anything else runnable here (on a busy machine) goes first.
+                std::thread::yield_now();
                 continue;
             }
             barrier.sleep_unless_answered(seen, LOCKSTEP_POLL);

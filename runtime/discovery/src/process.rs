@@ -84,7 +84,8 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
         lists: (Vec::with_capacity(8 * n), Vec::with_capacity(n)),
         started_ns: 0,
         lockstep,
-        oracle_spin_ns: oracle_spin_ns(),
+        oracle_spin_ns: spin_ns("COVEY_LOCKSTEP_SPIN_US", ORACLE_SPIN_NS),
+        near_spin_ns: spin_ns("COVEY_LOCKSTEP_LAST_SPIN_US", LAST_ROBOT_SPIN_NS),
         recorder_waits: true,
         first_heard_ns: None,
         heard: (0, 0),
@@ -111,15 +112,22 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
 
 /// Lockstep: discovery spins this long for the oracle's answer before it sleeps, where the
 /// machine has a core for each of them (while the oracle answers a step every robot is asleep).
-const ORACLE_SPIN_NS: u64 = 100_000;
+/// The oracle answers 100 robots in about 190 us; a mark that wakes discovery from its sleep
+/// costs the 70-80 us of a halted vCPU's wake-up on this VM.
+const ORACLE_SPIN_NS: u64 = 500_000;
+/// Lockstep on one host: discovery spins this long for the last robot's announcement of a step,
+/// where the machine has a core for it (every other robot is asleep then).
+const LAST_ROBOT_SPIN_NS: u64 = 300_000;
 
-fn oracle_spin_ns() -> u64 {
-    if let Some(us) = std::env::var("COVEY_LOCKSTEP_SPIN_US").ok().and_then(|v| v.parse::<u64>().ok()) {
+/// A spin of `default` ns where the machine has two cores or more (0 on one), or `var` (in us)
+/// if set.
+fn spin_ns(var: &str, default: u64) -> u64 {
+    if let Some(us) = std::env::var(var).ok().and_then(|v| v.parse::<u64>().ok()) {
         return us * 1000;
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if cores >= 2 {
-        ORACLE_SPIN_NS
+        default
     } else {
         0
     }

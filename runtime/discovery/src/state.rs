@@ -83,6 +83,9 @@ pub(crate) struct Discovery {
     pub lockstep: Option<Barrier>,
     /// Lockstep: how long to spin for the oracle's mark before sleeping (0 on one core).
     pub oracle_spin_ns: u64,
+    /// Lockstep on one host: how long to spin for the last robot's announcement of a step once
+    /// it is the only one to come (0 on one core).
+    pub near_spin_ns: u64,
     /// Lockstep with a recorder: graphs still wait for it (false once it fell behind by
     /// [`crate::loops::RECORDER_WAIT_NS`]: then its losses are counted, not prevented).
     pub recorder_waits: bool,

@@ -3,19 +3,23 @@
 //!
 //! A lockstep step k runs: every robot sends its measurement request for step k, publishes its
 //! state of step k and then [announces](Announcer::announce_published_state) it. The announcement
-//! counts the robot in the step's slot of a shared page; the one that completes the count (the
-//! last live robot) asks the oracle to answer step k, which wakes discovery and the oracle, each
-//! once. The oracle answers every request it holds and marks step k answered; discovery, which
-//! has every state of step k by then, builds the graph while the oracle answers, waits for that
-//! mark (spinning first: it sleeps, and the mark wakes it, only if the oracle is slow) and
-//! publishes graph k, which wakes each robot once: its neighbours' states and its measurement are
-//! already there when it wakes.
+//! counts the robot in the step's slot of a shared page. The one that leaves one robot to come
+//! prompts discovery, which takes the states that are in and spins (yielding) for the last one;
+//! the one that completes the count (the last live robot) asks the oracle to answer step k,
+//! which wakes the oracle. The oracle answers every request it holds, marks step k answered and
+//! lingers (yielding) until discovery has woken the robots; discovery builds the graph while the
+//! oracle answers, waits for that mark (spinning first: it sleeps, and the mark wakes it, only if
+//! the oracle is slow) and publishes graph k, which wakes each robot once: its neighbours' states
+//! and its measurement are already there when it wakes. The spins are there because on this VM
+//! a process woken onto a halted vCPU runs 70-80 us later (docs/BENCHMARKS.md): at the end of a
+//! step every robot is asleep, so a core that is not kept busy halts.
 //!
 //! Every wake-up is a futex in the page, one system call each: the robots sleep on the graphs
 //! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so discovery's
-//! [`Barrier::signal_graph`] wakes them all; the oracle and discovery sleep on the asks
+//! [`Barrier::signal_graph`] wakes them all; the oracle sleeps on the asks
 //! ([`Barrier::ask_signal`], [`Barrier::sleep_unless_asked`]), so the last announcement wakes
-//! both; discovery sleeps on the oracle's marks while it waits for one
+//! it; discovery sleeps on the prompts ([`Barrier::near_signal`], [`Barrier::sleep_unless_near`]:
+//! the last announcement but one, and the last) and on the oracle's marks while it waits for one
 //! ([`Barrier::sleep_unless_answered`]). Across hosts discovery sleeps on its iceoryx2 event
 //! instead, which the bridge notifies for each mirrored state and listens to as well.
 //!
@@ -71,6 +75,15 @@ struct Page {
     /// 1 if discovery sleeps on its iceoryx2 event rather than on `asks` (across hosts, where
     /// the bridge's mirrored states wake it there): the last announcement then notifies it.
     discovery_on_event: AtomicU32,
+    /// Counts the announcements that leave one robot of a step to come, and the steps asked;
+    /// discovery sleeps on it (a futex) while it waits for a step's states on one host.
+    near: AtomicU32,
+    /// 1 while discovery may sleep on `near`: only then does an announcement cost a system call.
+    near_waiter: AtomicU32,
+    /// Counts the graphs whose robots discovery has woken (after the wake-up's system call).
+    graphs_woken: AtomicU32,
+    /// `graphs_woken` when the newest step was asked (the oracle lingers until it changes).
+    graphs_at_ask: AtomicU32,
 }
 
 const SLOTS: usize = 4;
@@ -137,6 +150,12 @@ impl Barrier {
     /// Counts one announcement of `step`; true for the one that completes the count discovery
     /// expects (none before it set one: it looks at the states itself then).
     pub fn arrive(&self, step: u64) -> bool {
+        self.arrive_leaving(step) == Some(0)
+    }
+
+    /// Counts one announcement of `step`; how many announcements the step still expects after
+    /// it (none if discovery has not set the step's count yet, or it is reached already).
+    pub fn arrive_leaving(&self, step: u64) -> Option<u64> {
         let slot = (step % SLOTS as u64) as usize;
         let p = self.page();
         let mut seen = p.arrived[slot].load(Ordering::SeqCst);
@@ -148,7 +167,53 @@ impl Barrier {
                 Err(current) => seen = current,
             }
         };
-        now == p.expected[slot].load(Ordering::SeqCst)
+        let expected = p.expected[slot].load(Ordering::SeqCst);
+        if expected >> 32 != tag(step) || now > expected {
+            return None;
+        }
+        Some(expected - now)
+    }
+
+    /// How many announcements `step` still expects (none if discovery has not set its count).
+    pub fn left(&self, step: u64) -> Option<u64> {
+        let slot = (step % SLOTS as u64) as usize;
+        let p = self.page();
+        let expected = p.expected[slot].load(Ordering::SeqCst);
+        if expected >> 32 != tag(step) {
+            return None;
+        }
+        let arrived = p.arrived[slot].load(Ordering::SeqCst);
+        let counted = if arrived >> 32 == tag(step) { arrived & u64::from(u32::MAX) } else { 0 };
+        Some((expected & u64::from(u32::MAX)).saturating_sub(counted))
+    }
+
+    /// Wakes discovery if it sleeps in [`Barrier::sleep_unless_near`]: one robot of a step is
+    /// left to come (or none), so discovery may take the states that are in and spin for the last.
+    pub fn prompt_discovery(&self) {
+        let p = self.page();
+        p.near.fetch_add(1, Ordering::SeqCst);
+        if p.near_waiter.load(Ordering::SeqCst) != 0 {
+            futex(&p.near, libc::FUTEX_WAKE, 1, None);
+        }
+    }
+
+    /// Discovery on one host, before it looks at the states: the signal to sleep on if a step
+    /// is not in.
+    pub fn near_signal(&self) -> u32 {
+        self.page().near.load(Ordering::SeqCst)
+    }
+
+    /// Discovery on one host, with states of the step missing: sleeps until an announcement
+    /// leaves one robot of a step to come, or a step is asked, after `seen` (as
+    /// [`Barrier::near_signal`] gave it before the look), or `limit` passes (then false).
+    pub fn sleep_unless_near(&self, seen: u32, limit: Duration) -> bool {
+        let p = self.page();
+        // Set before the futex compares the word: a prompt that saw it unset came before the
+        // compare, which then returns at once.
+        p.near_waiter.store(1, Ordering::SeqCst);
+        let woken = futex(&p.near, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT);
+        p.near_waiter.store(0, Ordering::SeqCst);
+        woken
     }
 
     /// Asks the oracle to answer `step` (every request of it is sent) and wakes whoever sleeps
@@ -158,8 +223,12 @@ impl Barrier {
         let p = self.page();
         let new = p.asked.fetch_max(step + 1, Ordering::SeqCst) < step + 1;
         if new {
+            // Graph `step` goes out only after the oracle's mark of it, so this is the count
+            // before it.
+            p.graphs_at_ask.store(p.graphs_woken.load(Ordering::SeqCst), Ordering::SeqCst);
             p.asks.fetch_add(1, Ordering::SeqCst);
             futex(&p.asks, libc::FUTEX_WAKE, i32::MAX as u32, None);
+            self.prompt_discovery();
         }
         new
     }
@@ -190,6 +259,42 @@ impl Barrier {
         if p.answer_waiter.load(Ordering::SeqCst) != 0 {
             futex(&p.answers, libc::FUTEX_WAKE, 1, None);
         }
+    }
+
+    /// The oracle, after its mark: spins until discovery has woken the robots for the graph of
+    /// the step asked last, or something new is asked, for at most `limit` (then false). Every
+    /// robot is asleep then and discovery busy on the other core, so this core would halt, and
+    /// on this VM a process woken onto a halted vCPU runs 70-80 us later, onto a busy one about
+    /// 25 us later, onto its own within 1-2 us (docs/BENCHMARKS.md). Spinning until the wake-up
+    /// is done (not merely signalled) keeps the core running while the robots are put on it.
+    pub fn linger_until_graph(&self, limit: Duration) -> bool {
+        if limit.is_zero() {
+            return false;
+        }
+        let p = self.page();
+        let (graphs, asks) = (p.graphs_at_ask.load(Ordering::SeqCst), p.asks.load(Ordering::SeqCst));
+        let until = crate::clock::monotonic_ns() + limit.as_nanos() as u64;
+        loop {
+            if p.graphs_woken.load(Ordering::SeqCst) != graphs || p.asks.load(Ordering::SeqCst) != asks {
+                return true;
+            }
+            if crate::clock::monotonic_ns() >= until {
+                return false;
+            }
+            // Yields, not a bare spin: whatever else is runnable on this CPU goes first.
+            std::thread::yield_now();
+        }
+    }
+
+    /// How long the oracle lingers after its mark ([`Barrier::linger_until_graph`]): 300 us
+    /// where the machine has two cores or more, none on one (`COVEY_LOCKSTEP_LINGER_US` if set).
+    pub fn linger_limit() -> Duration {
+        static LIMIT: std::sync::OnceLock<Duration> = std::sync::OnceLock::new();
+        *LIMIT.get_or_init(|| {
+            let us = std::env::var("COVEY_LOCKSTEP_LINGER_US").ok().and_then(|v| v.parse::<u64>().ok());
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            Duration::from_micros(us.unwrap_or(if cores >= 2 { 300 } else { 0 }))
+        })
     }
 
     /// Discovery, before it looks for the oracle's mark: the signal to sleep on if it is not there.
@@ -246,9 +351,10 @@ impl Barrier {
     /// Discovery, after a graph is published: wakes every robot asleep in
     /// [`Barrier::sleep_unless_signalled`], in one system call.
     pub fn signal_graph(&self) {
-        let word = &self.page().graphs;
-        word.fetch_add(1, Ordering::SeqCst);
-        futex(word, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        let p = self.page();
+        p.graphs.fetch_add(1, Ordering::SeqCst);
+        futex(&p.graphs, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        p.graphs_woken.fetch_add(1, Ordering::SeqCst);
     }
 
     /// A robot, before it looks for a new graph: the signal to sleep on if it finds none.
@@ -318,19 +424,26 @@ impl Announcer {
 
     /// Announces in lockstep a state of `step` just published (and, before it, the publisher's
     /// measurement request of `step`, if it makes one): counts it at the barrier and, if it is
-    /// the last live robot's, asks the oracle to answer the step, which wakes the oracle and
-    /// discovery in one system call (across hosts discovery sleeps on its iceoryx2 event, which
-    /// is notified then). Every other announcement costs one atomic compare-and-swap and no
-    /// system call.
+    /// the last live robot's, asks the oracle to answer the step, which wakes the oracle (and
+    /// discovery if it sleeps; across hosts discovery sleeps on its iceoryx2 event, which is
+    /// notified then); the last but one prompts discovery (a system call only if it sleeps).
+    /// Every other announcement costs one atomic compare-and-swap and no system call.
     ///
     /// Call it after the state's `send` returned, never before: discovery takes the count as
     /// proof that every state of the step is in, and the oracle that every request is.
     pub fn announce_published_state(&self, step: u64) {
-        if self.barrier.arrive(step) {
-            self.barrier.ask(step);
-            if self.barrier.discovery_on_event() {
-                let _ = self.discovery.notify();
+        match self.barrier.arrive_leaving(step) {
+            Some(0) => {
+                self.barrier.ask(step);
+                if self.barrier.discovery_on_event() {
+                    let _ = self.discovery.notify();
+                }
             }
+            // One robot left: its core is busy, the others asleep, so discovery wakes on a free
+            // core, takes the states that are in and spins for the last one (a system call only
+            // if discovery sleeps).
+            Some(1) => self.barrier.prompt_discovery(),
+            _ => {}
         }
     }
 }

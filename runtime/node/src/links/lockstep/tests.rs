@@ -153,3 +153,63 @@ fn a_signalled_graph_wakes_a_sleeper_and_one_signalled_before_the_sleep_is_not_m
     drop((discovery, robot));
     std::fs::remove_file(&path).unwrap();
 }
+
+#[test]
+fn the_announcement_that_leaves_one_to_come_prompts_discovery_and_the_counts_say_who_is_left() {
+    let path = scratch("near");
+    let (robot, discovery) = (Barrier::open(&path).unwrap(), Barrier::open(&path).unwrap());
+    // No expectation yet: nobody knows how many are left.
+    assert_eq!(robot.arrive_leaving(0), None);
+    assert_eq!(discovery.left(0), None);
+    discovery.expect(0, 3);
+    assert_eq!(discovery.left(0), Some(2), "the early announcement counts");
+    assert_eq!(robot.arrive_leaving(0), Some(1));
+    assert_eq!(discovery.left(0), Some(1));
+    assert_eq!(robot.arrive_leaving(0), Some(0));
+    assert_eq!(robot.arrive_leaving(0), None, "one more than expected is nobody's last");
+    discovery.expect(1, 2);
+    assert_eq!(discovery.left(1), Some(2), "step 1's slot holds nothing of step 0");
+    // A prompt before the sleep is not missed (it changes the word); a sleeper is woken by
+    // the prompt and by the step's ask, not by its limit.
+    let seen = discovery.near_signal();
+    robot.prompt_discovery();
+    assert!(discovery.sleep_unless_near(seen, Duration::from_secs(30)), "the sleep missed a prompt");
+    assert!(!discovery.sleep_unless_near(discovery.near_signal(), Duration::from_millis(1)));
+    for wake in [Barrier::prompt_discovery as fn(&Barrier), |b: &Barrier| assert!(b.ask(1))] {
+        let seen = discovery.near_signal();
+        std::thread::scope(|s| {
+            let sleeper = s.spawn(|| discovery.sleep_unless_near(seen, Duration::from_secs(30)));
+            std::thread::sleep(Duration::from_millis(20));
+            wake(&robot);
+            assert!(sleeper.join().unwrap(), "discovery was not woken");
+        });
+    }
+    drop((robot, discovery));
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn the_oracle_lingers_until_the_graph_or_a_new_ask_or_its_limit() {
+    let path = scratch("linger");
+    let (oracle, discovery) = (Barrier::open(&path).unwrap(), Barrier::open(&path).unwrap());
+    assert!(discovery.ask(0));
+    let started = std::time::Instant::now();
+    assert!(!oracle.linger_until_graph(Duration::from_millis(2)), "nothing came");
+    assert!(started.elapsed() >= Duration::from_millis(2), "it lingers its limit");
+    discovery.signal_graph();
+    assert!(oracle.linger_until_graph(Duration::from_secs(30)), "graph 0 came before");
+    assert!(discovery.ask(1));
+    std::thread::scope(|s| {
+        let o = s.spawn(|| oracle.linger_until_graph(Duration::from_secs(30)));
+        std::thread::sleep(Duration::from_millis(20));
+        discovery.signal_graph();
+        assert!(o.join().unwrap(), "graph 1 did not end the linger");
+        assert!(discovery.ask(2));
+        let o = s.spawn(|| oracle.linger_until_graph(Duration::from_secs(30)));
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(discovery.ask(3));
+        assert!(o.join().unwrap(), "the next ask did not end the linger");
+    });
+    drop((oracle, discovery));
+    std::fs::remove_file(&path).unwrap();
+}
