@@ -46,3 +46,4 @@ mod watch;
 pub use alloc_count::{thread_allocations, CountingAllocator};
 pub use error::RobotError;
 pub use process::{join_run, RobotArgs};
+pub use realtime::{tick_instants, tick_phase_ns};

@@ -22,6 +22,32 @@ use covey_node::clock::{monotonic_ns, Periodic};
 /// that was 10 us per tick.
 const RECORD_BATCH: std::time::Duration = std::time::Duration::from_secs(1);
 
+/// At most this many robots share a wake-up instant (see [`tick_phase_ns`]).
+const ROBOTS_PER_INSTANT: u64 = 10;
+
+/// When in each period robot `id` of `robots` wakes, ns after the period's start. The robots are
+/// dealt round instants spread evenly over the period, by id, up to [`ROBOTS_PER_INSTANT`] an
+/// instant and no more than one per millisecond of the period (so that an instant's robots,
+/// about 100 us of work each on two cores, are done within a few percent of the period).
+///
+/// Why not every robot its own instant, as before: each timer expiry is an interrupt, and on this
+/// nested guest an interrupt, the wake-up it makes and the idle exit or rescheduling IPI around it
+/// cost tens of microseconds of CPU, much of it charged to whichever robot was running. Robots
+/// that share an instant share one expiry per core and run back to back: at 500 robots x 20 Hz
+/// a third of the timer interrupts and about a fifth less CPU per tick, the lateness p99 still
+/// about a millisecond (docs/BENCHMARKS.md, "Capacity").
+pub fn tick_phase_ns(period_ns: u64, id: u32, robots: u64) -> u64 {
+    let instants = tick_instants(period_ns, robots);
+    period_ns * (u64::from(id) % instants) / instants
+}
+
+/// How many wake-up instants the robots of a run share, spread evenly over each period (robot
+/// `id` wakes at the `id mod instants`th; see [`tick_phase_ns`]).
+pub fn tick_instants(period_ns: u64, robots: u64) -> u64 {
+    let per_instant = (period_ns / 1_000_000).clamp(1, ROBOTS_PER_INSTANT);
+    robots.div_ceil(per_instant).max(1)
+}
+
 impl Robot {
     /// Runs the scenario's ticks from `state`, tick 0 due at `start_ns` plus this robot's phase,
     /// one every `period_ns`.
@@ -32,10 +58,7 @@ impl Robot {
         mut state: RobotState,
     ) -> Result<(), RobotError> {
         let steps = self.scenario.steps;
-        // Robots are spread over the period by id (a phase offset), so that hundreds of them do
-        // not all wake on the same instant and queue for two cores.
-        let robots = self.scenario.robots() as u64;
-        let phase = period_ns * u64::from(self.id) / robots.max(1);
+        let phase = tick_phase_ns(period_ns, self.id, self.scenario.robots() as u64);
         let clock = Periodic { start_ns: start_ns + phase, period_ns };
         // The record's writer wakes on its own once a second and takes what queued: a writer
         // woken per line cost every tick two futex calls and four sched_yields (strace) and was
@@ -157,5 +180,38 @@ impl Robot {
         self.hood.drop_unused(tick, close, &mut self.acc.meter);
         self.hood.ask_for_missing(&mut self.acc.counters);
         self.hood.collect(&mut self.acc.counters);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{tick_instants, tick_phase_ns};
+
+    fn instants(period_ns: u64, robots: u32) -> std::collections::BTreeMap<u64, usize> {
+        let mut at = std::collections::BTreeMap::new();
+        for id in 0..robots {
+            *at.entry(tick_phase_ns(period_ns, id, u64::from(robots))).or_default() += 1;
+        }
+        at
+    }
+
+    #[test]
+    fn robots_share_instants_spread_over_the_period() {
+        // 500 robots at 20 Hz: 50 instants 1 ms apart, ten robots each.
+        let at = instants(50_000_000, 500);
+        assert_eq!((at.len(), tick_instants(50_000_000, 500)), (50, 50));
+        assert!(at.values().all(|&n| n == 10), "{at:?}");
+        assert_eq!(at.keys().copied().take(2).collect::<Vec<_>>(), [0, 1_000_000]);
+        // 200 robots at 100 Hz: 20 instants 0.5 ms apart.
+        let at = instants(10_000_000, 200);
+        assert_eq!((at.len(), at.keys().nth(1).copied()), (20, Some(500_000)));
+        // 200 Hz: five an instant; 1 kHz: every robot its own instant, as before.
+        assert!(instants(5_000_000, 200).values().all(|&n| n == 5));
+        assert_eq!(instants(1_000_000, 200).len(), 200);
+        // Fewer robots than an instant holds: one instant; a remainder leaves instants short.
+        assert_eq!(instants(50_000_000, 7).len(), 1);
+        let at = instants(50_000_000, 25);
+        assert_eq!((at.len(), at.values().max(), at.values().min()), (3, Some(&9), Some(&8)));
+        assert!(at.keys().all(|&p| p < 50_000_000));
     }
 }

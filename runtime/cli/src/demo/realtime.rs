@@ -103,12 +103,17 @@ pub fn measure(
     let env = Env::new(exe.to_path_buf(), true, Arc::clone(&swarm.stop)).map_err(|e| e.to_string())?;
     let started = Instant::now();
     // The floor: one bare thread per robot, each half a slot after its robot (robot i wakes at
-    // i/n of the period), so it has as many wake-ups as the robots, each in a phase no robot
-    // uses, never queued behind a robot waking with it.
+    // the instant `covey_robot::tick_phase_ns` gives it, which it may share with others; the
+    // floor's thread half-way to the next instant), so it has as many wake-ups as the robots,
+    // sharing instants as they do, each in a phase no robot uses, never queued behind a robot.
     let period_ns = rate.ns();
     let n = scenario.robots().max(1) as u64;
+    let half_gap = period_ns / (2 * covey_robot::tick_instants(period_ns, n));
     let clocks: Vec<Periodic> = (0..n)
-        .map(|i| Periodic { start_ns: swarm.start_ns + (2 * i + 1) * period_ns / (2 * n), period_ns })
+        .map(|i| Periodic {
+            start_ns: swarm.start_ns + covey_robot::tick_phase_ns(period_ns, i as u32, n) + half_gap,
+            period_ns,
+        })
         .collect();
     let end_ns = swarm.end_ns();
     let sup_opts = SupervisorOptions { label: "covey demo, realtime".into(), ..Default::default() };
@@ -187,12 +192,14 @@ fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (NanosHistogram, N
     (lateness, age, missing)
 }
 
-/// The data age of a perfect schedule: robot i wakes at phase i/n of the period (the robots'
-/// phase spread) and reads neighbour j's sample of its latest wake-up, published instantly, so
-/// the age is ((i - j) mod n) / n periods; taken over the Delaunay neighbours of every recorded
-/// step of the run.
+/// The data age of a perfect schedule: robot i wakes at its phase of the period
+/// (`covey_robot::tick_phase_ns`, the robots' phase spread) and reads neighbour j's sample of its
+/// latest wake-up, published instantly, so the age is the phase gap (phase_i - phase_j) mod the
+/// period (0 for robots sharing an instant); taken over the Delaunay neighbours of every
+/// recorded step of the run.
 fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> NanosHistogram {
     let n = paths.len();
+    let phase = |i: usize| covey_robot::tick_phase_ns(period_ns, i as u32, n as u64);
     let steps = paths.iter().map(Vec::len).min().unwrap_or(0);
     let mut hist = NanosHistogram::default();
     let mut positions = Vec::with_capacity(n);
@@ -202,8 +209,7 @@ fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> NanosHistogram {
         let Ok(graph) = NeighbourGraph::delaunay(&positions) else { continue };
         for i in 0..n {
             for &j in graph.neighbours(i) {
-                let gap = (i + n - j as usize) % n;
-                hist.record(period_ns * gap as u64 / n as u64);
+                hist.record((phase(i) + period_ns - phase(j as usize)) % period_ns);
             }
         }
     }
@@ -219,11 +225,19 @@ mod tests {
         // Three robots in a triangle: everyone neighbours everyone.
         let pts = [Point::new(0.1, 0.1), Point::new(0.9, 0.1), Point::new(0.5, 0.9)];
         let paths: Vec<Vec<Point>> = pts.iter().map(|p| vec![*p, *p]).collect();
-        let h = schedule_age(&paths, 9_000_000);
+        // Below a millisecond a period gives every robot its own instant, 1/3 apart.
+        let h = schedule_age(&paths, 900_000);
         // Each of the 6 ordered pairs twice; gaps of 1/3 and 2/3 of the period, equally often.
         assert_eq!(h.len(), 12);
-        assert!((h.quantile(0.25) as f64 - 3e6).abs() < 3e6 * 1e-3, "{}", h.quantile(0.25));
-        assert!((h.quantile(1.0) as f64 - 6e6).abs() < 6e6 * 1e-3, "{}", h.quantile(1.0));
+        assert!((h.quantile(0.25) as f64 - 3e5).abs() < 3e5 * 1e-3, "{}", h.quantile(0.25));
+        assert!((h.quantile(1.0) as f64 - 6e5).abs() < 6e5 * 1e-3, "{}", h.quantile(1.0));
+        // At 2 ms two robots an instant: robots 0 and 2 share one (gap 0), robot 1 is half a
+        // period from both.
+        let h = schedule_age(&paths, 2_000_000);
+        assert_eq!(h.len(), 12);
+        assert!(h.quantile(0.3) <= 1, "a third of the pairs share an instant: {}", h.quantile(0.3));
+        assert!((h.quantile(0.4) as f64 - 1e6).abs() < 1e6 * 1e-3, "{}", h.quantile(0.4));
+        assert!((h.quantile(1.0) as f64 - 1e6).abs() < 1e6 * 1e-3, "{}", h.quantile(1.0));
     }
 
     #[test]
