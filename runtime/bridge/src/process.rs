@@ -105,7 +105,7 @@ pub fn serve_bridge(o: &BridgeOptions) -> Result<(), BridgeError> {
         }
     }
     let remote: Vec<u32> = (0..n as u32).filter(|r| owners[*r as usize] != o.host).collect();
-    let mirror = Mirror::open(&links, n, &remote, lockstep)?;
+    let mirror = open_mirror(&links, n, &remote, lockstep, &spec, &stop)?;
     // Lockstep: the remote robots known gone, for discovery (see `liveness`).
     let remote_tokens = if lockstep {
         let path = gone_path(&spec.dir, o.host);
@@ -263,6 +263,32 @@ fn close_within(wait: Duration, host: u32, close: impl FnOnce() -> zenoh::Result
              attempt to a host that is gone); exiting without waiting for it",
             started.elapsed().as_secs_f64()
         ),
+    }
+}
+
+/// The one publisher of each remote robot's service. A restarted bridge finds its killed
+/// predecessor's publishers there until that dead node is cleaned up (the supervisor does it off
+/// its loop; under load it was not done by the restart, 1 s later: "cannot open the publisher of
+/// robot 0: ExceedsMaxSupportedPublishers", exit 1), so, as a restarted robot or discovery does,
+/// it removes dead nodes and tries again until the run's connect timeout.
+fn open_mirror(
+    links: &Links,
+    robots: usize,
+    remote: &[u32],
+    lockstep: bool,
+    spec: &RunSpec,
+    stop: &AtomicBool,
+) -> Result<Mirror, BridgeError> {
+    let until = now_ns() + (spec.connect_timeout_s * 1e9) as u64;
+    loop {
+        match Mirror::open(links, robots, remote, lockstep) {
+            Ok(m) => return Ok(m),
+            Err(e) if now_ns() > until || stop.load(Ordering::Relaxed) => return Err(e),
+            Err(_) => {
+                links.cleanup_dead_nodes();
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
     }
 }
 
