@@ -328,6 +328,13 @@ impl<S: Sink> Inbound<S> {
         let l = &mut self.links[link];
         let dice = l.dice.as_mut().expect("every link has its dice");
         if dice.is_clean() {
+            // Nothing held back: published at once, in the batch's order, as the queue would
+            // have (its order is the arrival order for equal times), without the queue's two
+            // copies of the sample.
+            if self.queue.is_empty() {
+                self.deliver(link, &s);
+                return;
+            }
             return self.push(link, s, now_ns);
         }
         match dice.roll() {
@@ -383,40 +390,45 @@ impl<S: Sink> Inbound<S> {
         let mut published = 0;
         while self.queue.peek().is_some_and(|p| p.due_ns <= now_ns) {
             let p = self.queue.pop().expect("peeked");
-            let id = p.sample.robot_id as usize;
-            let key = (p.sample.step, p.sample.sequence);
-            let backfill = self.backfill
-                && self.newest[id].is_some_and(|n| p.sample.step + 1 == n.0)
-                && self.before[id] != Some(p.sample.step);
-            if !backfill && self.newest[id].is_some_and(|n| key <= n) {
-                self.links[p.link].superseded += 1;
-                continue;
-            }
-            match self.sink.publish(&p.sample) {
-                Ok(()) => {
-                    if backfill {
-                        self.before[id] = Some(p.sample.step);
-                    } else {
-                        self.before[id] = self.newest[id].map(|n| n.0);
-                        self.newest[id] = Some(key);
-                    }
-                    let l = &mut self.links[p.link];
-                    l.delivered += 1;
-                    let age = crate::now_ns().saturating_sub(p.sample.publish_time_ns);
-                    l.age_hist.record(age);
-                    if self.period_ns > 0 && age > self.period_ns {
-                        l.late += 1;
-                    }
-                    if let Some(f) = &mut self.freshness {
-                        f.saw(p.sample.robot_id, p.sample.step, p.sample.publish_time_ns);
-                    }
-                    self.counters.samples_sent += 1;
-                    published += 1;
-                }
-                Err(_) => self.counters.reject("the local publisher refused a mirrored state"),
-            }
+            published += usize::from(self.deliver(p.link, &p.sample));
         }
         published
+    }
+
+    /// Publishes `s` (from link `link`) unless it is older than what was mirrored of its
+    /// robot. True if it was published.
+    fn deliver(&mut self, link: usize, s: &RobotStateSample) -> bool {
+        let id = s.robot_id as usize;
+        let key = (s.step, s.sequence);
+        let backfill = self.backfill
+            && self.newest[id].is_some_and(|n| s.step + 1 == n.0)
+            && self.before[id] != Some(s.step);
+        if !backfill && self.newest[id].is_some_and(|n| key <= n) {
+            self.links[link].superseded += 1;
+            return false;
+        }
+        if self.sink.publish(s).is_err() {
+            self.counters.reject("the local publisher refused a mirrored state");
+            return false;
+        }
+        if backfill {
+            self.before[id] = Some(s.step);
+        } else {
+            self.before[id] = self.newest[id].map(|n| n.0);
+            self.newest[id] = Some(key);
+        }
+        let l = &mut self.links[link];
+        l.delivered += 1;
+        let age = crate::now_ns().saturating_sub(s.publish_time_ns);
+        l.age_hist.record(age);
+        if self.period_ns > 0 && age > self.period_ns {
+            l.late += 1;
+        }
+        if let Some(f) = &mut self.freshness {
+            f.saw(s.robot_id, s.step, s.publish_time_ns);
+        }
+        self.counters.samples_sent += 1;
+        true
     }
 }
 
