@@ -156,9 +156,9 @@ fn without_namespaces_the_bridges_cut_the_partition() {
 
 /// `--tls`: the bridges of a soak across two hosts talk over TLS with the soak's own
 /// certificates, every bridge given the folder (the one restarted after its kill too, which
-/// rejoins), and after the soak nothing of the folder is left, as its invariant says.
+/// rejoins), every bridge ends within its teardown grace (`unexpected-exits`), and after the
+/// soak nothing of the folder is left, as its invariant says.
 #[test]
-#[ignore = "flaky: bridge-0 over QUIC sometimes outlives its 5 s teardown grace and is SIGKILLed (unexpected-exits 1); held 4 of 4 by hand, failed once in CI at 601bcae; run with --run-ignored all"]
 fn over_tls_a_killed_bridge_rejoins_and_the_certificates_are_removed() {
     let dir = Scratch::new("soak-hosts-tls");
     let out = dir.join("out");
@@ -170,13 +170,15 @@ fn over_tls_a_killed_bridge_rejoins_and_the_certificates_are_removed() {
         "--robots",
         "8",
         "--duration",
-        "20s",
+        "24s",
         "--rate-hz",
         "10",
         "--hosts",
         "2",
+        // Over QUIC the surviving bridge hears the restarted one only when Zenoh's 10 s lease
+        // ends its connection to the killed one (docs/SOAK.md): 18 s leave room for that.
         "--kill-bridge-at",
-        "8",
+        "6",
         "--restart-delay",
         "1",
         "--tls",
