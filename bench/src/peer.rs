@@ -280,7 +280,9 @@ fn robot_loop(place: &Place, spec: &LoopSpec, stop: &AtomicBool) -> Result<PeerR
             while let Ok(Some(sample)) = sub.receive() {
                 received += 1;
                 let s = *sample.payload();
-                if s.to_state(*j, &region, BASIS_LEN).is_ok() {
+                if let Ok(state) = s.to_state(*j, &region, BASIS_LEN) {
+                    // Kept, as a robot keeps it (not optimised away).
+                    std::hint::black_box(&state);
                     *slot = Some(slot.map_or(s.publish_time_ns, |t| t.max(s.publish_time_ns)));
                 } else {
                     rejected += 1;

@@ -370,7 +370,11 @@ impl Rx {
                 };
                 let s = *sample.payload();
                 match s.to_state(self.from, region, BASIS_LEN) {
-                    Ok(_) => return Ok(Some(s)),
+                    // Kept, as a robot keeps the state it received (not optimised away).
+                    Ok(state) => {
+                        std::hint::black_box(&state);
+                        return Ok(Some(s));
+                    }
                     Err(_) => self.rejected += 1,
                 }
             },

@@ -92,8 +92,11 @@ impl Discovery {
         let mut spun = false;
         loop {
             // Read before the look, so that an announcement after it ends the sleep at once.
+            // With the last-robot spin on, discovery sleeps on the prompts; else, as the oracle,
+            // on the asks (the last robot wakes both in one system call).
+            let prompted = one_host && self.near_spin_ns > 0;
             let seen = match &self.lockstep {
-                Some(b) if one_host => b.near_signal(),
+                Some(b) if prompted => b.near_signal(),
                 Some(b) => b.ask_signal(),
                 None => 0,
             };
@@ -131,9 +134,16 @@ impl Discovery {
                         look = true;
                         continue;
                     }
-                    // The announcement that leaves one robot to come, and the last, wake
-                    // discovery; the timeout is for a robot that died before announcing.
-                    let woken = b.sleep_unless_near(seen, LOCKSTEP_POLL);
+                    // The last announcement wakes discovery, and the one that leaves one robot
+                    // to come if discovery spins for the last; the timeout is for a robot that
+                    // died before announcing. Two separate wake-ups by the last robot (the
+                    // oracle's, then discovery's) were slower on a busy machine: the first
+                    // woken can preempt the waker before its second call.
+                    let woken = if prompted {
+                        b.sleep_unless_prompted(seen, LOCKSTEP_POLL)
+                    } else {
+                        b.sleep_unless_asked(seen, LOCKSTEP_POLL)
+                    };
                     look = !woken || !many_to_come(self);
                 }
                 _ => {
@@ -163,8 +173,7 @@ impl Discovery {
                 return;
             }
             if now < started + self.oracle_spin_ns {
-                // Yields: anything else runnable here (on a busy machine) goes first.
-                std::thread::yield_now();
+                std::hint::spin_loop();
                 continue;
             }
             barrier.sleep_unless_answered(seen, LOCKSTEP_POLL);

@@ -112,12 +112,12 @@ pub fn serve_graph(spec_path: &Path, incarnation: u32) -> Result<(), DiscoveryEr
 
 /// Lockstep: discovery spins this long for the oracle's answer before it sleeps, where the
 /// machine has a core for each of them (while the oracle answers a step every robot is asleep).
-/// The oracle answers 100 robots in about 190 us; a mark that wakes discovery from its sleep
-/// costs the 70-80 us of a halted vCPU's wake-up on this VM.
-const ORACLE_SPIN_NS: u64 = 500_000;
-/// Lockstep on one host: discovery spins this long for the last robot's announcement of a step,
-/// where the machine has a core for it (every other robot is asleep then).
-const LAST_ROBOT_SPIN_NS: u64 = 300_000;
+const ORACLE_SPIN_NS: u64 = 100_000;
+/// Lockstep on one host: how long discovery spins (yielding) for the last robot's announcement
+/// of a step, where the machine has a core for it: off unless `COVEY_LOCKSTEP_LAST_SPIN_US` is
+/// set. On a busy machine a yielding discovery waits behind other processes' slices and the
+/// swarm slowed 2-3 times (docs/BENCHMARKS.md); for an idle one it is to be measured quiet.
+const LAST_ROBOT_SPIN_NS: u64 = 0;
 
 /// A spin of `default` ns where the machine has two cores or more (0 on one), or `var` (in us)
 /// if set.

@@ -28,16 +28,37 @@ pub enum Rejection {
 
 impl RobotStateSample {
     /// The state in this sample, if it passes every check for a sample that arrived on robot
-    /// `expected_robot`'s service, in `region`, for a basis of `basis_len` functions.
+    /// `expected_robot`'s service, in `region`, for a basis of `basis_len` functions
+    /// ([`RobotStateSample::check`], then the state copied out).
+    ///
+    /// Inlined, so that the state is built where the caller keeps it: the copy of a returned
+    /// state cost as much as the checks themselves cross-process (docs/BENCHMARKS.md).
     ///
     /// # Errors
     /// The first check that fails.
+    #[inline]
     pub fn to_state(
         &self,
         expected_robot: u32,
         region: &Region,
         basis_len: usize,
     ) -> Result<RobotState, Rejection> {
+        self.check(expected_robot, region, basis_len)?;
+        Ok(RobotState {
+            position: Point::new(self.position[0], self.position[1]),
+            estimate: ParamVector::from_slice(&self.estimate[..basis_len]),
+        })
+    }
+
+    /// Every check of [`RobotStateSample::to_state`], in its order, without building the state.
+    ///
+    /// The finiteness of the position and the used estimate entries is one pass over the fixed
+    /// array without a branch per entry, before any state is built.
+    ///
+    /// # Errors
+    /// The first check that fails.
+    #[inline]
+    pub fn check(&self, expected_robot: u32, region: &Region, basis_len: usize) -> Result<(), Rejection> {
         if self.magic != MAGIC {
             return Err(Rejection::BadMagic);
         }
@@ -50,15 +71,17 @@ impl RobotStateSample {
         if self.basis_len as usize != basis_len || basis_len > MAX_BASIS {
             return Err(Rejection::WrongBasisLength);
         }
-        let estimate = ParamVector::from_slice(&self.estimate[..basis_len]);
-        let position = Point::new(self.position[0], self.position[1]);
-        if !position.is_finite() || !estimate.is_finite() {
+        let mut finite = self.position[0].is_finite() & self.position[1].is_finite();
+        for (k, v) in self.estimate.iter().enumerate() {
+            finite &= (k >= basis_len) | v.is_finite();
+        }
+        if !finite {
             return Err(Rejection::NonFinite);
         }
-        if !region.contains(position) {
+        if !region.contains(Point::new(self.position[0], self.position[1])) {
             return Err(Rejection::OutsideRegion);
         }
-        Ok(RobotState { position, estimate })
+        Ok(())
     }
 
     /// Fills the content from a state.
@@ -106,6 +129,21 @@ mod tests {
         let st = good().to_state(3, &r, 9).unwrap();
         assert_eq!(st.position, Point::new(0.5, 0.5));
         assert_eq!(st.estimate.as_slice(), &[0.1; 9]);
+        assert_eq!(good().check(3, &r, 9), Ok(()));
+    }
+
+    #[test]
+    fn entries_past_the_basis_are_not_checked_and_the_last_used_one_is() {
+        let r = Region::unit_square();
+        let mut s = good();
+        s.estimate[9] = f64::NAN;
+        s.estimate[MAX_BASIS - 1] = f64::INFINITY;
+        assert!(s.to_state(3, &r, 9).is_ok(), "only the basis's 9 entries are the estimate");
+        s.estimate[8] = f64::NEG_INFINITY;
+        assert_eq!(s.to_state(3, &r, 9), Err(Rejection::NonFinite));
+        let mut s = good();
+        s.position[1] = f64::NAN;
+        assert_eq!(s.check(3, &r, 9), Err(Rejection::NonFinite));
     }
 
     #[test]
@@ -125,6 +163,7 @@ mod tests {
             let mut s = good();
             edit(&mut s);
             assert_eq!(s.to_state(expected_robot, &r, 9), Err(why));
+            assert_eq!(s.check(expected_robot, &r, 9), Err(why));
         }
     }
 

@@ -3,23 +3,28 @@
 //!
 //! A lockstep step k runs: every robot sends its measurement request for step k, publishes its
 //! state of step k and then [announces](Announcer::announce_published_state) it. The announcement
-//! counts the robot in the step's slot of a shared page. The one that leaves one robot to come
-//! prompts discovery, which takes the states that are in and spins (yielding) for the last one;
-//! the one that completes the count (the last live robot) asks the oracle to answer step k,
-//! which wakes the oracle. The oracle answers every request it holds, marks step k answered and
-//! lingers (yielding) until discovery has woken the robots; discovery builds the graph while the
-//! oracle answers, waits for that mark (spinning first: it sleeps, and the mark wakes it, only if
-//! the oracle is slow) and publishes graph k, which wakes each robot once: its neighbours' states
-//! and its measurement are already there when it wakes. The spins are there because on this VM
-//! a process woken onto a halted vCPU runs 70-80 us later (docs/BENCHMARKS.md): at the end of a
-//! step every robot is asleep, so a core that is not kept busy halts.
+//! counts the robot in the step's slot of a shared page; the one that completes the count (the
+//! last live robot) asks the oracle to answer step k, which wakes the oracle and discovery. The
+//! oracle answers every request it holds and marks step k answered; discovery, which has every
+//! state of step k by then, builds the graph while the oracle answers, waits for that mark
+//! (spinning first: it sleeps, and the mark wakes it, only if the oracle is slow) and publishes
+//! graph k, which wakes each robot once: its neighbours' states and its measurement are already
+//! there when it wakes.
+//!
+//! Two spins are there to be switched on where the machine is otherwise idle, and off by
+//! default: on this VM a process woken onto a halted vCPU runs 70-80 us later, and at the end of
+//! a step every robot is asleep, so the cores halt; but on a busy machine a yielding spinner
+//! waits behind other processes' slices (docs/BENCHMARKS.md). With discovery's last-robot spin
+//! on, the announcement that leaves one robot to come prompts discovery, which takes the states
+//! that are in and spins for the last; with the oracle's linger on, the oracle spins after its
+//! mark until discovery has woken the robots.
 //!
 //! Every wake-up is a futex in the page, one system call each: the robots sleep on the graphs
 //! ([`Barrier::graph_signal`], [`Barrier::sleep_unless_signalled`]), so discovery's
-//! [`Barrier::signal_graph`] wakes them all; the oracle sleeps on the asks
+//! [`Barrier::signal_graph`] wakes them all; the oracle and discovery sleep on the asks
 //! ([`Barrier::ask_signal`], [`Barrier::sleep_unless_asked`]), so the last announcement wakes
-//! it; discovery sleeps on the prompts ([`Barrier::near_signal`], [`Barrier::sleep_unless_near`]:
-//! the last announcement but one, and the last) and on the oracle's marks while it waits for one
+//! both (discovery sleeps on [`Barrier::sleep_unless_prompted`] instead while its last-robot
+//! spin is on); discovery sleeps on the oracle's marks while it waits for one
 //! ([`Barrier::sleep_unless_answered`]). Across hosts discovery sleeps on its iceoryx2 event
 //! instead, which the bridge notifies for each mirrored state and listens to as well.
 //!
@@ -87,6 +92,9 @@ struct Page {
 }
 
 const SLOTS: usize = 4;
+/// `near_waiter`: discovery sleeps until the step is asked, or also until it is prompted.
+const ASKED: u32 = 1;
+const PROMPTED: u32 = 2;
 
 /// A step's tag in its slot: the step plus one, in 32 bits (0 is a slot never set).
 fn tag(step: u64) -> u64 {
@@ -187,9 +195,20 @@ impl Barrier {
         Some((expected & u64::from(u32::MAX)).saturating_sub(counted))
     }
 
-    /// Wakes discovery if it sleeps in [`Barrier::sleep_unless_near`]: one robot of a step is
-    /// left to come (or none), so discovery may take the states that are in and spin for the last.
+    /// One robot of a step is left to come: wakes discovery if it sleeps in
+    /// [`Barrier::sleep_unless_prompted`] (it takes the states that are in and spins for the
+    /// last); nothing otherwise.
     pub fn prompt_discovery(&self) {
+        let p = self.page();
+        if p.near_waiter.load(Ordering::SeqCst) == PROMPTED {
+            p.near.fetch_add(1, Ordering::SeqCst);
+            futex(&p.near, libc::FUTEX_WAKE, 1, None);
+        }
+    }
+
+    /// The step is complete: wakes discovery if it sleeps on `near` (only while it spins for
+    /// the last robot; otherwise it sleeps on the asks with the oracle).
+    fn wake_discovery(&self) {
         let p = self.page();
         p.near.fetch_add(1, Ordering::SeqCst);
         if p.near_waiter.load(Ordering::SeqCst) != 0 {
@@ -203,14 +222,25 @@ impl Barrier {
         self.page().near.load(Ordering::SeqCst)
     }
 
-    /// Discovery on one host, with states of the step missing: sleeps until an announcement
-    /// leaves one robot of a step to come, or a step is asked, after `seen` (as
-    /// [`Barrier::near_signal`] gave it before the look), or `limit` passes (then false).
+    /// Discovery on one host, with states of the step missing: sleeps until a step is asked
+    /// after `seen` (as [`Barrier::near_signal`] gave it before the look), or `limit` passes
+    /// (then false).
     pub fn sleep_unless_near(&self, seen: u32, limit: Duration) -> bool {
+        self.sleep_on_near(seen, limit, ASKED)
+    }
+
+    /// As [`Barrier::sleep_unless_near`], and an announcement that leaves one robot of a step to
+    /// come ends the sleep too ([`Barrier::prompt_discovery`]).
+    pub fn sleep_unless_prompted(&self, seen: u32, limit: Duration) -> bool {
+        self.sleep_on_near(seen, limit, PROMPTED)
+    }
+
+    fn sleep_on_near(&self, seen: u32, limit: Duration, waiter: u32) -> bool {
         let p = self.page();
-        // Set before the futex compares the word: a prompt that saw it unset came before the
-        // compare, which then returns at once.
-        p.near_waiter.store(1, Ordering::SeqCst);
+        // Set before the futex compares the word: a wake-up that saw it unset came before the
+        // compare, which then returns at once (a prompt that saw it unset is only missed: the
+        // step's ask wakes discovery then).
+        p.near_waiter.store(waiter, Ordering::SeqCst);
         let woken = futex(&p.near, libc::FUTEX_WAIT, seen, Some(limit)) != Some(libc::ETIMEDOUT);
         p.near_waiter.store(0, Ordering::SeqCst);
         woken
@@ -228,7 +258,7 @@ impl Barrier {
             p.graphs_at_ask.store(p.graphs_woken.load(Ordering::SeqCst), Ordering::SeqCst);
             p.asks.fetch_add(1, Ordering::SeqCst);
             futex(&p.asks, libc::FUTEX_WAKE, i32::MAX as u32, None);
-            self.prompt_discovery();
+            self.wake_discovery();
         }
         new
     }
@@ -286,14 +316,16 @@ impl Barrier {
         }
     }
 
-    /// How long the oracle lingers after its mark ([`Barrier::linger_until_graph`]): 300 us
-    /// where the machine has two cores or more, none on one (`COVEY_LOCKSTEP_LINGER_US` if set).
+    /// How long the oracle lingers after its mark ([`Barrier::linger_until_graph`]):
+    /// `COVEY_LOCKSTEP_LINGER_US` where the machine has two cores or more, else none. Off by
+    /// default: on a busy machine a yielding oracle waits behind other processes' slices and the
+    /// swarm slowed 2-3 times (docs/BENCHMARKS.md); for an idle machine, to be measured quiet.
     pub fn linger_limit() -> Duration {
         static LIMIT: std::sync::OnceLock<Duration> = std::sync::OnceLock::new();
         *LIMIT.get_or_init(|| {
             let us = std::env::var("COVEY_LOCKSTEP_LINGER_US").ok().and_then(|v| v.parse::<u64>().ok());
             let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-            Duration::from_micros(us.unwrap_or(if cores >= 2 { 300 } else { 0 }))
+            Duration::from_micros(if cores >= 2 { us.unwrap_or(0) } else { 0 })
         })
     }
 
@@ -426,7 +458,8 @@ impl Announcer {
     /// measurement request of `step`, if it makes one): counts it at the barrier and, if it is
     /// the last live robot's, asks the oracle to answer the step, which wakes the oracle (and
     /// discovery if it sleeps; across hosts discovery sleeps on its iceoryx2 event, which is
-    /// notified then); the last but one prompts discovery (a system call only if it sleeps).
+    /// notified then); the last but one prompts discovery (a system call only if it sleeps
+    /// waiting for prompts).
     /// Every other announcement costs one atomic compare-and-swap and no system call.
     ///
     /// Call it after the state's `send` returned, never before: discovery takes the count as

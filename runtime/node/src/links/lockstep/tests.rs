@@ -169,18 +169,40 @@ fn the_announcement_that_leaves_one_to_come_prompts_discovery_and_the_counts_say
     assert_eq!(robot.arrive_leaving(0), None, "one more than expected is nobody's last");
     discovery.expect(1, 2);
     assert_eq!(discovery.left(1), Some(2), "step 1's slot holds nothing of step 0");
-    // A prompt before the sleep is not missed (it changes the word); a sleeper is woken by
-    // the prompt and by the step's ask, not by its limit.
+    // An ask before the sleep is not missed (it changes the word); nothing since: the sleeps
+    // last their limits, and a prompt wakes only the sleep that asks for prompts.
     let seen = discovery.near_signal();
-    robot.prompt_discovery();
-    assert!(discovery.sleep_unless_near(seen, Duration::from_secs(30)), "the sleep missed a prompt");
+    assert!(robot.ask(0));
+    assert!(discovery.sleep_unless_near(seen, Duration::from_secs(30)), "the sleep missed an ask");
     assert!(!discovery.sleep_unless_near(discovery.near_signal(), Duration::from_millis(1)));
-    for wake in [Barrier::prompt_discovery as fn(&Barrier), |b: &Barrier| assert!(b.ask(1))] {
+    assert!(!discovery.sleep_unless_prompted(discovery.near_signal(), Duration::from_millis(1)));
+    let seen = discovery.near_signal();
+    std::thread::scope(|s| {
+        let asked_only = s.spawn(|| discovery.sleep_unless_near(seen, Duration::from_millis(300)));
+        std::thread::sleep(Duration::from_millis(20));
+        robot.prompt_discovery();
+        assert!(!asked_only.join().unwrap(), "a prompt woke a sleep for the ask only");
+    });
+    for (prompts, wake) in
+        [(true, Barrier::prompt_discovery as fn(&Barrier)), (false, |b: &Barrier| assert!(b.ask(1)))]
+    {
         let seen = discovery.near_signal();
         std::thread::scope(|s| {
-            let sleeper = s.spawn(|| discovery.sleep_unless_near(seen, Duration::from_secs(30)));
-            std::thread::sleep(Duration::from_millis(20));
-            wake(&robot);
+            let sleeper = s.spawn(|| {
+                if prompts {
+                    discovery.sleep_unless_prompted(seen, Duration::from_secs(30))
+                } else {
+                    discovery.sleep_unless_near(seen, Duration::from_secs(30))
+                }
+            });
+            // A prompt before the sleep is lost (it changes no word while nobody waits for
+            // one): prompt until it is taken.
+            while !sleeper.is_finished() {
+                std::thread::sleep(Duration::from_millis(20));
+                if prompts || seen == discovery.near_signal() {
+                    wake(&robot);
+                }
+            }
             assert!(sleeper.join().unwrap(), "discovery was not woken");
         });
     }
