@@ -86,20 +86,24 @@ impl Discovery {
         let one_host = self.lockstep.as_ref().is_some_and(|b| !b.discovery_on_event());
         let many_to_come =
             |d: &Self| d.lockstep.as_ref().and_then(|b| b.left(k)).is_some_and(|left| left > 1);
-        // While more than one robot is to come the states are not looked at (each robot's
-        // subscription would be received from in vain), unless the poll's timeout woke it.
-        let mut look = !(one_host && many_to_come(self));
+        // Whether the last sleep lasted its whole limit (then the states are looked at whatever
+        // the count says: a robot may have died).
+        let mut polled = false;
         let mut spun = false;
         loop {
-            // Read before the look, so that an announcement after it ends the sleep at once.
             // With the last-robot spin on, discovery sleeps on the prompts; else, as the oracle,
             // on the asks (the last robot wakes both in one system call).
             let prompted = one_host && self.near_spin_ns > 0;
+            // Read before the look, so that an announcement after it ends the sleep at once.
             let seen = match &self.lockstep {
                 Some(b) if prompted => b.near_signal(),
                 Some(b) => b.ask_signal(),
                 None => 0,
             };
+            // While more than one robot is to come the states are not looked at (each robot's
+            // subscription would be received from in vain). Decided after `seen` is read: the
+            // last announcement, if it comes after, ends the sleep below at once.
+            let look = polled || !(one_host && many_to_come(self));
             if look {
                 self.drain();
                 self.check_liveness();
@@ -131,7 +135,6 @@ impl Discovery {
                             // chose), and it must not wait for the spin to end.
                             std::thread::yield_now();
                         }
-                        look = true;
                         continue;
                     }
                     // The last announcement wakes discovery, and the one that leaves one robot
@@ -144,11 +147,10 @@ impl Discovery {
                     } else {
                         b.sleep_unless_asked(seen, LOCKSTEP_POLL)
                     };
-                    look = !woken || !many_to_come(self);
+                    polled = !woken;
                 }
                 _ => {
                     let _ = self.wake.timed_wait(|_| {}, LOCKSTEP_POLL);
-                    look = true;
                 }
             }
             let _ = self.publisher.update_connections();
