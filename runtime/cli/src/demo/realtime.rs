@@ -193,10 +193,12 @@ fn merge_robots(dir: &Path, robots: usize, period_ns: u64) -> (NanosHistogram, N
 }
 
 /// The data age of a perfect schedule: robot i wakes at its phase of the period
-/// (`covey_robot::tick_phase_ns`, the robots' phase spread) and reads neighbour j's sample of its
-/// latest wake-up, published instantly, so the age is the phase gap (phase_i - phase_j) mod the
-/// period (0 for robots sharing an instant); taken over the Delaunay neighbours of every
-/// recorded step of the run.
+/// (`covey_robot::tick_phase_ns`, the robots' phase spread) and reads neighbour j's newest sample
+/// published before it woke, each published instantly at its robot's wake-up, so the age is the
+/// phase gap (phase_i - phase_j) mod the period, and a whole period for a neighbour that shares
+/// robot i's instant (they step together, neither seeing the other's sample of that instant: a
+/// gap of 0 would make the floor's median 0 and the ratio meaningless); taken over the Delaunay
+/// neighbours of every recorded step of the run.
 fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> NanosHistogram {
     let n = paths.len();
     let phase = |i: usize| covey_robot::tick_phase_ns(period_ns, i as u32, n as u64);
@@ -209,7 +211,8 @@ fn schedule_age(paths: &[Vec<Point>], period_ns: u64) -> NanosHistogram {
         let Ok(graph) = NeighbourGraph::delaunay(&positions) else { continue };
         for i in 0..n {
             for &j in graph.neighbours(i) {
-                hist.record((phase(i) + period_ns - phase(j as usize)) % period_ns);
+                let gap = (phase(i) + period_ns - phase(j as usize)) % period_ns;
+                hist.record(if gap == 0 { period_ns } else { gap });
             }
         }
     }
@@ -231,13 +234,17 @@ mod tests {
         assert_eq!(h.len(), 12);
         assert!((h.quantile(0.25) as f64 - 3e5).abs() < 3e5 * 1e-3, "{}", h.quantile(0.25));
         assert!((h.quantile(1.0) as f64 - 6e5).abs() < 6e5 * 1e-3, "{}", h.quantile(1.0));
-        // At 2 ms two robots an instant: robots 0 and 2 share one (gap 0), robot 1 is half a
-        // period from both.
+        // At 2 ms two robots an instant: robots 0 and 2 share one (a whole period: neither sees
+        // the other's sample of that instant), robot 1 is half a period from both.
         let h = schedule_age(&paths, 2_000_000);
         assert_eq!(h.len(), 12);
-        assert!(h.quantile(0.3) <= 1, "a third of the pairs share an instant: {}", h.quantile(0.3));
-        assert!((h.quantile(0.4) as f64 - 1e6).abs() < 1e6 * 1e-3, "{}", h.quantile(0.4));
-        assert!((h.quantile(1.0) as f64 - 1e6).abs() < 1e6 * 1e-3, "{}", h.quantile(1.0));
+        assert!((h.quantile(0.6) as f64 - 1e6).abs() < 1e6 * 1e-3, "{}", h.quantile(0.6));
+        assert!(
+            (h.quantile(0.7) as f64 - 2e6).abs() < 2e6 * 1e-3,
+            "a third share an instant: {}",
+            h.quantile(0.7)
+        );
+        assert!((h.quantile(1.0) as f64 - 2e6).abs() < 2e6 * 1e-3, "{}", h.quantile(1.0));
     }
 
     #[test]

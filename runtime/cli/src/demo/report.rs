@@ -200,13 +200,16 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
     let rows = &rt.outcome.report.rows;
     let t_end = rows.last().map_or(0.0, |r| r.t);
     let period_ns = rt.rate.ns();
+    let instants = covey_robot::tick_instants(period_ns, robots as u64);
     let mut t = String::new();
     let _ = writeln!(t, "{COST_HEADING}\n");
     let _ = writeln!(
         t,
         "The same {robots} robots, now in realtime: each process woke on absolute deadlines at {} Hz for {t_end:.0} s \
-         (spread over the period by robot id) and stepped with the newest states of its neighbours, not in lockstep. \
-         Beside them {robots} bare threads, one in each gap between two robots' phases, woke at the same rate and \
+         (spread over the period by robot id, in {instants} instants that up to ten robots share) and stepped with \
+         the newest states of its neighbours, not in lockstep. \
+         Beside them {robots} bare threads, one for each robot, half-way between its instant and the next, woke at \
+         the same rate and \
          priority and did nothing else: the floor any periodic loop on this machine can reach, with as many \
          wake-ups as the robots. Then covey's state sample (336 bytes) went back and forth between \
          two processes, over covey's layers and over bare iceoryx2, for up to 1 s per case.\n",
@@ -289,9 +292,11 @@ pub fn cost_text(rt: &Realtime, lockstep: &RunOutcome, figure: &str) -> String {
     );
     let _ = writeln!(
         t,
-        "- The perfect schedule: robot i wakes at i/{robots} of the period, so if every robot woke on time and \
-         messaging took no time, neighbour j's newest sample would be ((i - j) mod {robots})/{robots} of a period \
-         old. The ratio is what lateness and transport add to that."
+        "- The perfect schedule: robot i wakes at its instant of the period (the {robots} robots share {instants} \
+         instants spread evenly over it, up to ten an instant: each timer expiry is an interrupt), so if every robot \
+         woke on time and messaging took no time, neighbour j's newest sample from before robot i woke would be \
+         the gap between their instants old, a whole period for a neighbour of robot i's own instant. The ratio is \
+         what lateness and transport add to that; below 1 where a robot of the same instant ran first."
     );
     let _ = writeln!(
         t,
