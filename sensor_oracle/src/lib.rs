@@ -79,8 +79,8 @@ pub fn serve_measurements(spec_path: &Path) -> Result<(), OracleError> {
         let links = Links::open(&spec.prefix(), robots, "oracle")?;
         let servers = serve::open_servers(&links, robots, ORACLE_REQUESTS_REALTIME)?;
         spec.handshake("oracle").map_err(OracleError::Handshake)?;
-        let poll_ns = serve::poll_ns(spec.rate.ns());
-        serve::realtime(&servers, &answerer, workers, poll_ns, &stop, &mut counters, beats.as_mut());
+        let polling = serve::Polling { workers, poll_ns: serve::poll_ns(spec.rate.ns()) };
+        serve::realtime(&servers, &answerer, polling, &stop, &mut counters, beats.as_mut());
         counters.sample_resources();
         counters.save(&spec.counters_path("oracle"))?;
         return Ok(());

@@ -129,15 +129,21 @@ pub fn threads(shards: usize) -> Result<usize, String> {
     }
 }
 
-/// Serves realtime robots until `stop`: `workers` threads, worker w polling the shards
-/// w, w + workers, ... every `poll_ns`; the first beats. The workers' counts end in `counters`,
-/// the polls' lateness in its `wake_lateness` and a poll's work in its `tick_work`.
-#[allow(clippy::too_many_arguments)]
+/// How the realtime service polls: `workers` threads, each draining its shards every `poll_ns`
+/// ([`poll_ns`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Polling {
+    pub workers: usize,
+    pub poll_ns: u64,
+}
+
+/// Serves realtime robots until `stop`: `polling.workers` threads, worker w polling the shards
+/// w, w + workers, ... every `polling.poll_ns`; the first beats. The workers' counts end in
+/// `counters`, the polls' lateness in its `wake_lateness` and a poll's work in its `tick_work`.
 pub fn realtime(
     servers: &[OracleServer],
     answerer: &Answerer<'_>,
-    workers: usize,
-    poll_ns: u64,
+    polling: Polling,
     stop: &AtomicBool,
     counters: &mut ProcessCounters,
     beats: Option<&mut HeartbeatWriter>,
@@ -145,13 +151,10 @@ pub fn realtime(
     let tally = Tally::default();
     let (pid, tally_ref) = (counters.pid, &tally);
     let per_worker: Vec<(ProcessCounters, NanosHistogram, NanosHistogram)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (1..workers)
-            .map(|w| {
-                scope
-                    .spawn(move || poll(servers, (w, workers), poll_ns, answerer, stop, tally_ref, None, pid))
-            })
+        let handles: Vec<_> = (1..polling.workers)
+            .map(|w| scope.spawn(move || poll(servers, w, polling, answerer, stop, tally_ref, None, pid)))
             .collect();
-        let mut all = vec![poll(servers, (0, workers), poll_ns, answerer, stop, tally_ref, beats, pid)];
+        let mut all = vec![poll(servers, 0, polling, answerer, stop, tally_ref, beats, pid)];
         all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
         all
     });
@@ -172,14 +175,14 @@ pub fn realtime(
     counters.tick_work = work.summary();
 }
 
-/// One worker: its shards (`first`, then every `every`th) drained once every `poll_ns` on
-/// absolute deadlines (a late poll is recorded, never made up for), the heartbeat if it has the
-/// writer.
+/// One worker: its shards (`first`, then every `polling.workers`th) drained once every
+/// `polling.poll_ns` on absolute deadlines (a late poll is recorded, never made up for), the
+/// heartbeat if it has the writer.
 #[allow(clippy::too_many_arguments)]
 fn poll(
     servers: &[OracleServer],
-    (first, every): (usize, usize),
-    poll_ns: u64,
+    first: usize,
+    polling: Polling,
     answerer: &Answerer<'_>,
     stop: &AtomicBool,
     tally: &Tally,
@@ -193,7 +196,7 @@ fn poll(
     while !stop.load(Ordering::Relaxed) {
         let woke = monotonic_ns();
         lateness.record(woke.saturating_sub(due));
-        for server in servers.iter().skip(first).step_by(every) {
+        for server in servers.iter().skip(first).step_by(polling.workers) {
             answerer.drain(server, &mut c, tally, |_| {});
         }
         let now = monotonic_ns();
@@ -204,7 +207,7 @@ fn poll(
                 let _ = w.write(&beat(pid, tally, now));
             }
         }
-        due = (due + poll_ns).max(now);
+        due = (due + polling.poll_ns).max(now);
         sleep_until(due);
     }
     if let Some(w) = beats {
